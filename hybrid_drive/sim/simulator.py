@@ -1,0 +1,322 @@
+"""The closed loop: road, car, obstacles, perception, the paper's algorithms and a controller.
+
+Each control tick (20 Hz by default):
+
+1. obstacles whose moment has come appear; the car is projected onto the road (Frenet);
+2. collisions (footprints overlap) and lane departures (a wheel off the road) are checked;
+3. perception gives the lane view; Algorithm 1 gives D_i, Algorithm 2 gives D_o; the speed
+   command follows traffic knowledge;
+4. the controller steps on a :class:`~hybrid_drive.types.ControlObservation`;
+5. the car is integrated over the tick at the physics step (100 Hz by default).
+
+A run ends at the scenario's end position (completed), at the first collision, or at the time
+limit. Randomness (reveal moments, the controller's seed) comes from one seed only.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..cognitive import CognitiveSettings, LaneChangePlanner, driving_intention, speed_command
+from ..controllers import SteeringController
+from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
+                     ControlObservation, Intention, LaneState, NavCommand)
+from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
+from .obstacles import Obstacle
+from .perception import lane_view
+from .road import Road
+from .scenario import NavEvent, Scenario
+from .vehicle import Vehicle, VehicleParams
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Time steps and vehicle of a run.
+
+    Attributes
+    ----------
+    physics_dt_s : float
+        Integration step [s] (100 Hz).
+    control_dt_s : float
+        Control tick [s] (20 Hz); a whole multiple of the physics step.
+    vehicle : VehicleParams
+        The car.
+    cognitive : CognitiveSettings
+        Settings of the paper's algorithms and of the speed command.
+    """
+
+    physics_dt_s: float = 0.01
+    control_dt_s: float = 0.05
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    cognitive: CognitiveSettings = field(default_factory=CognitiveSettings)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.physics_dt_s) and 0 < self.physics_dt_s <= 0.05):
+            raise ValueError(f"physics_dt_s must be in (0, 0.05] s, got {self.physics_dt_s!r}")
+        ratio = self.control_dt_s / self.physics_dt_s
+        if not (math.isfinite(ratio) and ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
+            raise ValueError(f"control_dt_s ({self.control_dt_s!r}) must be a whole multiple "
+                             f"of physics_dt_s ({self.physics_dt_s!r})")
+        if self.control_dt_s > 0.5:
+            raise ValueError(f"control_dt_s must be <= 0.5 s, got {self.control_dt_s!r}")
+
+
+@dataclass
+class LaneChange:
+    """One lane change of a run.
+
+    Attributes
+    ----------
+    direction : Intention
+        CHANGE_LEFT or CHANGE_RIGHT.
+    start_t : float
+        Tick at which the planner began the change [s].
+    crossed_t : float
+        Time the car's centre crossed into the target lane [s] (NaN if it never did).
+    complete_t : float
+        Time Algorithm 2 declared the change complete [s] (NaN if never).
+    """
+
+    direction: Intention
+    start_t: float
+    crossed_t: float = math.nan
+    complete_t: float = math.nan
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    seed : int
+    controller : str
+    log : dict of numpy.ndarray
+        One entry per control tick for each column (see :data:`LOG_COLUMNS`), plus
+        ``active_controller`` (strings) and ``diag_*`` columns from the controller diagnostics.
+    obstacles : list of Obstacle
+        Obstacles as they ended (revealed ones with their position).
+    lane_changes : list of LaneChange
+    collisions : int
+    lane_departures : int
+        Number of times a wheel left the road (rising edges).
+    completed : bool
+        The car reached the end position without a collision.
+    sim_time_s, wall_time_s : float
+    road : Road
+    """
+
+    scenario: Scenario
+    seed: int
+    controller: str
+    log: dict
+    obstacles: list
+    lane_changes: list
+    collisions: int
+    lane_departures: int
+    completed: bool
+    sim_time_s: float
+    wall_time_s: float
+    road: Road
+    settings: SimSettings
+
+
+#: Numeric log columns, in order, with units.
+LOG_COLUMNS = (
+    ("t", "s"), ("x", "m"), ("y", "m"), ("yaw", "rad"), ("speed", "m/s"), ("steer", "rad"),
+    ("steer_cmd", "rad"), ("yaw_rate", "rad/s"), ("lat_accel", "m/s^2"), ("s", "m"), ("d", "m"),
+    ("heading_error", "rad"), ("lane_index", "-"), ("g_navi", "-"), ("intention", "-"),
+    ("d_o", "m"), ("lateral_error", "m"), ("speed_cmd", "m/s"), ("o_c", "m"), ("o_l", "m"),
+    ("o_r", "m"), ("off_road", "-"), ("collision", "-"),
+)
+_INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision"}
+
+
+class _Navigator:
+    """G_navi over time: each event holds from its start until a change its way completes."""
+
+    def __init__(self, events: tuple[NavEvent, ...]) -> None:
+        self._pending = list(events)
+
+    def command(self, t: float, s: float) -> NavCommand:
+        for ev in self._pending:
+            started = s >= ev.at_s_m if math.isfinite(ev.at_s_m) else t >= ev.time_s
+            if started:
+                return ev.command
+        return NavCommand.STAY
+
+    def completed(self, direction: Intention, t: float, s: float) -> None:
+        want = NavCommand.LEFT if direction == Intention.CHANGE_LEFT else NavCommand.RIGHT
+        if self._pending and self.command(t, s) == want:
+            for i, ev in enumerate(self._pending):
+                if ev.command == want:
+                    del self._pending[i]
+                    return
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
+             settings: SimSettings | None = None) -> RunResult:
+    """Run ``controller`` through ``scenario`` in closed loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : SteeringController
+        Reset with a seed derived from ``seed`` before the run.
+    seed : int
+        Seed of all randomness of the run (reveal moments, the controller's own randomness).
+    settings : SimSettings, optional
+
+    Returns
+    -------
+    RunResult
+    """
+    settings = settings or SimSettings()
+    wall0 = time.perf_counter()
+    vp, cog = settings.vehicle, settings.cognitive
+    seq = np.random.SeedSequence(seed)
+    world_rng = np.random.default_rng(seq.spawn(1)[0])
+    controller.reset(int(seq.generate_state(1)[0]))
+
+    road = Road(scenario.road)
+    obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
+                 for spec in scenario.obstacles]
+    s0, d0 = scenario.start_s_m, road.lane_centre_d(scenario.start_lane)
+    x0, y0 = road.to_cartesian(s0, d0)
+    state = np.zeros(STATE_SIZE)
+    state[X], state[Y] = float(x0), float(y0)
+    state[YAW] = float(road.heading_at(s0))
+    state[SPEED] = scenario.desired_speed_mps
+    vehicle = Vehicle(vp, scenario.vehicle_model, settings.physics_dt_s, state)
+    planner = LaneChangePlanner(cog.straddle_margin_m)
+    nav = _Navigator(scenario.navigation)
+
+    dt = settings.control_dt_s
+    substeps = int(round(dt / settings.physics_dt_s))
+    offset = vp.footprint_offset_m
+    front, rear = 0.5 * vp.length_m + offset, 0.5 * vp.length_m - offset
+    road_width = road.lanes * road.lane_width
+    lane_width = road.lane_width
+    end_s = scenario.end_s
+    n_ticks = int(math.ceil(scenario.duration_s / dt - 1e-9)) + 1
+
+    rows: list[tuple] = []
+    sources: list[str] = []
+    diagnostics: list[dict] = []
+    lane_changes: list[LaneChange] = []
+    collisions = departures = 0
+    was_off = False
+    completed = False
+    hint = -1
+    prev_lane = road.lane_of(d0)
+    st = vehicle.state
+    for tick in range(n_ticks):
+        t = tick * dt
+        s, d, road_heading, hint = road.to_frenet(st[X], st[Y], hint)
+        for ob in obstacles:
+            ob.update(t, dt, s)
+        heading = _wrap(st[YAW] - road_heading)
+        kappa = road.sample_curvature(hint)
+
+        off = wheels_off_road(d, heading, vp.cg_to_front_m, vp.cg_to_rear_m, vp.track_m,
+                              road_width)
+        departures += off and not was_off
+        was_off = off
+        hit = _collides(st, offset, vp, road, obstacles, s)
+        collisions += hit
+
+        view = lane_view(road, s, d, front, rear, obstacles)
+        lane = road.lane_of(d)
+        if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
+            lane_changes[-1].crossed_t = t
+        prev_lane = lane
+        g_navi = nav.command(t, s)
+        wanted = driving_intention(g_navi, view.o_c, view.o_l, view.o_r,
+                                   cog.safety_distance(st[SPEED]))
+        was_changing = planner.changing
+        plan = planner.step(wanted, view.d_m_left, view.d_m_right, view.d_l_left,
+                            view.d_l_right, view.d_r_left, view.d_r_right)
+        if planner.changing is not None and was_changing is None:
+            lane_changes.append(LaneChange(planner.changing, t))
+        if plan.completed is not None:
+            lane_changes[-1].complete_t = t
+            nav.completed(plan.completed, t, s)
+        v_cmd = speed_command(view.o_c, plan.intention, scenario.desired_speed_mps, cog)
+
+        cmap = CognitiveMap(view.d_m_left, view.d_m_right, view.d_l_left, view.d_l_right,
+                            view.d_r_left, view.d_r_right, heading, kappa, view.o_c, view.o_l,
+                            view.o_r, plan.intention, st[SPEED], st[YAW_RATE], st[STEER],
+                            plan.d_o)
+        lane_state = LaneState(offset=-0.5 * (view.d_m_left + view.d_m_right), heading=heading,
+                               lane_width=lane_width, curvature=kappa)
+        obs = ControlObservation(t, cmap, lane_state, st[SPEED], st[STEER], dt)
+        cmd = controller.step(obs)
+        steer_cmd = float(cmd.steer)
+        if not math.isfinite(steer_cmd):
+            steer_cmd = st[STEER]  # a broken command holds the wheel; the log shows the NaN
+        rows.append((t, st[X], st[Y], st[YAW], st[SPEED], st[STEER], float(cmd.steer),
+                     st[YAW_RATE], vehicle.lat_accel, s, d, heading, lane, int(g_navi),
+                     int(plan.intention), plan.d_o, -plan.d_o, v_cmd, view.o_c, view.o_l,
+                     view.o_r, int(off), int(hit)))
+        sources.append(cmd.source or controller.name)
+        diagnostics.append(cmd.diagnostics)
+        if hit:
+            break
+        if s >= end_s:
+            completed = True
+            break
+        if tick + 1 < n_ticks:
+            vehicle.advance(steer_cmd, v_cmd, substeps)
+
+    log = _columns(rows, sources, diagnostics)
+    return RunResult(scenario=scenario, seed=seed, controller=controller.name, log=log,
+                     obstacles=obstacles, lane_changes=lane_changes, collisions=collisions,
+                     lane_departures=departures, completed=completed,
+                     sim_time_s=float(log["t"][-1]) if rows else 0.0,
+                     wall_time_s=time.perf_counter() - wall0, road=road, settings=settings)
+
+
+def _collides(st: list, offset: float, vp: VehicleParams, road: Road, obstacles: list,
+              s: float) -> bool:
+    """Footprint overlap of the car with any revealed obstacle near it."""
+    ego = None
+    for ob in obstacles:
+        if not ob.revealed or abs(ob.s - s) > 0.5 * (ob.spec.length_m + vp.length_m) + 2.0:
+            continue
+        if ego is None:
+            cx = st[X] + offset * math.cos(st[YAW])
+            cy = st[Y] + offset * math.sin(st[YAW])
+            ego = rectangle_corners(cx, cy, st[YAW], vp.length_m, vp.width_m)
+        ox, oy = road.to_cartesian(ob.s, road.lane_centre_d(ob.spec.lane))
+        other = rectangle_corners(float(ox), float(oy), float(road.heading_at(ob.s)),
+                                  ob.spec.length_m, ob.spec.width_m)
+        if rectangles_overlap(ego, other):
+            return True
+    return False
+
+
+def _columns(rows: list[tuple], sources: list[str], diagnostics: list[dict]) -> dict:
+    names = [name for name, _ in LOG_COLUMNS]
+    if rows:
+        table = np.array(rows, dtype=float)
+    else:
+        table = np.zeros((0, len(names)))
+    log = {}
+    for i, name in enumerate(names):
+        col = table[:, i]
+        log[name] = col.astype(np.int64) if name in _INT_COLUMNS else col
+    log["active_controller"] = np.array(sources, dtype=object)
+    keys = sorted({k for diag in diagnostics for k, v in diag.items()
+                   if isinstance(v, (int, float, bool, np.floating, np.integer))})
+    for key in keys:
+        log[f"diag_{key}"] = np.array([float(diag.get(key, math.nan)) for diag in diagnostics])
+    return log
