@@ -10,10 +10,18 @@ registry itself stays light.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
-from .sim.vehicle import VehicleParams
 from .types import ControlObservation, SteeringCommand
+
+if TYPE_CHECKING:
+    from .sim.vehicle import VehicleParams
+
+
+def _default_vehicle() -> VehicleParams:
+    from .sim.vehicle import VehicleParams  # here, not above: sim imports this module
+
+    return VehicleParams()
 
 
 @runtime_checkable
@@ -43,7 +51,7 @@ class ControllerContext:
         Controller-specific options (e.g. fixed driver parameters).
     """
 
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    vehicle: VehicleParams = field(default_factory=_default_vehicle)
     control_dt_s: float = 0.05
     options: dict = field(default_factory=dict)
 

@@ -1,0 +1,133 @@
+"""Run metrics: safety, tracking, smoothness, and the SAE J2944 steering-wheel reversal rate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import signal
+
+#: Lateral error under which a lane change counts as settled in the target lane [m].
+LANE_CHANGE_SETTLED_M = 0.2
+
+
+def rms(x: np.ndarray) -> float:
+    """Root mean square of ``x`` (NaN for an empty array)."""
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def steering_reversal_rate(angle_deg: np.ndarray, fs_hz: float, cutoff_hz: float,
+                           gap_deg: float) -> float:
+    """Steering-wheel reversals per minute, as standardised in SAE J2944.
+
+    The algorithm of Markkula & Engström (2006), SAE J2944's reference: low-pass filter the
+    steering-wheel angle with a 2nd-order Butterworth filter (applied forward and backward, so
+    without phase shift), find its stationary points, then count the upward reversals (a rise of
+    at least ``gap_deg`` from the lowest stationary point since the last counted reversal) and
+    likewise the downward ones.
+
+    Parameters
+    ----------
+    angle_deg : numpy.ndarray
+        Steering-wheel angle sampled at ``fs_hz`` [deg].
+    fs_hz : float
+        Sampling rate [Hz].
+    cutoff_hz : float
+        Low-pass cut-off [Hz]: 0.6 with a 3 degree gap (visual load), 2 with 0.1 degree
+        (cognitive load).
+    gap_deg : float
+        Minimum angle change of a reversal [deg].
+
+    Returns
+    -------
+    float
+        Reversals per minute of signal (0 for a signal shorter than the filter needs).
+    """
+    theta = np.asarray(angle_deg, dtype=float)
+    duration_min = theta.size / fs_hz / 60.0
+    if theta.size < 16 or duration_min <= 0:
+        return 0.0
+    b, a = signal.butter(2, cutoff_hz, fs=fs_hz)
+    filtered = signal.filtfilt(b, a, theta)
+    slope = np.sign(np.diff(filtered))
+    # Stationary points: where the slope changes sign (plateaus keep the previous sign).
+    for i in range(1, slope.size):
+        if slope[i] == 0:
+            slope[i] = slope[i - 1]
+    turns = np.flatnonzero(slope[1:] != slope[:-1]) + 1
+    points = filtered[np.concatenate([[0], turns, [filtered.size - 1]])]
+
+    def upward(values: np.ndarray) -> int:
+        count, k = 0, 0
+        for j in range(1, values.size):
+            if values[j] - values[k] >= gap_deg:
+                count += 1
+                k = j
+            elif values[j] < values[k]:
+                k = j
+        return count
+
+    return (upward(points) + upward(-points)) / duration_min
+
+
+def lane_change_durations(log: dict, lane_changes: list) -> list[float]:
+    """Duration of each lane change [s].
+
+    From the tick at which the planner began it (D_i became a change) to the first tick after
+    the car crossed into the target lane at which the lateral error to the target is within
+    :data:`LANE_CHANGE_SETTLED_M`. A change that never settles is left out.
+    """
+    t, err = log["t"], np.abs(log["lateral_error"])
+    out = []
+    for lc in lane_changes:
+        if math.isnan(lc.crossed_t):
+            continue
+        after = np.flatnonzero((t >= lc.crossed_t) & (err <= LANE_CHANGE_SETTLED_M))
+        if after.size:
+            out.append(float(t[after[0]] - lc.start_t))
+    return out
+
+
+def run_metrics(result) -> dict:
+    """The ``metrics.json`` content of a :class:`~hybrid_drive.sim.RunResult`.
+
+    Keys (DESIGN.md): ``completed``, ``collisions``, ``lane_departures``, ``lane_changes``,
+    ``rms_lateral_error_m`` and ``max_abs_lateral_error_m`` (to the D_o target lane centre),
+    ``steering_rate_rms_radps`` (road wheel), ``lateral_jerk_rms_mps3``,
+    ``steering_reversal_rate_per_min`` (SAE J2944, 0.6 Hz / 3 degrees of steering wheel),
+    ``max_lateral_accel_mps2``, ``sim_time_s``, ``wall_time_s``; and
+    ``steering_reversal_rate_2hz_per_min`` (2 Hz / 0.1 degree), ``lane_changes_started``,
+    ``lane_change_durations_s``, ``mean_lane_change_duration_s``, ``scenario``, ``controller``,
+    ``seed``.
+    """
+    log = result.log
+    dt = result.settings.control_dt_s
+    fs = 1.0 / dt
+    steer = log["steer"]
+    wheel_deg = np.degrees(steer) * result.settings.vehicle.steering_ratio
+    durations = lane_change_durations(log, result.lane_changes)
+    completed_changes = sum(1 for lc in result.lane_changes if not math.isnan(lc.complete_t))
+    err = log["lateral_error"]
+    return {
+        "scenario": result.scenario.name,
+        "controller": result.controller,
+        "seed": result.seed,
+        "completed": bool(result.completed),
+        "collisions": int(result.collisions),
+        "lane_departures": int(result.lane_departures),
+        "lane_changes": int(completed_changes),
+        "lane_changes_started": len(result.lane_changes),
+        "lane_change_durations_s": durations,
+        "mean_lane_change_duration_s": float(np.mean(durations)) if durations else None,
+        "rms_lateral_error_m": rms(err),
+        "max_abs_lateral_error_m": float(np.max(np.abs(err))) if err.size else math.nan,
+        "steering_rate_rms_radps": rms(np.diff(steer) / dt),
+        "lateral_jerk_rms_mps3": rms(np.diff(log["lat_accel"]) / dt),
+        "steering_reversal_rate_per_min": steering_reversal_rate(wheel_deg, fs, 0.6, 3.0),
+        "steering_reversal_rate_2hz_per_min": steering_reversal_rate(wheel_deg, fs, 2.0, 0.1),
+        "max_lateral_accel_mps2": float(np.max(np.abs(log["lat_accel"]))) if err.size else 0.0,
+        "sim_time_s": float(result.sim_time_s),
+        "wall_time_s": float(result.wall_time_s),
+    }
+

@@ -1,0 +1,169 @@
+"""The ``hybrid-drive`` command line (the contract of DESIGN.md).
+
+Bad input (unknown names, malformed files, impossible values) ends with one line on stderr that
+names the problem and exit code 2, before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+
+
+class InputError(Exception):
+    """Bad input from the user; the message is printed as is."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
+        raise InputError(message)
+
+
+def _summary(metrics: dict, out_dir: Path | None) -> str:
+    state = "completed" if metrics["completed"] else "NOT completed"
+    where = f" -> {out_dir}" if out_dir is not None else ""
+    return (f"{metrics['scenario']} / {metrics['controller']} / seed {metrics['seed']}: {state}, "
+            f"{metrics['collisions']} collisions, {metrics['lane_departures']} lane departures, "
+            f"{metrics['lane_changes']} lane changes, RMS error to target "
+            f"{metrics['rms_lateral_error_m']:.2f} m, {metrics['sim_time_s']:.1f} s simulated in "
+            f"{metrics['wall_time_s']:.2f} s{where}")
+
+
+def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None):
+    """Load, simulate and (optionally) write one run; returns its metrics."""
+    from .analysis.metrics import run_metrics
+    from .controllers import ControllerContext, UnknownControllerError, make_controller
+    from .outputs import write_run
+    from .sim import ScenarioError, SimSettings, load_scenario, simulate
+
+    try:
+        scenario = load_scenario(scenario_name)
+        settings = SimSettings()
+        controller = make_controller(controller_name, ControllerContext(
+            vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
+    except (ScenarioError, UnknownControllerError) as exc:
+        raise InputError(str(exc)) from None
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out {out_dir} exists and is not a folder")
+    result = simulate(scenario, controller, seed=seed, settings=settings)
+    metrics = run_metrics(result)
+    if out_dir is not None:
+        params = getattr(controller, "params", None)
+        extra = {"controller_params": params} if dataclasses.is_dataclass(params) else {}
+        write_run(result, metrics, out_dir, extra)
+    return metrics
+
+
+def _cmd_scenarios(args) -> int:
+    from .sim import BUILTIN_SCENARIOS
+
+    for name, sc in BUILTIN_SCENARIOS.items():
+        print(f"{name:28s} {sc.description}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    metrics = _run_one(args.scenario, args.controller, args.seed, args.out)
+    print(_summary(metrics, args.out))
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    out = args.out
+    print("hybrid-drive demo: the human-like driver model through the paper's scenario (a)")
+    print("(two lanes, 40 km/h, stopped cars appear ahead at random moments) and a navigation-")
+    print("commanded lane change; outputs: metrics.json, log.parquet, trajectory.png")
+    for scenario in ("paper-a", "nav-change-left"):
+        metrics = _run_one(scenario, "driver", args.seed, out / scenario)
+        print(_summary(metrics, out / scenario))
+    print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench import run_bench
+
+    figures = run_bench(repeats=args.repeats)
+    text = json.dumps(figures, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.json.with_name(f".{args.json.name}.tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(args.json)
+    return 0
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be >= 1, got 0")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``hybrid-drive``."""
+    parser = _Parser(prog="hybrid-drive",
+                     description="The CMA model of Chen et al. as a classical-control hybrid.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("demo", help="the main job on the built-in defaults")
+    p.add_argument("--out", type=Path, default=Path("hybrid-drive-demo"),
+                   help="output folder (default: ./hybrid-drive-demo)")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("simulate", help="one closed-loop run")
+    p.add_argument("--scenario", required=True, help="built-in name or a .toml / .json file")
+    p.add_argument("--controller", required=True, help="registered controller name")
+    p.add_argument("--perception", choices=["truth"], default="truth",
+                   help="perception mode (truth: state-level, no images)")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("bench", help="performance figures as JSON")
+    p.add_argument("--json", type=Path, default=None, help="also write the JSON to this file")
+    p.add_argument("--repeats", type=_positive_int, default=5,
+                   help="repetitions per figure; medians are reported (default 5)")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except InputError as exc:
+        print(f"hybrid-drive: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"hybrid-drive: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("hybrid-drive: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
