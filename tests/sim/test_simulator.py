@@ -1,0 +1,104 @@
+"""The closed loop: the paper's scenarios, determinism, collision and departure detection."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hybrid_drive.controllers import make_controller
+from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, simulate
+from hybrid_drive.types import Intention, SteeringCommand
+
+PAPER = [f"paper-{c}" for c in "abcdef"]
+
+
+@pytest.mark.parametrize("name", PAPER)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_driver_completes_the_paper_scenarios_safely(name, seed):
+    result = simulate(BUILTIN_SCENARIOS[name], make_controller("driver"), seed=seed)
+    assert result.completed
+    assert result.collisions == 0 and result.lane_departures == 0
+    directions = [lc.direction for lc in result.lane_changes]
+    assert directions == [Intention.CHANGE_LEFT, Intention.CHANGE_RIGHT]
+    assert all(not math.isnan(lc.complete_t) for lc in result.lane_changes)
+    # at the end the car is back in lane 0: over the last 5 s within 0.15 m of its centre on
+    # average and never 0.3 m off it (a human-like driver wanders: its motor noise)
+    width = BUILTIN_SCENARIOS[name].road.lane_width_m
+    last = result.log["d"][-100:] - width / 2
+    assert abs(np.mean(last)) < 0.15 and np.max(np.abs(last)) < 0.3
+
+
+@pytest.mark.parametrize("name, final_lane", [("nav-change-left", 1), ("nav-change-right", 0)])
+def test_navigation_commands_change_lane(name, final_lane):
+    result = simulate(BUILTIN_SCENARIOS[name], make_controller("driver"), seed=3)
+    assert result.completed and len(result.lane_changes) == 1
+    log = result.log
+    assert log["lane_index"][-1] == final_lane
+    # after the change the offset settles within 0.1 m of the new lane centre on average
+    settled = log["t"] > result.lane_changes[0].complete_t + 8.0
+    error = log["d"][settled] - (final_lane + 0.5) * 3.5
+    assert abs(np.mean(error)) < 0.1 and np.max(np.abs(error)) < 0.25
+
+
+@pytest.mark.parametrize("name", ["lane-keep-straight", "curved-highway",
+                                  "iso3888-double-lane-change"])
+def test_other_builtins_are_driven_safely(name):
+    result = simulate(BUILTIN_SCENARIOS[name], make_controller("driver"), seed=0)
+    assert result.completed and result.collisions == 0 and result.lane_departures == 0
+
+
+def test_same_seed_same_run_and_other_seed_other_run():
+    sc = BUILTIN_SCENARIOS["paper-b"]
+    a = simulate(sc, make_controller("driver"), seed=7).log
+    b = simulate(sc, make_controller("driver"), seed=7).log
+    c = simulate(sc, make_controller("driver"), seed=8).log
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    assert not np.array_equal(a["steer"][:500], c["steer"][:500])
+
+
+class _Fixed:
+    """A controller that always commands the same angle."""
+
+    name = "fixed"
+
+    def __init__(self, steer):
+        self.steer = steer
+
+    def reset(self, seed=None):
+        pass
+
+    def step(self, obs):
+        return SteeringCommand(self.steer, self.name, {"tick_time": obs.t})
+
+
+def test_going_straight_into_an_obstacle_is_a_collision():
+    result = simulate(BUILTIN_SCENARIOS["iso3888-double-lane-change"], _Fixed(0.0), seed=0)
+    assert result.collisions == 1 and not result.completed
+    assert result.log["collision"][-1] == 1
+    # the stop is at the obstacle's rear: CG 25 m block centred 12.5 m into section 3
+    ob = result.obstacles[0]
+    gap = ob.s - ob.spec.length_m / 2 - result.log["s"][-1]
+    assert 0.0 < gap < 2.5 + 0.6  # within a bumper (front of CG 2.3 m) plus one tick of travel
+
+
+def test_steering_off_the_road_is_a_lane_departure():
+    result = simulate(BUILTIN_SCENARIOS["lane-keep-straight"], _Fixed(-0.02), seed=0)
+    assert result.lane_departures >= 1
+    first = np.flatnonzero(result.log["off_road"])[0]
+    # the first tick off the road: the outer wheels (half track 0.75 m) cross d = 0
+    assert 0.0 < result.log["d"][first] < 0.76 + 0.1
+    assert "diag_tick_time" in result.log
+
+
+def test_dynamic_vehicle_model_runs_the_paper_scenario():
+    from dataclasses import replace
+
+    sc = replace(BUILTIN_SCENARIOS["paper-c"], vehicle_model="dynamic")
+    result = simulate(sc, make_controller("driver"), seed=0)
+    assert result.completed and result.collisions == 0 and result.lane_departures == 0
+
+
+def test_bad_time_steps():
+    with pytest.raises(ValueError, match="whole multiple"):
+        SimSettings(physics_dt_s=0.01, control_dt_s=0.055)
