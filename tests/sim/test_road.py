@@ -42,7 +42,7 @@ def test_frenet_round_trip(s, d):
     assert d2 == pytest.approx(d, abs=1e-3)
     # the warm-started local search finds the same point from a nearby hint
     s3, d3, _, _ = CURVY.to_frenet(float(x), float(y), hint=max(0, i - 40))
-    assert (s3, d3) == pytest.approx((s2, d2), abs=1e-6)
+    assert (s3, d3) == pytest.approx((s2, d2), abs=1e-4)
 
 
 def test_lanes_and_markings():

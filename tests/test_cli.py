@@ -1,0 +1,100 @@
+"""The command line: outputs, determinism, and one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from hybrid_drive.cli import main
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "hybrid_drive.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_scenarios_lists_the_builtins(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "paper-a" in out and "iso3888-double-lane-change" in out
+
+
+def test_simulate_writes_all_outputs_and_is_deterministic(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert main(["simulate", "--scenario", "paper-e", "--controller", "driver",
+                     "--seed", "4", "--out", str(out)]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()
+    assert len(summary) == 2 and "completed, 0 collisions, 0 lane departures" in summary[0]
+    metrics = json.loads((a / "metrics.json").read_text())
+    assert metrics["completed"] and metrics["lane_changes"] == 2
+    log = pq.read_table(a / "log.parquet")
+    for column in ("t", "x", "y", "yaw", "speed", "steer", "lane_index", "intention", "d_o",
+                   "lateral_error", "active_controller"):
+        assert column in log.column_names
+    assert log.num_rows == int(round(metrics["sim_time_s"] / 0.05)) + 1
+    assert pq.read_table(b / "log.parquet").equals(log)
+    assert (a / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+    settings = json.loads((a / "settings.json").read_text())
+    assert settings["seed"] == 4 and "near_distance_m" in settings["controller_params"]
+
+
+def test_existing_files_in_the_output_folder_are_kept(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["simulate", "--scenario", "nav-change-left", "--controller", "driver",
+                 "--out", str(out)]) == 0
+    assert (out / "notes.txt").read_text() == "mine" and (out / "metrics.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary left over
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "--scenario", "paper-z", "--controller", "driver"], "unknown scenario"),
+    (["simulate", "--scenario", "paper-a", "--controller", "pilot"], "unknown controller"),
+    (["simulate", "--scenario", "paper-a", "--controller", "driver", "--seed", "-1"], "seed"),
+    (["simulate", "--scenario", "paper-a"], "--controller"),
+    (["fly"], "invalid choice"),
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "out"
+    proc = _run(*args, "--out", str(out)) if args[0] == "simulate" else _run(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[road]\nlane_width_m = -3.5\nsegments = [{kind = "straight", length_m = 300}]\n',
+     "lane_width_m"),
+    ('desired_speed_kmh = -40\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n',
+     "desired_speed_kmh"),
+    ('[road]\nsegments = [{kind = "straight", length_m = 300}]\n'
+     '[[obstacles]]\nlane = 0\ndistance_m = -20\n', "distance_m"),
+    ("[road\n", "malformed"),
+])
+def test_bad_scenario_files(tmp_path, body, message):
+    path = tmp_path / "s.toml"
+    path.write_text(body)
+    out = tmp_path / "out"
+    proc = _run("simulate", "--scenario", str(path), "--controller", "driver", "--out", str(out))
+    assert proc.returncode == 2 and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_demo_says_where_its_outputs_are(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    out = capsys.readouterr().out
+    assert str(tmp_path / "demo" / "paper-a" / "trajectory.png") in out
+    assert (tmp_path / "demo" / "nav-change-left" / "metrics.json").exists()
+
+
+def test_bench_reports_the_realtime_factor(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--repeats", "1", "--json", str(path)]) == 0
+    figures = json.loads(path.read_text())
+    assert figures["sim_realtime_factor"] > 0 and figures["sim_scenario"] == "paper-a"
+    assert json.loads(capsys.readouterr().out) == figures
