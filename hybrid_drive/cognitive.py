@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ._checks import require_positive
 from .types import Intention, NavCommand
 
 
@@ -64,11 +65,8 @@ class CognitiveSettings:
     straddle_margin_m: float = 0.9
 
     def __post_init__(self) -> None:
-        for name in ("safety_headway_s", "min_safety_distance_m", "comfortable_decel_mps2",
-                     "straddle_margin_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        require_positive(self, ("safety_headway_s", "min_safety_distance_m",
+                                "comfortable_decel_mps2", "straddle_margin_m"))
         if not (math.isfinite(self.standstill_gap_m) and self.standstill_gap_m >= 0):
             raise ValueError(f"standstill_gap_m must be >= 0, got {self.standstill_gap_m!r}")
         if not 0 < self.brake_speed_fraction <= 1:

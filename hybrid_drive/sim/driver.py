@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .._checks import require_positive
 from ..controllers import ControllerContext, register
 from ..types import ControlObservation, SteeringCommand
 
@@ -98,9 +99,8 @@ class DriverParams:
         for name, value in asdict(self).items():
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"driver {name} must be a number >= 0, got {value!r}")
-        for name in ("near_distance_m", "far_time_s", "lane_change_s", "min_lane_change_s"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"driver {name} must be positive, got {getattr(self, name)!r}")
+        require_positive(self, ("near_distance_m", "far_time_s", "lane_change_s",
+                                "min_lane_change_s"), "driver ")
         if self.reaction_delay_s > 1.0:
             raise ValueError(f"driver reaction_delay_s must be <= 1 s, "
                              f"got {self.reaction_delay_s!r}")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .._checks import require_positive
+
 
 @dataclass(frozen=True)
 class ObstacleSpec:
@@ -40,10 +42,7 @@ class ObstacleSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.lane, int) or self.lane < 0:
             raise ValueError(f"obstacle lane must be a lane index >= 0, got {self.lane!r}")
-        for name in ("distance_m", "length_m", "width_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"obstacle {name} must be positive, got {value!r}")
+        require_positive(self, ("distance_m", "length_m", "width_m"), "obstacle ")
         if not (math.isfinite(self.speed_mps) and self.speed_mps >= 0):
             raise ValueError(f"obstacle speed_mps must be >= 0, got {self.speed_mps!r}")
         lo, hi = self.reveal_time_s

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._checks import require_positive
 from ..types import LAT_VEL, SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE
 
 VEHICLE_MODELS = ("kinematic", "dynamic")
@@ -90,10 +91,7 @@ class VehicleParams:
                     "max_steer_rad", "max_steer_rate_radps", "max_accel_mps2", "max_decel_mps2",
                     "speed_gain_per_s", "mass_kg", "yaw_inertia_kgm2", "cornering_front_npr",
                     "cornering_rear_npr", "steering_ratio", "min_dynamic_speed_mps")
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"vehicle {name} must be a positive number, got {value!r}")
+        require_positive(self, positive, "vehicle ")
         for name in ("steer_time_constant_s", "actuation_delay_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 2):
