@@ -241,11 +241,10 @@ class Road:
             else:
                 break
         along = (x - xl[i]) * cl[i] + (y - yl[i]) * sl[i]
-        u = along / SAMPLE_SPACING_M
-        if 0 < i < last or 0.0 <= u <= 1.0:
-            u = min(max(u, 0.0), 1.0)  # inside the road: stay on this sample interval
-        th = self._hl[i] + min(max(u, 0.0), 1.0) * (self._hl[i + 1] - self._hl[i])
-        uc = min(max(u, 0.0), 1.0)
+        # Interpolate on this sample interval; beyond the road's ends the remainder along the
+        # tangent (along2) extrapolates.
+        uc = min(max(along / SAMPLE_SPACING_M, 0.0), 1.0)
+        th = self._hl[i] + uc * (self._hl[i + 1] - self._hl[i])
         px = xl[i] + uc * (xl[i + 1] - xl[i])
         py = yl[i] + uc * (yl[i + 1] - yl[i])
         c, sn = math.cos(th), math.sin(th)
