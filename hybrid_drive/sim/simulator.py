@@ -108,7 +108,10 @@ class RunResult:
     completed : bool
         The car reached the end position without a collision.
     sim_time_s, wall_time_s : float
+        Simulated time and wall-clock time of the run [s].
     road : Road
+    settings : SimSettings
+        The resolved settings of the run.
     """
 
     scenario: Scenario

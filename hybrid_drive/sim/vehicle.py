@@ -145,11 +145,6 @@ class Vehicle:
         self._lag = (1.0 - math.exp(-dt / params.steer_time_constant_s)
                      if params.steer_time_constant_s > 0 else 1.0)
 
-    @property
-    def state_array(self) -> np.ndarray:
-        """The state as a new array."""
-        return np.array(self.state)
-
     def advance(self, steer_cmd: float, speed_cmd: float, steps: int) -> None:
         """Integrate ``steps`` physics steps under constant commands.
 
