@@ -44,6 +44,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..cognitive import CognitiveSettings
 from ..types import NavCommand
 from .obstacles import ObstacleSpec
 from .road import RoadSpec, Segment
@@ -162,7 +163,7 @@ def _paper(letter: str) -> Scenario:
     random windows (f reveals later), the paper gives no further difference.
     """
     distance, width = _PAPER[letter]
-    safety = 4.0 * _PAPER_SPEED  # the default safety distance at 40 km/h
+    safety = CognitiveSettings().safety_distance(_PAPER_SPEED)
     approach = max(0.0, distance - safety) / _PAPER_SPEED
     late = 4.0 if letter == "f" else 0.0
     first = (2.0 + late, 8.0 + late)
