@@ -34,27 +34,34 @@ def _summary(metrics: dict, out_dir: Path | None) -> str:
             f"{metrics['wall_time_s']:.2f} s{where}")
 
 
-def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None):
+def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
+             perception_name: str = "truth"):
     """Load, simulate and (optionally) write one run; returns its metrics."""
     from .analysis.metrics import run_metrics
     from .controllers import ControllerContext, UnknownControllerError, make_controller
     from .outputs import write_run
     from .sim import ScenarioError, SimSettings, load_scenario, simulate
+    from .sim.perception import make_perception
 
     try:
         scenario = load_scenario(scenario_name)
         settings = SimSettings()
         controller = make_controller(controller_name, ControllerContext(
             vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
-    except (ScenarioError, UnknownControllerError) as exc:
+        perception = make_perception(perception_name)
+    except (ScenarioError, UnknownControllerError, ValueError) as exc:
         raise InputError(str(exc)) from None
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} exists and is not a folder")
-    result = simulate(scenario, controller, seed=seed, settings=settings)
+    result = simulate(scenario, controller, seed=seed, settings=settings, perception=perception)
     metrics = run_metrics(result)
+    metrics["perception"] = perception.name
     if out_dir is not None:
         params = getattr(controller, "params", None)
         extra = {"controller_params": params} if dataclasses.is_dataclass(params) else {}
+        extra["perception"] = {"mode": perception.name, "calibration": perception.rig.to_dict(),
+                               **{k: v for k, v in vars(perception).items()
+                                  if dataclasses.is_dataclass(v) and k != "rig"}}
         write_run(result, metrics, out_dir, extra)
     return metrics
 
@@ -68,7 +75,7 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    metrics = _run_one(args.scenario, args.controller, args.seed, args.out)
+    metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception)
     print(_summary(metrics, args.out))
     return 0
 
@@ -134,8 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="one closed-loop run")
     p.add_argument("--scenario", required=True, help="built-in name or a .toml / .json file")
     p.add_argument("--controller", required=True, help="registered controller name")
-    p.add_argument("--perception", choices=["truth"], default="truth",
-                   help="perception mode (truth: state-level, no images)")
+    p.add_argument("--perception", choices=["truth", "noisy"], default="truth",
+                   help="perception mode: truth (exact labels of the scene through the paper's "
+                        "geometry) or noisy (the same with a seeded error model)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")

@@ -174,6 +174,12 @@ class LaneChangePlanner:
         PlanStep
         """
         ego_centre = 0.5 * (d_m_left + d_m_right)
+        if not math.isfinite(ego_centre):
+            # no reading of the ego lane: keep what is planned, decide nothing new
+            if self.changing is None:
+                return PlanStep(math.nan, Intention.STAY if intention in (
+                    Intention.CHANGE_LEFT, Intention.CHANGE_RIGHT) else intention)
+            return PlanStep(self._target, self.changing)
         if self.changing is None:
             if intention == Intention.CHANGE_RIGHT and math.isfinite(d_r_right - d_r_left):
                 d = d_r_right - d_r_left

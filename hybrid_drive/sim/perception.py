@@ -1,49 +1,177 @@
-"""Truth perception: the cognitive map's lateral distances, heading and obstacle distances.
+"""Perception modes: what the three cameras report, as the paper's X per view.
 
-What the three cameras would report if perception were perfect (the "truth" perception mode).
-The middle camera sees the ego lane (the lane that contains the car's centre), the left and right
-cameras the lanes beside it. Distances follow the paper's eq. 4 (perpendicular distance from the
-car to a boundary line, signed here: left positive) and eq. 6 (obstacle distance along the lane).
+Every mode delivers a :class:`~hybrid_drive.geometry.Percept` (X = [p_lt, p_lb, p_rt, p_rb, p_o]
+per view, eq. 1) and the same geometry (eq. 2-6, :func:`~hybrid_drive.geometry.basic_cognitive_map`)
+turns it into the cognitive map, so the CNN can take the place of these modes unchanged:
+
+- ``truth``: the exact labels of the scene (:func:`~hybrid_drive.sim.labels.exact_labels`);
+- ``noisy``: the exact labels through a seeded error model (:class:`NoiseModel`): Gaussian pixel
+  noise, whole-camera dropouts, missed obstacles and occasional outliers on the boundary points.
+
+:func:`lane_view` is the state-level reference: the same quantities straight from the car's
+Frenet position, without cameras (tests compare the geometry with it).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Protocol
 
+import numpy as np
+
+from .._checks import require_positive
+from ..camera import CameraRig
+from ..geometry import LaneView, Percept
+from .labels import LabelSettings, exact_labels
 from .obstacles import Obstacle
 from .road import Road
+from .scene import Scene
 
 NAN = math.nan
 INF = math.inf
 
 
-@dataclass(frozen=True, slots=True)
-class LaneView:
-    """The geometric part of the cognitive map (paper sec. III-A), before D_i and D_o.
+class Perception(Protocol):
+    """A perception mode: the paper's X for the three views of a scene."""
+
+    name: str
+    rig: CameraRig
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a run; ``seed`` seeds the mode's randomness."""
+
+    def perceive(self, scene: Scene) -> Percept:
+        """The percept of one tick."""
+
+
+@dataclass
+class TruthPerception:
+    """Exact labels from the scene (``--perception truth``).
 
     Attributes
     ----------
-    ego_lane : int
-        Lane index of the car's centre, clipped to the road.
-    d_m_left, d_m_right, d_l_left, d_l_right, d_r_left, d_r_right : float
-        Signed lateral distances to the boundaries, as in
-        :class:`~hybrid_drive.types.CognitiveMap` [m]; NaN where there is no lane.
-    o_c, o_l, o_r : float
-        Free distance ahead in the ego, left and right lane [m]; ``inf`` if clear, 0 if the lane
-        does not exist or an obstacle is beside the car.
+    rig : CameraRig
+    labels : LabelSettings
     """
 
-    ego_lane: int
-    d_m_left: float
-    d_m_right: float
-    d_l_left: float
-    d_l_right: float
-    d_r_left: float
-    d_r_right: float
-    o_c: float
-    o_l: float
-    o_r: float
+    rig: CameraRig = field(default_factory=CameraRig)
+    labels: LabelSettings = field(default_factory=LabelSettings)
+    name: str = "truth"
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the mode is deterministic."""
+
+    def perceive(self, scene: Scene) -> Percept:
+        """The exact labels of ``scene``."""
+        return exact_labels(scene, self.rig, self.labels)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The error model of ``--perception noisy`` (documented choice; per tick, per camera).
+
+    Attributes
+    ----------
+    line_sigma_px : float
+        Standard deviation of the Gaussian noise on p_lt, p_lb, p_rt, p_rb [px].
+    obstacle_sigma_px : float
+        Standard deviation of the Gaussian noise on p_o [px] (near the horizon a fraction of
+        a pixel is metres: at 50 m one pixel is about 8.5 m with the default rig).
+    dropout_probability : float
+        Chance that a camera delivers nothing in a tick (all of its X NaN).
+    miss_probability : float
+        Chance that a present obstacle is not detected (reported as "no obstacle").
+    outlier_probability : float
+        Chance that a boundary point is replaced by an outlier.
+    outlier_px : float
+        Outliers lie uniformly within this distance of the true point [px].
+
+    Notes
+    -----
+    The obstacle row gets noise and misses but no outliers: one phantom obstacle would start a
+    lane change that Algorithm 2 carries through, and rejecting phantom obstacles belongs to an
+    obstacle tracker, which the paper's pipeline does not have.
+    """
+
+    line_sigma_px: float = 3.0
+    obstacle_sigma_px: float = 0.2
+    dropout_probability: float = 0.02
+    miss_probability: float = 0.02
+    outlier_probability: float = 0.01
+    outlier_px: float = 60.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("outlier_px",), "noise ")
+        for name in ("line_sigma_px", "obstacle_sigma_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"noise {name} must be >= 0 px, got {value!r}")
+        for name in ("dropout_probability", "miss_probability", "outlier_probability"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 <= value <= 1):
+                raise ValueError(f"noise {name} must be in [0, 1], got {value!r}")
+
+    def apply(self, percept: Percept, rig: CameraRig, rng: np.random.Generator) -> Percept:
+        """A noisy copy of an exact ``percept``."""
+        x = percept.x.copy()
+        obstacle = percept.obstacle.copy()
+        lines = x[:, :4]
+        lines += rng.normal(0.0, self.line_sigma_px, lines.shape)
+        outliers = rng.random(lines.shape) < self.outlier_probability
+        lines[outliers] += rng.uniform(-self.outlier_px, self.outlier_px, int(outliers.sum()))
+        missed = obstacle & (rng.random(3) < self.miss_probability)
+        horizon = np.array([cam.horizon_row for cam in rig.cameras])
+        bottom = rig.image_size[1] - 1.0
+        noisy_row = np.clip(x[:, 4] + rng.normal(0.0, self.obstacle_sigma_px, 3),
+                            horizon + 1e-3, bottom)
+        x[:, 4] = np.where(obstacle & ~missed, noisy_row, horizon)
+        obstacle &= ~missed
+        dropped = percept.lane & (rng.random(3) < self.dropout_probability)
+        x[dropped] = np.nan
+        return Percept(x, percept.lane, obstacle)
+
+
+@dataclass
+class NoisyPerception:
+    """Exact labels through :class:`NoiseModel` (``--perception noisy``).
+
+    Attributes
+    ----------
+    rig : CameraRig
+    noise : NoiseModel
+    labels : LabelSettings
+    """
+
+    rig: CameraRig = field(default_factory=CameraRig)
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    labels: LabelSettings = field(default_factory=LabelSettings)
+    name: str = "noisy"
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Seed the error model."""
+        self._rng = np.random.default_rng(seed)
+
+    def perceive(self, scene: Scene) -> Percept:
+        """Exact labels of ``scene`` with errors drawn from the noise model."""
+        return self.noise.apply(exact_labels(scene, self.rig, self.labels), self.rig, self._rng)
+
+
+#: Perception modes built in here; ``cnn`` comes with the perception network.
+PERCEPTION_MODES = ("truth", "noisy")
+
+
+def make_perception(name: str, rig: CameraRig | None = None) -> Perception:
+    """Build a perception mode by name; ``ValueError`` for an unknown name."""
+    rig = rig or CameraRig()
+    if name == "truth":
+        return TruthPerception(rig)
+    if name == "noisy":
+        return NoisyPerception(rig)
+    raise ValueError(f"unknown perception mode {name!r}; choose one of {PERCEPTION_MODES}")
 
 
 def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,
@@ -80,15 +208,17 @@ def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,
     return best
 
 
-def lane_view(road: Road, s: float, d: float, front: float, rear: float,
+def lane_view(road: Road, s: float, d: float, heading: float, front: float, rear: float,
               obstacles: list[Obstacle]) -> LaneView:
-    """The truth :class:`LaneView` for a car at Frenet (s, d).
+    """The state-level reference :class:`LaneView` for a car at Frenet (s, d).
 
     Parameters
     ----------
     road : Road
     s, d : float
         Frenet coordinates of the car's centre [m].
+    heading : float
+        Heading of the car relative to the road [rad].
     front, rear : float
         Distance from the centre to the front and rear bumper [m].
     obstacles : list of Obstacle
@@ -99,9 +229,9 @@ def lane_view(road: Road, s: float, d: float, front: float, rear: float,
     left = right + w
     has_left, has_right = k + 1 < lanes, k > 0
     return LaneView(
-        ego_lane=k, d_m_left=left, d_m_right=right,
+        d_m_left=left, d_m_right=right,
         d_l_left=left + w if has_left else NAN, d_l_right=left if has_left else NAN,
         d_r_left=right if has_right else NAN, d_r_right=right - w if has_right else NAN,
-        o_c=free_distance(k, s, front, rear, lanes, obstacles),
+        heading=heading, o_c=free_distance(k, s, front, rear, lanes, obstacles),
         o_l=free_distance(k + 1, s, front, rear, lanes, obstacles),
         o_r=free_distance(k - 1, s, front, rear, lanes, obstacles))

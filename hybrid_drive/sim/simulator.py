@@ -4,8 +4,12 @@ Each control tick (20 Hz by default):
 
 1. obstacles whose moment has come appear; the car is projected onto the road (Frenet);
 2. collisions (footprints overlap) and lane departures (a wheel off the road) are checked;
-3. perception gives the lane view; Algorithm 1 gives D_i, Algorithm 2 gives D_o; the speed
-   command follows traffic knowledge;
+3. the perception mode reports the paper's X for the three cameras (exact labels of the scene
+   for ``truth``, with errors for ``noisy``); a camera that delivers nothing is held at its last
+   reading for up to :attr:`SimSettings.hold_s`; the geometry of eq. 2-6 gives the basic
+   cognitive map; Algorithm 1 gives D_i, Algorithm 2 gives D_o; the speed command follows
+   traffic knowledge. The road curvature in the map comes from the road (navigation-map
+   knowledge): eq. 2-6 give none;
 4. the controller steps on a :class:`~hybrid_drive.types.ControlObservation`;
 5. the car is integrated over the tick at the physics step (100 Hz by default).
 
@@ -23,13 +27,15 @@ import numpy as np
 
 from ..cognitive import CognitiveSettings, LaneChangePlanner, driving_intention, speed_command
 from ..controllers import SteeringController
+from ..geometry import Percept, basic_cognitive_map
 from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
                      ControlObservation, Intention, LaneState, NavCommand)
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
 from .obstacles import Obstacle
-from .perception import lane_view
+from .perception import Perception, TruthPerception
 from .road import Road
 from .scenario import NavEvent, Scenario
+from .scene import Scene, obstacle_vehicles
 from .vehicle import Vehicle, VehicleParams
 
 
@@ -47,12 +53,16 @@ class SimSettings:
         The car.
     cognitive : CognitiveSettings
         Settings of the paper's algorithms and of the speed command.
+    hold_s : float
+        Longest time a camera that delivers nothing is held at its last reading [s]; after
+        that its distances are NaN (unknown).
     """
 
     physics_dt_s: float = 0.01
     control_dt_s: float = 0.05
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     cognitive: CognitiveSettings = field(default_factory=CognitiveSettings)
+    hold_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.physics_dt_s) and 0 < self.physics_dt_s <= 0.05):
@@ -63,6 +73,8 @@ class SimSettings:
                              f"of physics_dt_s ({self.physics_dt_s!r})")
         if self.control_dt_s > 0.5:
             raise ValueError(f"control_dt_s must be <= 0.5 s, got {self.control_dt_s!r}")
+        if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 5):
+            raise ValueError(f"hold_s must be in [0, 5] s, got {self.hold_s!r}")
 
 
 @dataclass
@@ -135,9 +147,38 @@ LOG_COLUMNS = (
     ("steer_cmd", "rad"), ("yaw_rate", "rad/s"), ("lat_accel", "m/s^2"), ("s", "m"), ("d", "m"),
     ("heading_error", "rad"), ("lane_index", "-"), ("g_navi", "-"), ("intention", "-"),
     ("d_o", "m"), ("lateral_error", "m"), ("speed_cmd", "m/s"), ("o_c", "m"), ("o_l", "m"),
-    ("o_r", "m"), ("off_road", "-"), ("collision", "-"),
+    ("o_r", "m"), ("off_road", "-"), ("collision", "-"), ("offset_true", "m"),
+    ("offset_perceived", "m"), ("heading_perceived", "rad"), ("cameras_held", "-"),
 )
-_INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision"}
+_INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held"}
+
+
+class _Hold:
+    """Sample and hold of each camera's X while it delivers nothing (at most ``ticks`` ticks)."""
+
+    def __init__(self, ticks: int) -> None:
+        self.ticks = ticks
+        self._last: list = [None, None, None]
+        self._age = [0, 0, 0]
+
+    def __call__(self, percept: Percept) -> tuple[Percept, int]:
+        x, obstacle = percept.x, percept.obstacle
+        held = 0
+        for i in range(3):
+            if not percept.lane[i]:
+                self._last[i] = None
+            elif np.isnan(x[i]).all():
+                last = self._last[i]
+                if last is not None and self._age[i] < self.ticks:
+                    if held == 0:
+                        x, obstacle = x.copy(), obstacle.copy()
+                    x[i], obstacle[i] = last
+                    self._age[i] += 1
+                    held += 1
+            else:
+                self._last[i] = (x[i].copy(), bool(obstacle[i]))
+                self._age[i] = 0
+        return (Percept(x, percept.lane, obstacle) if held else percept), held
 
 
 class _Navigator:
@@ -167,7 +208,8 @@ def _wrap(angle: float) -> float:
 
 
 def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
-             settings: SimSettings | None = None) -> RunResult:
+             settings: SimSettings | None = None,
+             perception: Perception | None = None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
@@ -176,8 +218,12 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     controller : SteeringController
         Reset with a seed derived from ``seed`` before the run.
     seed : int
-        Seed of all randomness of the run (reveal moments, the controller's own randomness).
+        Seed of all randomness of the run (reveal moments, the controller's and the
+        perception's own randomness).
     settings : SimSettings, optional
+    perception : Perception, optional
+        Perception mode (default: :class:`~hybrid_drive.sim.perception.TruthPerception` with the
+        default rig); reset with a seed derived from ``seed``.
 
     Returns
     -------
@@ -189,6 +235,9 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     seq = np.random.SeedSequence(seed)
     world_rng = np.random.default_rng(seq.spawn(1)[0])
     controller.reset(int(seq.generate_state(1)[0]))
+    perception = perception or TruthPerception()
+    perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
+    rig = perception.rig
 
     road = Road(scenario.road)
     obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
@@ -220,6 +269,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     was_off = False
     completed = False
     hint = -1
+    hold = _Hold(int(round(settings.hold_s / dt)))
     prev_lane = road.lane_of(d0)
     st = vehicle.state
     for tick in range(n_ticks):
@@ -237,7 +287,10 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         hit = _collides(st, offset, vp, road, obstacles, s)
         collisions += hit
 
-        view = lane_view(road, s, d, front, rear, obstacles)
+        scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint,
+                      obstacle_vehicles(obstacles, road))
+        percept, held = hold(perception.perceive(scene))
+        view = basic_cognitive_map(percept, rig, front)
         lane = road.lane_of(d)
         if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
             lane_changes[-1].crossed_t = t
@@ -256,11 +309,20 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         v_cmd = speed_command(view.o_c, plan.intention, scenario.desired_speed_mps, cog)
 
         cmap = CognitiveMap(view.d_m_left, view.d_m_right, view.d_l_left, view.d_l_right,
-                            view.d_r_left, view.d_r_right, heading, kappa, view.o_c, view.o_l,
-                            view.o_r, plan.intention, st[SPEED], st[YAW_RATE], st[STEER],
-                            plan.d_o)
-        lane_state = LaneState(offset=-0.5 * (view.d_m_left + view.d_m_right), heading=heading,
-                               lane_width=lane_width, curvature=kappa)
+                            view.d_r_left, view.d_r_right, view.heading, kappa, view.o_c,
+                            view.o_l, view.o_r, plan.intention, st[SPEED], st[YAW_RATE],
+                            st[STEER], plan.d_o)
+        measured_width = view.d_m_left - view.d_m_right
+        offset_perceived = -0.5 * (view.d_m_left + view.d_m_right)
+        lane_state = LaneState(
+            offset=offset_perceived, heading=view.heading,
+            lane_width=measured_width if math.isfinite(measured_width) else lane_width,
+            curvature=kappa)
+        # truth error to the target: the centre of the real lane that the perceived D_o points to
+        lateral_error = math.nan
+        if math.isfinite(plan.d_o):
+            target = min(max(road.lane_of(d + plan.d_o), 0), road.lanes - 1)
+            lateral_error = d - road.lane_centre_d(target)
         obs = ControlObservation(t, cmap, lane_state, st[SPEED], st[STEER], dt)
         cmd = controller.step(obs)
         steer_cmd = float(cmd.steer)
@@ -268,8 +330,10 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
             steer_cmd = st[STEER]  # a broken command holds the wheel; the log shows the NaN
         rows.append((t, st[X], st[Y], st[YAW], st[SPEED], st[STEER], float(cmd.steer),
                      st[YAW_RATE], vehicle.lat_accel, s, d, heading, lane, int(g_navi),
-                     int(plan.intention), plan.d_o, -plan.d_o, v_cmd, view.o_c, view.o_l,
-                     view.o_r, int(off), int(hit)))
+                     int(plan.intention), plan.d_o, lateral_error, v_cmd, view.o_c, view.o_l,
+                     view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
+                                                                              road.lanes - 1)),
+                     offset_perceived, view.heading, held))
         sources.append(cmd.source or controller.name)
         diagnostics.append(cmd.diagnostics)
         if hit:

@@ -1,0 +1,246 @@
+"""The paper's flat-ground geometry (sec. III-A, eq. 2-6): pixel points to the basic cognitive map.
+
+Each camera's perception output is the paper's vector X = [p_lt, p_lb, p_rt, p_rb, p_o]
+(eq. 1): the x of the intersections of the lane's left and right boundary lines with the top
+(row 0) and bottom (row ``height - 1``) image rows, and the row of the obstacle's contact point
+(a point on the lane's centre line at the rear of the nearest obstacle in that lane). "No
+obstacle" is ``p_o`` = the horizon row, where eq. 6 gives an infinite distance, with the flag
+``obstacle`` False.
+
+From two pixel points of a boundary line eq. 2-3 give two flat-ground points (X, Z) in the
+camera's ground frame (X right, Z forward, origin below the optical centre; the paper writes the
+principal point's row as u_0 and its column as v_0); eq. 4 the distance D from the camera to the
+line, eq. 5 the angle V_a between the camera axis and the line, eq. 6 the obstacle distance O.
+Then each camera's extrinsics move these into the vehicle frame (documented choices):
+
+- D is signed (left positive; eq. 4 is its absolute value) and re-referenced from the camera's
+  foot point to the centre of gravity: D_cg = D + x_m sin(theta) + y_m cos(theta);
+- the heading of the vehicle relative to the lane is theta = V_a - yaw of the camera; the map's
+  V_a is the mean over the middle camera's boundary lines (over the other cameras' lines when
+  the middle camera sees none);
+- O (a depth along the camera axis) becomes the gap along the lane from the car's front bumper
+  to the obstacle: the ground point at depth O on the lane's centre line, put into the vehicle
+  frame and projected onto the lane direction, minus the bumper distance; never below 0;
+- a camera with pitch is levelled first (the homography K R K^-1), since eq. 2 holds for pitch 0.
+
+Points of a line above the horizon map, by eq. 2, to ground points behind the camera on the same
+ground line (the ground-to-image map is a homography), so the top-row intersection of an extended
+line is as good a point as any for eq. 4-5.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import VIEWS, Camera, CameraRig
+
+#: Index of each entry of the paper's vector X.
+P_LT, P_LB, P_RT, P_RB, P_O = range(5)
+LABEL_NAMES = ("p_lt", "p_lb", "p_rt", "p_rb", "p_o")
+
+
+@dataclass(frozen=True, slots=True)
+class LaneView:
+    """The geometric part of the cognitive map (paper sec. III-A), before D_i and D_o.
+
+    Attributes
+    ----------
+    d_m_left, d_m_right, d_l_left, d_l_right, d_r_left, d_r_right : float
+        Signed lateral distances from the centre of gravity to the boundaries, as in
+        :class:`~hybrid_drive.types.CognitiveMap` [m]; NaN where there is no lane or no reading.
+    heading : float
+        V_a: heading of the vehicle relative to the lane, positive left [rad]; NaN if no line.
+    o_c, o_l, o_r : float
+        Free distance from the front bumper in the ego, left and right lane [m]; ``inf`` if
+        clear, 0 if the lane does not exist or an obstacle is beside the car, NaN if unknown.
+    """
+
+    d_m_left: float
+    d_m_right: float
+    d_l_left: float
+    d_l_right: float
+    d_r_left: float
+    d_r_right: float
+    heading: float
+    o_c: float
+    o_l: float
+    o_r: float
+
+
+@dataclass(frozen=True)
+class Percept:
+    """One tick of perception output for the three views.
+
+    Attributes
+    ----------
+    x : numpy.ndarray
+        (3, 5) the paper's X per view in :data:`~hybrid_drive.camera.VIEWS` order [px]; NaN where
+        a value is missing (camera dropout).
+    lane : numpy.ndarray
+        (3,) bool: the view's lane exists (False: no such lane, its X is meaningless).
+    obstacle : numpy.ndarray
+        (3,) bool: an obstacle is in the view's lane.
+    """
+
+    x: np.ndarray
+    lane: np.ndarray
+    obstacle: np.ndarray
+
+
+def ground_point(camera: Camera, x, y):
+    """Eq. 2-3: pixel (x, y) to the flat-ground point (X, Z) in the camera's ground frame [m].
+
+    X is to the right of the optical axis, Z along it. A pitched camera is levelled first.
+    Points above the horizon give Z < 0 (on the ground line's far side, behind the camera).
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    k, h = camera.intrinsics, camera.extrinsics.height_m
+    if camera.extrinsics.pitch_rad != 0.0:
+        m = camera.levelling
+        w = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+        x, y = (m[0, 0] * x + m[0, 1] * y + m[0, 2]) / w, (m[1, 0] * x + m[1, 1] * y + m[1, 2]) / w
+    u0, v0 = k.cy, k.cx  # the paper's names: u_0 pairs with the row, v_0 with the column
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (x - v0) * h / (y - u0), k.f * h / (y - u0)
+
+
+def line_distance_angle(xm, zm, xb, zb):
+    """Eq. 4 (signed) and eq. 5 for the ground line through (X_m, Z_m) and (X_b, Z_b).
+
+    Returns
+    -------
+    d : numpy.ndarray
+        Signed distance from the origin to the line, positive when the line is to the left [m];
+        its absolute value is eq. 4.
+    angle : numpy.ndarray
+        Eq. 5, arctan((X_b - X_m) / (Z_b - Z_m)) with the points ordered along +Z: the line's
+        angle to the right of the Z axis [rad].
+    """
+    xm, zm, xb, zb = (np.asarray(a, dtype=float) for a in (xm, zm, xb, zb))
+    flip = zb < zm
+    xm, xb = np.where(flip, xb, xm), np.where(flip, xm, xb)
+    zm, zb = np.where(flip, zb, zm), np.where(flip, zm, zb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = (xb * zm - xm * zb) / np.hypot(xb - xm, zb - zm)
+    return d, np.arctan2(xb - xm, zb - zm)
+
+
+def obstacle_depth(camera: Camera, row):
+    """Eq. 6: O = f H / (o_y - u_0) [m] (levelled row); ``inf`` at or above the horizon."""
+    row = np.asarray(row, dtype=float)
+    if camera.extrinsics.pitch_rad != 0.0:
+        k = camera.intrinsics
+        m = camera.levelling
+        col = np.full_like(row, k.cx)
+        row = (m[1, 0] * col + m[1, 1] * row + m[1, 2]) / (m[2, 0] * col + m[2, 1] * row + m[2, 2])
+    k = camera.intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = k.f * camera.extrinsics.height_m / (row - k.cy)
+    return np.where(row > k.cy, depth, np.inf)
+
+
+@dataclass(frozen=True, slots=True)
+class ViewGeometry:
+    """The physical quantities of one view, in the vehicle frame.
+
+    Attributes
+    ----------
+    d_left, d_right : float
+        Signed lateral distance from the centre of gravity to the lane's left and right
+        boundary [m].
+    heading_left, heading_right : float
+        Heading of the vehicle relative to each boundary line, positive left [rad].
+    obstacle_gap : float
+        Free distance from the front bumper to the obstacle along the lane [m] (``inf``: none).
+    """
+
+    d_left: float
+    d_right: float
+    heading_left: float
+    heading_right: float
+    obstacle_gap: float
+
+
+def view_geometry(camera: Camera, x: np.ndarray, has_obstacle: bool,
+                  front_m: float) -> ViewGeometry:
+    """Eq. 2-6 for one camera's X, then into the vehicle frame (see the module docstring).
+
+    Parameters
+    ----------
+    camera : Camera
+    x : numpy.ndarray
+        The view's (5,) vector [p_lt, p_lb, p_rt, p_rb, p_o] [px]; NaN entries give NaN results.
+    has_obstacle : bool
+        The obstacle flag; False gives an infinite gap.
+    front_m : float
+        Distance from the centre of gravity to the front bumper [m].
+    """
+    rows = (0.0, camera.intrinsics.height - 1.0)
+    xs, zs = ground_point(camera, [x[P_LT], x[P_LB], x[P_RT], x[P_RB]], [*rows, *rows])
+    d_cam, angle = line_distance_angle(xs[[0, 2]], zs[[0, 2]], xs[[1, 3]], zs[[1, 3]])
+    e = camera.extrinsics
+    heading = angle - e.yaw_rad
+    d = d_cam + e.x_m * np.sin(heading) + e.y_m * np.cos(heading)
+
+    gap = math.inf
+    if has_obstacle:
+        depth = float(obstacle_depth(camera, x[P_O]))
+        if math.isnan(depth):
+            gap = math.nan
+        elif math.isfinite(depth):
+            # lateral position of the lane centre at that depth, from the two boundary lines
+            with np.errstate(invalid="ignore", divide="ignore"):
+                u = (depth - zs[[0, 2]]) / (zs[[1, 3]] - zs[[0, 2]])
+                lateral = xs[[0, 2]] + u * (xs[[1, 3]] - xs[[0, 2]])
+            lat = float(np.nanmean(lateral)) if np.isfinite(lateral).any() else 0.0
+            c, s = math.cos(e.yaw_rad), math.sin(e.yaw_rad)
+            px = e.x_m + depth * c + lat * s
+            py = e.y_m + depth * s - lat * c
+            theta = float(np.nanmean(heading)) if np.isfinite(heading).any() else 0.0
+            gap = max(0.0, px * math.cos(theta) - py * math.sin(theta) - front_m)
+    return ViewGeometry(float(d[0]), float(d[1]), float(heading[0]), float(heading[1]), gap)
+
+
+def basic_cognitive_map(percept: Percept, rig: CameraRig, front_m: float) -> LaneView:
+    """The basic cognitive map of the three views (sec. III-A, by eq. 2-6).
+
+    Parameters
+    ----------
+    percept : Percept
+    rig : CameraRig
+    front_m : float
+        Distance from the centre of gravity to the front bumper [m].
+
+    Returns
+    -------
+    LaneView
+        Distances of a view whose lane does not exist are NaN and its obstacle gap is 0.
+    """
+    views = []
+    for i, camera in enumerate(rig.cameras):
+        if percept.lane[i]:
+            views.append(view_geometry(camera, percept.x[i], bool(percept.obstacle[i]), front_m))
+        else:
+            views.append(ViewGeometry(math.nan, math.nan, math.nan, math.nan, 0.0))
+    left, middle, right = views
+    heading = _mean_finite([middle.heading_left, middle.heading_right])
+    if math.isnan(heading):
+        heading = _mean_finite([left.heading_left, left.heading_right, right.heading_left,
+                                right.heading_right])
+    return LaneView(middle.d_left, middle.d_right, left.d_left, left.d_right, right.d_left,
+                    right.d_right, heading, middle.obstacle_gap, left.obstacle_gap,
+                    right.obstacle_gap)
+
+
+def _mean_finite(values: list[float]) -> float:
+    good = [v for v in values if math.isfinite(v)]
+    return sum(good) / len(good) if good else math.nan
+
+
+__all__ = ["LABEL_NAMES", "LaneView", "P_LB", "P_LT", "P_O", "P_RB", "P_RT", "Percept",
+           "VIEWS", "ViewGeometry", "basic_cognitive_map", "ground_point", "line_distance_angle",
+           "obstacle_depth", "view_geometry"]

@@ -1,0 +1,390 @@
+"""Synthetic camera images of the simulated road (OpenCV), for every view of the rig.
+
+A frame is drawn back to front with ``cv2.fillPoly`` at sub-pixel precision: sky and verge, the
+road surface, cast shadows, the solid and dashed markings of every boundary, then buildings,
+poles and vehicles (boxes with rear window, roof and tail lights), nearest last. All points of a
+frame are projected in one vectorised step per camera. The condition is applied last (contrast,
+glare, rain streaks, snow flakes, fog by ground depth, headlight fall-off at night) with cached
+layers, plus sensor noise. A frame is a pure function of the scene, the scenery and the
+generator passed in: same seed, same pixels.
+
+Markings are 0.15 m wide; dashes follow China's GB 5768 (6 m dash, 9 m gap on highways; 2 m,
+4 m in towns) -- recalled values, a documented choice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import Camera, CameraRig
+from .labels import camera_station, ground_stations
+from .scene import Scene, SceneVehicle
+from .scenery import Scenery
+
+_SHIFT = 4
+_SCALE = float(1 << _SHIFT)
+MARKING_WIDTH_M = 0.15
+#: (dash, period) of dashed markings per scene class [m].
+DASHES = {"highway": (6.0, 15.0), "moderate_urban": (2.0, 6.0), "heavy_urban": (2.0, 6.0)}
+ROAD_RANGE_M = 200.0
+_UP = np.array([0.0, 0.0, 1.0, 1.0])  # z pattern of an upright quad (bottom edge first)
+MARKING_RANGE_M = 120.0
+SCENERY_RANGE_M = 150.0
+
+
+@dataclass(frozen=True)
+class _Palette:
+    sky_top: tuple
+    sky_bottom: tuple
+    verge: tuple
+    asphalt: tuple
+    marking: tuple
+
+
+def _palette(scene_class: str, condition: str) -> _Palette:
+    verge = (70, 125, 85) if scene_class == "highway" else (150, 150, 145)
+    sky_top, sky_bottom = (225, 180, 110), (250, 225, 190)
+    asphalt, marking = (95, 95, 95), (235, 235, 235)
+    if condition in ("cloudy", "fog"):
+        sky_top, sky_bottom = (190, 190, 190), (215, 215, 215)
+    elif condition == "rain":
+        sky_top, sky_bottom, asphalt = (140, 140, 140), (170, 170, 170), (75, 75, 78)
+    elif condition == "snow":
+        sky_top, sky_bottom, verge = (205, 205, 205), (225, 225, 225), (235, 235, 240)
+        asphalt = (110, 110, 115)
+    elif condition == "night":
+        sky_top, sky_bottom = (25, 12, 8), (45, 30, 25)
+    return _Palette(sky_top, sky_bottom, verge, asphalt, marking)
+
+
+def _blend(a: tuple, b: tuple, t: float) -> tuple:
+    return tuple(int(round((1 - t) * x + t * y)) for x, y in zip(a, b))
+
+
+class Renderer:
+    """Draws the three views of a :class:`~hybrid_drive.sim.scene.Scene`.
+
+    Parameters
+    ----------
+    rig : CameraRig
+    scenery : Scenery
+        Scene class, condition and the world-fixed scenery (its ``traffic`` must also be among
+        the scene's vehicles to be drawn; the renderer draws what the scene holds).
+    noise_sigma : float
+        Standard deviation of the Gaussian sensor noise [grey levels]; night triples it.
+    """
+
+    def __init__(self, rig: CameraRig, scenery: Scenery, noise_sigma: float = 3.0) -> None:
+        self.rig = rig
+        self.scenery = scenery
+        self.palette = _palette(scenery.scene_class, scenery.condition)
+        width, height = rig.image_size
+        self.size = (width, height)
+        cond = scenery.condition
+        self._backgrounds = [self._background(cam) for cam in rig.cameras]
+        sigma = noise_sigma * (3.0 if cond == "night" else 1.0)
+        rng = np.random.default_rng(12345)  # fixed texture: per-frame randomness picks crops
+        self._noise = np.clip(rng.normal(0, sigma, (2 * height, 2 * width, 1)), -40, 40)
+        self._noise_pos = np.maximum(self._noise, 0).astype(np.uint8).repeat(3, axis=2)
+        self._noise_neg = np.maximum(-self._noise, 0).astype(np.uint8).repeat(3, axis=2)
+        self._overlay = self._weather_layer(rng, cond)
+        self._fog = [self._fog_layers(cam) for cam in rig.cameras] if cond == "fog" else None
+        self._night = [self._headlights(cam) for cam in rig.cameras] if cond == "night" else None
+        self._glare = self._glare_blob() if cond == "illumination" else None
+        self._dash = DASHES[scenery.scene_class]
+
+    # --- cached layers ---------------------------------------------------------------------
+    def _background(self, cam: Camera) -> np.ndarray:
+        width, height = self.size
+        p = self.palette
+        img = np.empty((height, width, 3), dtype=np.uint8)
+        horizon = int(np.clip(math.ceil(cam.horizon_row), 0, height))
+        t = np.linspace(0.0, 1.0, max(horizon, 1))[:, None]
+        sky = (1 - t) * np.array(p.sky_top) + t * np.array(p.sky_bottom)
+        img[:horizon] = sky[:horizon, None, :].astype(np.uint8)
+        img[horizon:] = p.verge
+        return img
+
+    def _weather_layer(self, rng: np.random.Generator, cond: str) -> np.ndarray | None:
+        width, height = self.size
+        if cond not in ("rain", "snow"):
+            return None
+        layer = np.zeros((2 * height, 2 * width, 3), dtype=np.uint8)
+        if cond == "rain":
+            for _ in range(500):
+                x, y = rng.integers(0, 2 * width), rng.integers(0, 2 * height)
+                length = int(rng.integers(6, 16))
+                cv2.line(layer, (int(x), int(y)), (int(x - 2), int(y + length)),
+                         (70, 70, 70), 1, cv2.LINE_AA)
+        else:
+            for _ in range(900):
+                x, y = rng.integers(0, 2 * width), rng.integers(0, 2 * height)
+                cv2.circle(layer, (int(x), int(y)), int(rng.integers(1, 3)), (180, 180, 180), -1,
+                           cv2.LINE_AA)
+        return layer
+
+    def _rows(self, cam: Camera) -> np.ndarray:
+        height = self.size[1]
+        rows = np.arange(height, dtype=float)
+        depth = np.array([cam.ground_depth_of_row(r) for r in rows])
+        return depth
+
+    def _fog_layers(self, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """(keep, add): the image becomes image * keep / 255 + add; fog by ground depth."""
+        width = self.size[0]
+        depth = np.minimum(self._rows(cam), 1e4)
+        a = 1.0 - np.exp(-depth / 60.0)  # visibility about 180 m
+        keep = np.repeat(((1 - a) * 255)[:, None], width, axis=1).astype(np.uint8)
+        add = np.repeat((a * 200)[:, None], width, axis=1).astype(np.uint8)
+        return cv2.merge([keep] * 3), cv2.merge([add] * 3)
+
+    def _headlights(self, cam: Camera) -> np.ndarray:
+        """Multiplicative night mask: low ambient light, headlight cone fading with distance."""
+        width, height = self.size
+        depth = self._rows(cam)
+        k = cam.intrinsics
+        cols = (np.arange(width) - k.cx) / k.f
+        lateral = depth[:, None] * cols[None, :]
+        beam = np.exp(-(lateral / 3.0) ** 2) * np.clip(25.0 / np.maximum(depth, 1.0), 0, 1)[:, None]
+        beam = np.where(np.isfinite(depth)[:, None], beam, 0.0)
+        mask = np.clip(0.22 + 0.9 * beam, 0, 1) * 255
+        return cv2.merge([mask.astype(np.uint8)] * 3)
+
+    def _glare_blob(self) -> np.ndarray:
+        size = 161
+        yy, xx = np.mgrid[:size, :size] - size // 2
+        blob = 150 * np.exp(-(xx ** 2 + yy ** 2) / (2 * 28.0 ** 2))
+        return cv2.merge([blob.astype(np.uint8)] * 3)
+
+    # --- frame -----------------------------------------------------------------------------
+    def render(self, scene: Scene, rng: np.random.Generator) -> np.ndarray:
+        """The three images of ``scene``, (3, height, width, 3) uint8 BGR, views left-middle-right.
+
+        Parameters
+        ----------
+        scene : Scene
+        rng : numpy.random.Generator
+            Per-frame randomness (noise and weather crops, brightness jitter).
+        """
+        width, height = self.size
+        out = np.empty((3, height, width, 3), dtype=np.uint8)
+        prims = self._primitives(scene)
+        pts = prims.pop("points")
+        gain = float(rng.uniform(0.9, 1.1))
+        for i, cam in enumerate(self.rig.cameras):
+            img = self._backgrounds[i].copy()
+            u, v, depth = cam.project(pts)
+            uv = np.empty((u.size, 2), dtype=np.int32)
+            with np.errstate(invalid="ignore"):
+                uv[:, 0] = np.clip(u * _SCALE, -2**24, 2**24)
+                uv[:, 1] = np.clip(v * _SCALE, -2**24, 2**24)
+            self._draw(img, uv, depth, prims, cam, scene)
+            self._condition(img, i, cam, scene, rng, gain)
+            out[i] = img
+        return out
+
+    def _primitives(self, scene: Scene) -> dict:
+        """All points of the frame in the vehicle frame, and how to draw them.
+
+        Everything is gathered as Frenet points first and converted in one call; standing
+        objects (buildings, poles, vehicle faces) are quads in drawing order (far to near).
+        """
+        road, sc = scene.road, self.scenery
+        w, lanes = road.lane_width, road.lanes
+        s_cam = camera_station(scene, self.rig.middle)
+        parts_s: list[np.ndarray] = []
+        parts_d: list[np.ndarray] = []
+        parts_z: list[np.ndarray] = []
+        count = 0
+
+        def add(s, d, z=0.0) -> slice:
+            nonlocal count
+            s = np.asarray(s, dtype=float)
+            parts_s.append(s.ravel())
+            parts_d.append(np.broadcast_to(np.asarray(d, dtype=float), s.shape).ravel())
+            parts_z.append(np.broadcast_to(np.asarray(z, dtype=float), s.shape).ravel())
+            sl = slice(count, count + s.size)
+            count += s.size
+            return sl
+
+        stations = ground_stations(s_cam - 1.5, s_cam + ROAD_RANGE_M)
+        road_sl = add(np.concatenate([stations, stations[::-1]]),
+                      np.concatenate([np.full(stations.size, lanes * w + 0.3),
+                                      np.full(stations.size, -0.3)]))
+        shadow_sl = None
+        if len(sc.shadows):
+            sh = sc.shadows[(sc.shadows[:, 1] > s_cam - 2) & (sc.shadows[:, 0] < s_cam + SCENERY_RANGE_M)]
+            if len(sh):
+                shadow_sl = add(sh[:, [0, 1, 1, 0]], sh[:, [2, 2, 3, 3]])
+        half = 0.5 * MARKING_WIDTH_M
+        dash, period = self._dash
+        quads_s, quads_d = [], []
+        lo, hi = s_cam - 2.0, s_cam + MARKING_RANGE_M
+        for k, kind in enumerate(road.markings):
+            ln, pd = (4.98, 5.0) if kind == "solid" else (dash, period)
+            n = np.arange(math.floor(lo / pd), math.ceil(hi / pd))
+            if sc.missing_dash_fraction > 0:
+                n = n[_hash(n, k) >= sc.missing_dash_fraction]
+            a, b = n * pd, n * pd + ln
+            quads_s.append(np.stack([a, b, b, a], axis=1))
+            d = k * w
+            quads_d.append(np.tile([d - half, d - half, d + half, d + half], (n.size, 1)))
+        marking_sl = add(np.concatenate(quads_s), np.concatenate(quads_d))
+
+        # standing quads: (distance for sorting, s (n,4), d (n,4), z (n,4), colours (n,3))
+        groups = []
+        b = sc.buildings
+        if len(b):
+            b = b[(b[:, 1] > s_cam) & (b[:, 0] < s_cam + SCENERY_RANGE_M)]
+            for row in b:
+                g = float(row[4])
+                groups.append((max(row[0], s_cam) - s_cam + 20.0, row[None, [0, 1, 1, 0]],
+                               np.full((1, 4), row[2]), row[None, 3] * _UP[None, :],
+                               np.array([[g, g, min(255.0, g * 1.05)]])))
+        pl = sc.poles
+        if len(pl):
+            pl = pl[(pl[:, 0] > s_cam) & (pl[:, 0] < s_cam + SCENERY_RANGE_M)]
+            for s, d, h in pl:
+                groups.append((s - s_cam, np.full((1, 4), s), d + np.array([[-.1, .1, .1, -.1]]),
+                               h * _UP[None, :], np.array([[70.0, 70.0, 70.0]])))
+        for veh in tuple(scene.vehicles) + tuple(sc.parked):
+            if veh.s + 0.5 * veh.length_m > s_cam + 1.0 and veh.s < s_cam + SCENERY_RANGE_M:
+                groups.append(self._vehicle(veh, scene, s_cam))
+        groups.sort(key=lambda item: -item[0])
+        standing_sl, colours = None, np.zeros((0, 3))
+        if groups:
+            standing_sl = add(np.concatenate([g[1] for g in groups]),
+                              np.concatenate([g[2] for g in groups]),
+                              np.concatenate([g[3] for g in groups]))
+            colours = np.concatenate([g[4] for g in groups])
+        points = scene.frenet_to_vehicle(np.concatenate(parts_s), np.concatenate(parts_d),
+                                         np.concatenate(parts_z))
+        return {"points": points, "road": road_sl, "shadows": shadow_sl, "markings": marking_sl,
+                "standing": standing_sl, "colours": colours}
+
+    def _vehicle(self, veh: SceneVehicle, scene: Scene, s_cam: float) -> tuple:
+        """The quads of one vehicle in drawing order: shadow, near side, roof, rear details."""
+        rear = veh.s - 0.5 * veh.length_m
+        front = veh.s + 0.5 * veh.length_m
+        hw, h = 0.5 * veh.width_m, veh.height_m
+        d0, d1 = veh.d - hw, veh.d + hw
+        side = d1 if veh.d < scene.d else d0
+        r = max(rear, s_cam + 1.0)
+        body = np.array(veh.colour, dtype=float)
+        s = [[rear - 0.3, front + 0.3, front + 0.3, rear - 0.3], [r, front, front, r],
+             [r, front - 0.5, front - 0.5, r]]
+        d = [[d0 - 0.2, d0 - 0.2, d1 + 0.2, d1 + 0.2], [side] * 4, [d0, d0, d1, d1]]
+        z = [[0.0] * 4, list(h * _UP), [h] * 4]
+        col = [np.full(3, 25.0), body * 0.55, body * 0.75 + 64]
+        if rear >= s_cam + 1.0:
+            s += [[rear] * 4] * 4
+            d += [[d1, d0, d0, d1], [d1 - 0.15, d0 + 0.15, d0 + 0.25, d1 - 0.25],
+                  [d1 - 0.1, d1 - 0.35, d1 - 0.35, d1 - 0.1], [d0 + 0.35, d0 + 0.1, d0 + 0.1, d0 + 0.35]]
+            z += [list(h * _UP), list(h * np.array([0.62, 0.62, 0.95, 0.95]))] + \
+                 [list(h * np.array([0.45, 0.45, 0.6, 0.6]))] * 2
+            tail = (40.0, 40.0, 255.0) if self.scenery.condition == "night" else (30.0, 30.0, 200.0)
+            col += [body, np.array([45.0, 35.0, 35.0]), np.array(tail), np.array(tail)]
+        return (rear - s_cam, np.array(s), np.array(d), np.array(z), np.array(col))
+
+    def _draw(self, img: np.ndarray, uv: np.ndarray, depth: np.ndarray, prims: dict,
+              cam: Camera, scene: Scene) -> None:
+        p, sc = self.palette, self.scenery
+        road = prims["road"]
+        keep = depth[road] > 0.3
+        if keep.sum() >= 3:
+            cv2.fillPoly(img, [uv[road][keep]], p.asphalt, cv2.LINE_8, _SHIFT)
+        quads = self._visible_quads(uv, depth, prims["markings"])
+        if quads is not None:
+            cv2.fillPoly(img, uv[prims["markings"]].reshape(-1, 4, 2)[quads],
+                         _blend(p.marking, p.asphalt, sc.marking_wear), cv2.LINE_8, _SHIFT)
+        if prims["shadows"] is not None:
+            quads = self._visible_quads(uv, depth, prims["shadows"])
+            if quads is not None:
+                mask = np.zeros(img.shape[:2], dtype=np.uint8)
+                cv2.fillPoly(mask, uv[prims["shadows"]].reshape(-1, 4, 2)[quads], 255,
+                             cv2.LINE_8, _SHIFT)
+                cv2.subtract(img, (45, 45, 45, 0), dst=img, mask=mask)
+        sl = prims["standing"]
+        if sl is None:
+            return
+        quads = self._visible_quads(uv, depth, sl)
+        if quads is None:
+            return
+        all_quads = uv[sl].reshape(-1, 4, 2)
+        colours = prims["colours"]
+        index = np.flatnonzero(quads)
+        # one fillPoly per run of equal colour keeps the painter's order
+        cols = colours[index]
+        starts = np.flatnonzero(np.concatenate([[True], (cols[1:] != cols[:-1]).any(axis=1)]))
+        stops = np.append(starts[1:], index.size)
+        for a, b in zip(starts.tolist(), stops.tolist()):
+            cv2.fillPoly(img, all_quads[index[a:b]], cols[a].tolist(), cv2.LINE_8, _SHIFT)
+
+    def _visible_quads(self, uv: np.ndarray, depth: np.ndarray, sl: slice) -> np.ndarray | None:
+        """Mask of the quads in ``sl`` that are in front of the camera and touch the image."""
+        width, height = self.size
+        q = uv[sl].reshape(-1, 4, 2)
+        ok = (depth[sl].reshape(-1, 4) > 0.3).all(axis=1)
+        lo, hi = q.min(axis=1), q.max(axis=1)
+        ok &= (hi[:, 0] >= 0) & (lo[:, 0] < width * _SCALE) & (hi[:, 1] >= 0)
+        ok &= lo[:, 1] < height * _SCALE
+        ok &= (hi - lo).max(axis=1) >= 4  # at least a quarter pixel across
+        return ok if ok.any() else None
+
+    def _condition(self, img: np.ndarray, i: int, cam: Camera, scene: Scene,
+                   rng: np.random.Generator, gain: float) -> None:
+        cond = self.scenery.condition
+        width, height = self.size
+        if cond == "cloudy":
+            cv2.convertScaleAbs(img, dst=img, alpha=0.75 * gain, beta=35)
+        elif cond == "rain":
+            cv2.blur(img, (3, 3), dst=img)
+            cv2.convertScaleAbs(img, dst=img, alpha=0.8 * gain, beta=15)
+            cv2.add(img, self._crop(self._overlay, rng), dst=img)
+        elif cond == "snow":
+            cv2.convertScaleAbs(img, dst=img, alpha=0.8 * gain, beta=40)
+            cv2.add(img, self._crop(self._overlay, rng), dst=img)
+        elif cond == "fog":
+            keep, add = self._fog[i]
+            cv2.multiply(img, keep, dst=img, scale=1 / 255)
+            cv2.add(img, add, dst=img)
+        elif cond == "night":
+            cv2.multiply(img, self._night[i], dst=img, scale=gain / 255)
+        elif cond == "illumination":
+            cv2.convertScaleAbs(img, dst=img, alpha=1.1 * gain, beta=0)
+            rel = (self.scenery.sun_azimuth - scene.yaw - cam.extrinsics.yaw_rad + math.pi) % (
+                2 * math.pi) - math.pi
+            if abs(rel) < 0.7:  # the sun is in view: glare near the horizon
+                k = cam.intrinsics
+                cx = int(k.cx - k.f * math.tan(rel))
+                cy = int(cam.horizon_row - 25)
+                self._add_blob(img, cx, cy)
+        else:
+            cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0)
+        cv2.add(img, self._crop(self._noise_pos, rng), dst=img)
+        cv2.subtract(img, self._crop(self._noise_neg, rng), dst=img)
+
+    def _crop(self, layer: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        width, height = self.size
+        x0 = int(rng.integers(0, layer.shape[1] - width + 1))
+        y0 = int(rng.integers(0, layer.shape[0] - height + 1))
+        return layer[y0:y0 + height, x0:x0 + width]
+
+    def _add_blob(self, img: np.ndarray, cx: int, cy: int) -> None:
+        blob = self._glare
+        r = blob.shape[0] // 2
+        height, width = img.shape[:2]
+        x0, x1 = max(cx - r, 0), min(cx + r + 1, width)
+        y0, y1 = max(cy - r, 0), min(cy + r + 1, height)
+        if x0 < x1 and y0 < y1:
+            roi = img[y0:y1, x0:x1]
+            cv2.add(roi, blob[y0 - cy + r:y1 - cy + r, x0 - cx + r:x1 - cx + r], dst=roi)
+
+
+def _hash(n: np.ndarray, k: int) -> np.ndarray:
+    """A fixed pseudo-random number in [0, 1) per dash index and boundary (worn dashes)."""
+    return ((n * 2654435761 + k * 40503) % 1000003) / 1000003.0
