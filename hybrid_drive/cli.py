@@ -106,6 +106,62 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_dataset_generate(args) -> int:
+    from .dataset import GenerateSettings, generate_dataset
+
+    try:
+        settings = GenerateSettings(frames=args.frames, seed=args.seed,
+                                    scene_classes=tuple(args.scenes),
+                                    conditions=tuple(args.conditions),
+                                    augment_fraction=args.augment_fraction)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    try:
+        n = generate_dataset(args.out, settings, progress=not args.quiet)
+    except FileExistsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"wrote {n} frames ({3 * n} images) to {args.out}")
+    return 0
+
+
+def _open_dataset(path: Path):
+    from .dataset import DatasetError, open_dataset
+
+    try:
+        return open_dataset(path)
+    except DatasetError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _cmd_dataset_show(args) -> int:
+    from .dataset import DatasetError
+    from .dataset.show import show_frame
+
+    recording = _open_dataset(args.data)
+    try:
+        show_frame(recording, args.index, args.out)
+    except (DatasetError, IndexError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_dataset_check(args) -> int:
+    from collections import Counter
+
+    recording = _open_dataset(args.data)
+    table = recording.table
+    print(f"{args.data}: {len(recording)} frames, "
+          f"{'labelled' if recording.labelled else 'no labels'}, "
+          f"{'with' if 'mask_left' in table else 'without'} free-space masks, images "
+          f"{recording.rig.image_size[0]}x{recording.rig.image_size[1]}")
+    for key in ("scene_class", "condition"):
+        if key in table:
+            counts = Counter(str(v) for v in table[key])
+            print(f"  {key}: " + ", ".join(f"{k} {n}" for k, n in sorted(counts.items())))
+    return 0
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -148,6 +204,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
     p.set_defaults(func=_cmd_simulate)
+
+    from .sim.scenery import CONDITIONS, SCENE_CLASSES
+
+    p = sub.add_parser("dataset", help="make, check and look at RVD-like data sets")
+    dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=_Parser)
+    g = dsub.add_parser("generate", help="simulate drives and write an RVD-like data set")
+    g.add_argument("--out", type=Path, required=True, help="new (or empty) folder")
+    g.add_argument("--frames", type=_positive_int, required=True,
+                   help="number of frames (three images each), recovery views included")
+    g.add_argument("--seed", type=_non_negative_int, default=0)
+    g.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS),
+                   metavar="CONDITION", help=f"conditions to cover ({', '.join(CONDITIONS)}; "
+                                             "default: all)")
+    g.add_argument("--scenes", nargs="+", choices=SCENE_CLASSES, default=list(SCENE_CLASSES),
+                   metavar="SCENE", help=f"scene classes to cover ({', '.join(SCENE_CLASSES)}; "
+                                         "default: all)")
+    g.add_argument("--augment-fraction", type=float, default=0.2,
+                   help="share of frames that are recovery views by viewpoint transformation "
+                        "(default 0.2)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_cmd_dataset_generate)
+    s = dsub.add_parser("show", help="draw a frame's labels over its three images")
+    s.add_argument("data", type=Path, help="data-set folder")
+    s.add_argument("--index", type=_non_negative_int, required=True, help="frame index")
+    s.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    s.set_defaults(func=_cmd_dataset_show)
+    c = dsub.add_parser("check", help="validate a data set or a recording and summarise it")
+    c.add_argument("data", type=Path, help="data-set folder")
+    c.set_defaults(func=_cmd_dataset_check)
 
     p = sub.add_parser("bench", help="performance figures as JSON")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON to this file")

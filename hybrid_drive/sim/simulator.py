@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -141,6 +142,35 @@ class RunResult:
     settings: SimSettings
 
 
+@dataclass(frozen=True, slots=True)
+class TickRecord:
+    """What an observer of :func:`simulate` sees each control tick.
+
+    Attributes
+    ----------
+    t : float
+        Time [s].
+    scene : Scene
+        The world as the cameras see it.
+    state : numpy.ndarray
+        Copy of the vehicle state (layout of :mod:`hybrid_drive.types`).
+    lat_accel : float
+        Lateral acceleration [m/s^2].
+    steer_cmd, speed_cmd : float
+        The tick's steering command [rad] and speed command [m/s].
+    cmap : CognitiveMap
+        The cognitive map handed to the controller.
+    """
+
+    t: float
+    scene: Scene
+    state: np.ndarray
+    lat_accel: float
+    steer_cmd: float
+    speed_cmd: float
+    cmap: CognitiveMap
+
+
 #: Numeric log columns, in order, with units.
 LOG_COLUMNS = (
     ("t", "s"), ("x", "m"), ("y", "m"), ("yaw", "rad"), ("speed", "m/s"), ("steer", "rad"),
@@ -209,7 +239,8 @@ def _wrap(angle: float) -> float:
 
 def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
              settings: SimSettings | None = None,
-             perception: Perception | None = None) -> RunResult:
+             perception: Perception | None = None,
+             observer: Callable[[TickRecord], None] | None = None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
@@ -224,6 +255,9 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     perception : Perception, optional
         Perception mode (default: :class:`~hybrid_drive.sim.perception.TruthPerception` with the
         default rig); reset with a seed derived from ``seed``.
+    observer : callable, optional
+        Called every control tick with a :class:`TickRecord` (the data-set generator uses it
+        to render the drive).
 
     Returns
     -------
@@ -334,6 +368,9 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
                      view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
                                                                               road.lanes - 1)),
                      offset_perceived, view.heading, held))
+        if observer is not None:
+            observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
+                                cmap))
         sources.append(cmd.source or controller.name)
         diagnostics.append(cmd.diagnostics)
         if hit:
