@@ -35,6 +35,17 @@ def run_bench(repeats: int = 5) -> dict:
         One warm-started Cartesian-to-Frenet projection on ``curved-highway`` [us].
     vehicle_physics_step_us
         One 100 Hz step of the kinematic bicycle with its actuator [us].
+    sim_realtime_factor_noisy
+        As ``sim_realtime_factor`` with ``--perception noisy``.
+    labels_us, geometry_us
+        Exact labels of the three views of a scene, and the basic cognitive map from them by
+        eq. 2-6 [us] (both run every tick with truth and noisy perception).
+    render_fps
+        Images of 320x240 drawn per second by one process, over one frame of every scene class
+        and condition (3 images each) on a two-lane road with a curve and traffic; median.
+    render_fps_2proc
+        The same with two processes rendering at once (this machine's two cores), in images
+        per second of both together.
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -61,6 +72,16 @@ def run_bench(repeats: int = 5) -> dict:
     state[SPEED] = 11.0
     vehicle = Vehicle(SimSettings().vehicle, "kinematic", 0.01, state)
     physics = _median_us(lambda: vehicle.advance(0.01, 11.0, 1), 2000, repeats)
+
+    from .sim.perception import NoisyPerception
+
+    noisy = []
+    for _ in range(repeats):
+        result = simulate(scenario, controller, seed=0, perception=NoisyPerception())
+        noisy.append(result.sim_time_s / result.wall_time_s)
+    labels_us, geometry_us = _perception_us(repeats)
+    fps = _render_fps(repeats)
+    fps2 = _render_fps_parallel(repeats)
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -70,7 +91,81 @@ def run_bench(repeats: int = 5) -> dict:
         "sim_control_tick_us": round(statistics.median(tick_us), 2),
         "frenet_projection_us": round(frenet, 3),
         "vehicle_physics_step_us": round(physics, 3),
+        "sim_realtime_factor_noisy": round(statistics.median(noisy), 1),
+        "labels_us": round(labels_us, 2),
+        "geometry_us": round(geometry_us, 2),
+        "render_fps": round(fps, 1),
+        "render_fps_2proc": round(fps2, 1),
+        "render_size": "320x240",
         "repeats": repeats,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "platform": platform.platform()},
     }
+
+
+def _render_setup():
+    from .camera import CameraRig
+    from .sim.render import Renderer
+    from .sim.road import Road, RoadSpec, Segment
+    from .sim.scene import Scene
+    from .sim.scenery import CONDITIONS, SCENE_CLASSES, make_scenery
+
+    road = Road(RoadSpec(lanes=2, lane_width_m=3.5, segments=(
+        Segment("straight", 150.0), Segment("arc", 600.0, 1 / 400.0))))
+    rig = CameraRig()
+    jobs = []
+    for i, scene_class in enumerate(SCENE_CLASSES):
+        for j, condition in enumerate(CONDITIONS):
+            rng = np.random.default_rng(100 * i + j)
+            scenery = make_scenery(road, scene_class, condition, rng)
+            scene = Scene.at(road, 120.0 + 10 * j, 1.9, 0.02, scenery.traffic)
+            jobs.append((Renderer(rig, scenery), scene))
+    return jobs
+
+
+def _render_images_per_s(jobs, rounds: int) -> float:
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(rounds):
+        for renderer, scene in jobs:
+            renderer.render(scene, rng)
+    return 3 * rounds * len(jobs) / (time.perf_counter() - t0)
+
+
+def _render_fps(repeats: int) -> float:
+    jobs = _render_setup()
+    _render_images_per_s(jobs, 1)  # warm-up
+    return statistics.median(_render_images_per_s(jobs, 5) for _ in range(repeats))
+
+
+def _render_worker(rounds: int) -> float:
+    jobs = _render_setup()
+    _render_images_per_s(jobs, 1)
+    return _render_images_per_s(jobs, rounds)
+
+
+def _render_fps_parallel(repeats: int, workers: int = 2) -> float:
+    """Images per second of ``workers`` processes rendering at the same time (sum)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers) as pool:
+        pool.map(_render_worker, [1] * workers)  # start-up and warm-up
+        rates = [sum(pool.map(_render_worker, [5] * workers)) for _ in range(repeats)]
+    return statistics.median(rates)
+
+
+def _perception_us(repeats: int) -> tuple[float, float]:
+    from .camera import CameraRig
+    from .geometry import basic_cognitive_map
+    from .sim.labels import exact_labels
+    from .sim.road import Road, RoadSpec
+    from .sim.scene import Scene, SceneVehicle
+
+    road = Road(RoadSpec(lanes=3))
+    rig = CameraRig()
+    scene = Scene.at(road, 100.0, 5.0, 0.02, (SceneVehicle(150.0, 5.25, lane=1),))
+    percept = exact_labels(scene, rig)
+    labels = _median_us(lambda: exact_labels(scene, rig), 500, repeats)
+    geometry = _median_us(lambda: basic_cognitive_map(percept, rig, 2.14), 500, repeats)
+    return labels, geometry

@@ -24,6 +24,7 @@ supported (the geometry levels the image first), roll is not modelled.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -148,17 +149,41 @@ class Camera:
     extrinsics: Extrinsics = field(default_factory=Extrinsics)
 
     # --- frames ---------------------------------------------------------------------------
+    @functools.cached_property
+    def rotation(self) -> np.ndarray:
+        """3x3 rotation from vehicle axes to camera axes (x right, y down, z optical axis)."""
+        e = self.extrinsics
+        c, s = math.cos(e.yaw_rad), math.sin(e.yaw_rad)
+        cp, sp = math.cos(e.pitch_rad), math.sin(e.pitch_rad)
+        # levelled camera: right = (s, -c, 0), down = (0, 0, -1), forward = (c, s, 0);
+        # then the pitch turns the optical axis down about the camera's x axis
+        right, down, forward = np.array([s, -c, 0.0]), np.array([0.0, 0.0, -1.0]), np.array(
+            [c, s, 0.0])
+        return np.stack([right, -sp * forward + cp * down, cp * forward + sp * down])
+
+    @functools.cached_property
+    def projection(self) -> np.ndarray:
+        """3x4 projection matrix P = K [R | t] of vehicle-frame points (homogeneous)."""
+        e = self.extrinsics
+        rot = self.rotation
+        t = -rot @ np.array([e.x_m, e.y_m, e.height_m])
+        return self.intrinsics.matrix @ np.column_stack([rot, t])
+
+    @functools.cached_property
+    def projection_rows(self) -> tuple[tuple[float, ...], ...]:
+        """:attr:`projection` as nested tuples of floats, for fast scalar projection."""
+        return tuple(tuple(float(v) for v in row) for row in self.projection)
+
+    @functools.cached_property
+    def near_ground_m(self) -> float:
+        """Forward distance at which the ground becomes visible (bottom image row) [m]."""
+        return self.ground_depth_of_row(self.intrinsics.height - 1.0)
+
     def vehicle_to_camera(self, points: np.ndarray) -> np.ndarray:
         """Vehicle-frame points (..., 3) [m] to camera-frame points (..., 3) [m]."""
         e = self.extrinsics
-        p = np.asarray(points, dtype=float)
-        dx, dy, dz = p[..., 0] - e.x_m, p[..., 1] - e.y_m, p[..., 2] - e.height_m
-        c, s = math.cos(e.yaw_rad), math.sin(e.yaw_rad)
-        forward = c * dx + s * dy
-        right = s * dx - c * dy
-        down = -dz
-        cp, sp = math.cos(e.pitch_rad), math.sin(e.pitch_rad)
-        return np.stack([right, -forward * sp + down * cp, forward * cp + down * sp], axis=-1)
+        p = np.asarray(points, dtype=float) - np.array([e.x_m, e.y_m, e.height_m])
+        return p @ self.rotation.T
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Project vehicle-frame points (..., 3) to pixels.
@@ -170,18 +195,19 @@ class Camera:
         depth : numpy.ndarray
             Depth along the optical axis [m].
         """
-        cam = self.vehicle_to_camera(points)
-        k = self.intrinsics
-        z = cam[..., 2]
+        p = self.projection
+        pts = np.asarray(points, dtype=float)
+        uvw = pts @ p[:, :3].T + p[:, 3]
+        z = uvw[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            return k.cx + k.f * cam[..., 0] / z, k.cy + k.f * cam[..., 1] / z, z
+            return uvw[..., 0] / z, uvw[..., 1] / z, z
 
-    @property
+    @functools.cached_property
     def levelling(self) -> np.ndarray:
         """Homography from this camera's pixels to those of the same camera with pitch 0."""
         k = self.intrinsics.matrix
         cp, sp = math.cos(self.extrinsics.pitch_rad), math.sin(self.extrinsics.pitch_rad)
-        # camera (pitched) -> levelled camera: the inverse of the rotation in vehicle_to_camera
+        # camera (pitched) -> levelled camera: the inverse of the pitch rotation
         rot = np.array([[1.0, 0.0, 0.0], [0.0, cp, sp], [0.0, -sp, cp]])
         return k @ rot @ np.linalg.inv(k)
 

@@ -90,57 +90,56 @@ class Percept:
     obstacle: np.ndarray
 
 
-def ground_point(camera: Camera, x, y):
+def level(camera: Camera, x: float, y: float) -> tuple[float, float]:
+    """Pixel (x, y) of ``camera`` as seen by the same camera with pitch 0 [px]."""
+    if camera.extrinsics.pitch_rad == 0.0:
+        return x, y
+    m = camera.levelling
+    w = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+    return ((m[0, 0] * x + m[0, 1] * y + m[0, 2]) / w, (m[1, 0] * x + m[1, 1] * y + m[1, 2]) / w)
+
+
+def ground_point(camera: Camera, x: float, y: float) -> tuple[float, float]:
     """Eq. 2-3: pixel (x, y) to the flat-ground point (X, Z) in the camera's ground frame [m].
 
     X is to the right of the optical axis, Z along it. A pitched camera is levelled first.
-    Points above the horizon give Z < 0 (on the ground line's far side, behind the camera).
+    Points above the horizon give Z < 0 (on the ground line's far side, behind the camera);
+    a point on the horizon gives infinities.
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
     k, h = camera.intrinsics, camera.extrinsics.height_m
-    if camera.extrinsics.pitch_rad != 0.0:
-        m = camera.levelling
-        w = m[2, 0] * x + m[2, 1] * y + m[2, 2]
-        x, y = (m[0, 0] * x + m[0, 1] * y + m[0, 2]) / w, (m[1, 0] * x + m[1, 1] * y + m[1, 2]) / w
+    x, y = level(camera, x, y)
     u0, v0 = k.cy, k.cx  # the paper's names: u_0 pairs with the row, v_0 with the column
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (x - v0) * h / (y - u0), k.f * h / (y - u0)
+    if y == u0:
+        return math.copysign(math.inf, x - v0) if x != v0 else 0.0, math.inf
+    return (x - v0) * h / (y - u0), k.f * h / (y - u0)
 
 
-def line_distance_angle(xm, zm, xb, zb):
+def line_distance_angle(xm: float, zm: float, xb: float, zb: float) -> tuple[float, float]:
     """Eq. 4 (signed) and eq. 5 for the ground line through (X_m, Z_m) and (X_b, Z_b).
 
     Returns
     -------
-    d : numpy.ndarray
+    d : float
         Signed distance from the origin to the line, positive when the line is to the left [m];
         its absolute value is eq. 4.
-    angle : numpy.ndarray
+    angle : float
         Eq. 5, arctan((X_b - X_m) / (Z_b - Z_m)) with the points ordered along +Z: the line's
         angle to the right of the Z axis [rad].
     """
-    xm, zm, xb, zb = (np.asarray(a, dtype=float) for a in (xm, zm, xb, zb))
-    flip = zb < zm
-    xm, xb = np.where(flip, xb, xm), np.where(flip, xm, xb)
-    zm, zb = np.where(flip, zb, zm), np.where(flip, zm, zb)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = (xb * zm - xm * zb) / np.hypot(xb - xm, zb - zm)
-    return d, np.arctan2(xb - xm, zb - zm)
+    if zb < zm:
+        xm, zm, xb, zb = xb, zb, xm, zm
+    length = math.hypot(xb - xm, zb - zm)
+    d = (xb * zm - xm * zb) / length if length > 0 else math.nan
+    return d, math.atan2(xb - xm, zb - zm)
 
 
-def obstacle_depth(camera: Camera, row):
+def obstacle_depth(camera: Camera, row: float) -> float:
     """Eq. 6: O = f H / (o_y - u_0) [m] (levelled row); ``inf`` at or above the horizon."""
-    row = np.asarray(row, dtype=float)
-    if camera.extrinsics.pitch_rad != 0.0:
-        k = camera.intrinsics
-        m = camera.levelling
-        col = np.full_like(row, k.cx)
-        row = (m[1, 0] * col + m[1, 1] * row + m[1, 2]) / (m[2, 0] * col + m[2, 1] * row + m[2, 2])
     k = camera.intrinsics
-    with np.errstate(divide="ignore", invalid="ignore"):
-        depth = k.f * camera.extrinsics.height_m / (row - k.cy)
-    return np.where(row > k.cy, depth, np.inf)
+    _, row = level(camera, k.cx, row)
+    if not row > k.cy:
+        return math.nan if math.isnan(row) else math.inf
+    return k.f * camera.extrinsics.height_m / (row - k.cy)
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,30 +178,39 @@ def view_geometry(camera: Camera, x: np.ndarray, has_obstacle: bool,
     front_m : float
         Distance from the centre of gravity to the front bumper [m].
     """
-    rows = (0.0, camera.intrinsics.height - 1.0)
-    xs, zs = ground_point(camera, [x[P_LT], x[P_LB], x[P_RT], x[P_RB]], [*rows, *rows])
-    d_cam, angle = line_distance_angle(xs[[0, 2]], zs[[0, 2]], xs[[1, 3]], zs[[1, 3]])
+    bottom = camera.intrinsics.height - 1.0
     e = camera.extrinsics
-    heading = angle - e.yaw_rad
-    d = d_cam + e.x_m * np.sin(heading) + e.y_m * np.cos(heading)
+    lines = []
+    for top_x, bottom_x in ((x[P_LT], x[P_LB]), (x[P_RT], x[P_RB])):
+        if not (math.isfinite(top_x) and math.isfinite(bottom_x)):
+            lines.append((math.nan, math.nan, None))
+            continue
+        xm, zm = ground_point(camera, top_x, 0.0)
+        xb, zb = ground_point(camera, bottom_x, bottom)
+        d_cam, angle = line_distance_angle(xm, zm, xb, zb)
+        heading = angle - e.yaw_rad
+        d = d_cam + e.x_m * math.sin(heading) + e.y_m * math.cos(heading)
+        lines.append((d, heading, (xm, zm, xb, zb)))
 
     gap = math.inf
     if has_obstacle:
-        depth = float(obstacle_depth(camera, x[P_O]))
+        depth = obstacle_depth(camera, x[P_O])
         if math.isnan(depth):
             gap = math.nan
         elif math.isfinite(depth):
             # lateral position of the lane centre at that depth, from the two boundary lines
-            with np.errstate(invalid="ignore", divide="ignore"):
-                u = (depth - zs[[0, 2]]) / (zs[[1, 3]] - zs[[0, 2]])
-                lateral = xs[[0, 2]] + u * (xs[[1, 3]] - xs[[0, 2]])
-            lat = float(np.nanmean(lateral)) if np.isfinite(lateral).any() else 0.0
+            lateral = [xm + (depth - zm) / (zb - zm) * (xb - xm)
+                       for _, _, pts in lines if pts is not None
+                       for xm, zm, xb, zb in (pts,) if zb != zm]
+            lat = sum(lateral) / len(lateral) if lateral else 0.0
             c, s = math.cos(e.yaw_rad), math.sin(e.yaw_rad)
             px = e.x_m + depth * c + lat * s
             py = e.y_m + depth * s - lat * c
-            theta = float(np.nanmean(heading)) if np.isfinite(heading).any() else 0.0
+            theta = _mean_finite([h for _, h, _ in lines])
+            theta = 0.0 if math.isnan(theta) else theta
             gap = max(0.0, px * math.cos(theta) - py * math.sin(theta) - front_m)
-    return ViewGeometry(float(d[0]), float(d[1]), float(heading[0]), float(heading[1]), gap)
+    (d_left, h_left, _), (d_right, h_right, _) = lines
+    return ViewGeometry(d_left, d_right, h_left, h_right, gap)
 
 
 def basic_cognitive_map(percept: Percept, rig: CameraRig, front_m: float) -> LaneView:
@@ -242,5 +250,5 @@ def _mean_finite(values: list[float]) -> float:
 
 
 __all__ = ["LABEL_NAMES", "LaneView", "P_LB", "P_LT", "P_O", "P_RB", "P_RT", "Percept",
-           "VIEWS", "ViewGeometry", "basic_cognitive_map", "ground_point", "line_distance_angle",
-           "obstacle_depth", "view_geometry"]
+           "VIEWS", "ViewGeometry", "basic_cognitive_map", "ground_point", "level",
+           "line_distance_angle", "obstacle_depth", "view_geometry"]

@@ -24,7 +24,8 @@ Columns of the table (:data:`IMAGE_COLUMNS` are required, the rest optional):
 - the cognitive map of the drive: ``d_m_left`` ... ``d_r_right`` [m], ``o_c``, ``o_l``,
   ``o_r`` [m] (inf: clear);
 - bookkeeping: ``frame``, ``sequence`` (drive id), ``scene_class``, ``condition``,
-  ``augmented`` (a recovery view synthesised by viewpoint transformation).
+  ``augmented`` (a recovery view synthesised by viewpoint transformation),
+  ``augment_lateral_m`` and ``augment_yaw_rad`` (its displacement of the car, left positive).
 """
 
 from __future__ import annotations

@@ -240,7 +240,7 @@ def _row(frame: int, sequence: int, scene_class: str, condition: str, record, pe
     accel = vp.speed_gain_per_s * (record.speed_cmd - v)
     row = {
         "frame": frame, "sequence": sequence, "scene_class": scene_class, "condition": condition,
-        "augmented": False, "t": record.t, "speed": v, "yaw_rate": st[YAW_RATE],
+        "augmented": False, "augment_lateral_m": 0.0, "augment_yaw_rad": 0.0, "t": record.t, "speed": v, "yaw_rate": st[YAW_RATE],
         "steer": st[STEER], "lat_accel": record.lat_accel, "x": st[X], "y": st[Y],
         "yaw": st[YAW], "s": scene.s, "d": scene.d, "heading": scene.heading,
         "lateral_offset": scene.d - road.lane_centre_d(lane), "lane_index": lane,
@@ -288,7 +288,8 @@ def _augment(tmp: Path, rows: list[dict], count: int, rig: CameraRig, settings: 
         lateral = float(rng.uniform(lo, hi)) if lo < hi else 0.0
         yaw = float(rng.uniform(-settings.max_yaw_rad, settings.max_yaw_rad))
         frame = len(rows)
-        row = dict(base, frame=frame, augmented=True, d=base["d"] + lateral,
+        row = dict(base, frame=frame, augmented=True, augment_lateral_m=lateral,
+                   augment_yaw_rad=yaw, d=base["d"] + lateral,
                    heading=base["heading"] + yaw, lateral_offset=base["lateral_offset"] + lateral,
                    steering_wheel=math.nan, accelerator=math.nan, brake=math.nan)
         for name in MAP_COLUMNS[:6]:

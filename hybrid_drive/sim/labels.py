@@ -69,11 +69,6 @@ def view_lanes(scene: Scene) -> tuple[int, int, int]:
     return tuple(ego + VIEW_LANE_OFFSET[v] for v in VIEWS)
 
 
-def near_ground_m(camera: Camera) -> float:
-    """Forward distance at which the ground becomes visible (bottom image row) [m]."""
-    return camera.ground_depth_of_row(camera.intrinsics.height - 1.0)
-
-
 def exact_labels(scene: Scene, rig: CameraRig, settings: LabelSettings | None = None) -> Percept:
     """The paper's X for the three views, exact from the scene.
 
@@ -94,41 +89,42 @@ def exact_labels(scene: Scene, rig: CameraRig, settings: LabelSettings | None = 
     x = np.full((3, 5), np.nan)
     has_lane = np.zeros(3, dtype=bool)
     has_obstacle = np.zeros(3, dtype=bool)
-    views = [i for i in range(3) if 0 <= lanes[i] < road.lanes]
-    if not views:
-        return Percept(x, has_lane, has_obstacle)
-    cams = rig.cameras
-    near = [near_ground_m(cams[i]) for i in views]
-    s_cam = [camera_station(scene, cams[i]) for i in views]
-    # two points on each boundary's tangent at the car's station, ahead of the cameras
-    d = np.array([[(lanes[i] + 1) * w, lanes[i] * w] for i in views]).ravel()
-    bx, by = road.to_cartesian(np.full(d.size, scene.s), d)
-    h = scene.yaw - scene.heading  # road heading at the car
-    along = np.array([_TANGENT_NEAR_M, _TANGENT_FAR_M])
-    px = (bx[:, None] + along * math.cos(h)).ravel()
-    py = (by[:, None] + along * math.sin(h)).ravel()
-    pts = scene.world_to_vehicle(px, py).reshape(len(views), 4, 3)
     bottom = rig.image_size[1] - 1.0
+    # the tangent at the car's station in the vehicle frame: direction (cos th, -sin th), a
+    # boundary at lateral position d_b passes through (d_b - d) * (sin th, cos th)
+    ct, st = math.cos(scene.heading), math.sin(scene.heading)
     contacts = []
-    for j, i in enumerate(views):
-        camera = cams[i]
-        u, v, depth = camera.project(pts[j])
+    for i, (camera, lane) in enumerate(zip(rig.cameras, lanes)):
+        if not 0 <= lane < road.lanes:
+            continue
         has_lane[i] = True
-        if np.any(depth <= 0.05) or abs(v[1] - v[0]) < 1e-6 or abs(v[3] - v[2]) < 1e-6:
+        p = camera.projection_rows
+        pixels = []
+        for d_b in ((lane + 1) * w, lane * w):
+            off = d_b - scene.d
+            for a in (_TANGENT_NEAR_M, _TANGENT_FAR_M):
+                px, py = off * st + a * ct, off * ct - a * st
+                depth = p[2][0] * px + p[2][1] * py + p[2][3]
+                if depth <= 0.05:
+                    break
+                pixels.append(((p[0][0] * px + p[0][1] * py + p[0][3]) / depth,
+                               (p[1][0] * px + p[1][1] * py + p[1][3]) / depth))
+        if len(pixels) < 4 or abs(pixels[1][1] - pixels[0][1]) < 1e-6 or abs(
+                pixels[3][1] - pixels[2][1]) < 1e-6:
             continue  # the lane exists but is not in front of this camera: no reading
-        x[i, 0] = u[0] + (u[1] - u[0]) * (0.0 - v[0]) / (v[1] - v[0])
-        x[i, 1] = u[0] + (u[1] - u[0]) * (bottom - v[0]) / (v[1] - v[0])
-        x[i, 2] = u[2] + (u[3] - u[2]) * (0.0 - v[2]) / (v[3] - v[2])
-        x[i, 3] = u[2] + (u[3] - u[2]) * (bottom - v[2]) / (v[3] - v[2])
+        for j, ((u0, v0), (u1, v1)) in enumerate((pixels[0:2], pixels[2:4])):
+            x[i, 2 * j] = u0 + (u1 - u0) * (0.0 - v0) / (v1 - v0)
+            x[i, 2 * j + 1] = u0 + (u1 - u0) * (bottom - v0) / (v1 - v0)
         x[i, 4] = camera.horizon_row
-        contact = _contact_station(scene, lanes[i], s_cam[j], near[j], settings.max_range_m)
+        contact = _contact_station(scene, lane, camera_station(scene, camera),
+                                   camera.near_ground_m, settings.max_range_m)
         if contact is not None:
             contacts.append((i, contact))
     if contacts:
         cp = scene.frenet_to_vehicle(np.array([c for _, c in contacts]),
                                      np.array([road.lane_centre_d(lanes[i]) for i, _ in contacts]))
         for (i, _), point in zip(contacts, cp):
-            _, row, depth = cams[i].project(point)
+            _, row, depth = rig.cameras[i].project(point)
             x[i, 4] = min(float(row), bottom) if depth > 0 else bottom
             has_obstacle[i] = True
     return Percept(x, has_lane, has_obstacle)
@@ -172,7 +168,7 @@ def free_space_masks(scene: Scene, rig: CameraRig, settings: LabelSettings | Non
         if not 0 <= lane < road.lanes:
             continue
         s_cam = camera_station(scene, camera)
-        contact = _contact_station(scene, lane, s_cam, near_ground_m(camera), settings.max_range_m)
+        contact = _contact_station(scene, lane, s_cam, camera.near_ground_m, settings.max_range_m)
         end = contact if contact is not None else s_cam + settings.max_range_m
         if end <= s_cam:
             continue

@@ -33,6 +33,7 @@ DASHES = {"highway": (6.0, 15.0), "moderate_urban": (2.0, 6.0), "heavy_urban": (
 ROAD_RANGE_M = 200.0
 _UP = np.array([0.0, 0.0, 1.0, 1.0])  # z pattern of an upright quad (bottom edge first)
 MARKING_RANGE_M = 120.0
+_NEAR_SPLIT_M = 8.0  # marking pieces that start this close to the camera are cut into 1 m
 SCENERY_RANGE_M = 150.0
 
 
@@ -229,10 +230,10 @@ class Renderer:
             n = np.arange(math.floor(lo / pd), math.ceil(hi / pd))
             if sc.missing_dash_fraction > 0:
                 n = n[_hash(n, k) >= sc.missing_dash_fraction]
-            a, b = n * pd, n * pd + ln
+            a, b = _near_split(n * pd, n * pd + ln, s_cam)
             quads_s.append(np.stack([a, b, b, a], axis=1))
             d = k * w
-            quads_d.append(np.tile([d - half, d - half, d + half, d + half], (n.size, 1)))
+            quads_d.append(np.tile([d - half, d - half, d + half, d + half], (a.size, 1)))
         marking_sl = add(np.concatenate(quads_s), np.concatenate(quads_d))
 
         # standing quads: (distance for sorting, s (n,4), d (n,4), z (n,4), colours (n,3))
@@ -383,6 +384,29 @@ class Renderer:
         if x0 < x1 and y0 < y1:
             roi = img[y0:y1, x0:x1]
             cv2.add(roi, blob[y0 - cy + r:y1 - cy + r, x0 - cx + r:x1 - cx + r], dst=roi)
+
+
+def _near_split(a: np.ndarray, b: np.ndarray, s_cam: float) -> tuple[np.ndarray, np.ndarray]:
+    """Marking pieces (a, b) with the ones near the camera cut into 1 m pieces from 1 m ahead.
+
+    A quad with a corner behind the camera plane is not drawn; near the camera short pieces
+    keep that from hiding the visible part of a long dash (the ground nearer than the bottom
+    row's depth, about 2.4 m, is below the image anyway).
+    """
+    start = s_cam + 1.0
+    near = a < start + _NEAR_SPLIT_M
+    a_far, b_far = a[~near], b[~near]
+    a_n, b_n = np.maximum(a[near], start), b[near]
+    keep = a_n < b_n
+    a_n, b_n = a_n[keep], b_n[keep]
+    counts = np.ceil(b_n - a_n).astype(int)
+    if counts.size == 0:
+        return a_far, b_far
+    first = np.repeat(a_n, counts)
+    offset = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    lo = first + offset
+    hi = np.minimum(lo + 1.0, np.repeat(b_n, counts))
+    return np.concatenate([lo, a_far]), np.concatenate([hi, b_far])
 
 
 def _hash(n: np.ndarray, k: int) -> np.ndarray:

@@ -1,0 +1,253 @@
+"""The RVD-like data set: generation, the documented format, the reader, and bad input."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pyarrow.csv as pacsv
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from hybrid_drive.camera import CameraRig
+from hybrid_drive.cli import main
+from hybrid_drive.dataset import (IMAGE_COLUMNS, LABEL_COLUMNS, DatasetError, GenerateSettings,
+                                  generate_dataset, open_dataset)
+from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data") / "rvd"
+    n = generate_dataset(out, GenerateSettings(frames=52, seed=1), progress=False)
+    assert n == 52
+    return out
+
+
+def test_every_scene_class_and_condition_is_in_the_table(dataset):
+    rec = open_dataset(dataset)
+    assert len(rec) == 52 and rec.labelled
+    pairs = {(c, k) for c, k, a in zip(rec.table["scene_class"], rec.table["condition"],
+                                         rec.table["augmented"]) if not a}
+    assert pairs == {(c, k) for c in SCENE_CLASSES for k in CONDITIONS}
+    assert rec.table["augmented"].sum() == round(52 * 0.2)
+    meta = json.loads((dataset / "meta.json").read_text())
+    assert meta["format"] == "hybrid-drive-rvd" and meta["version"] == 1
+    assert CameraRig.from_dict(meta["calibration"]) == rec.rig
+    real = ~rec.table["augmented"]
+    assert np.isfinite(rec.table["steering_wheel"][real]).all()
+    assert np.isnan(rec.table["steering_wheel"][~real]).all()
+
+
+def _same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()
+
+
+def test_same_seed_same_data_set(dataset, tmp_path):
+    other = tmp_path / "again"
+    generate_dataset(other, GenerateSettings(frames=52, seed=1), progress=False)
+    a = pq.read_table(other / "frames.parquet").to_pydict()
+    b = pq.read_table(dataset / "frames.parquet").to_pydict()
+    assert a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    for name in ("000003_middle.png", "000050_left.png"):
+        assert np.array_equal(cv2.imread(str(other / "images" / name)),
+                              cv2.imread(str(dataset / "images" / name)))
+
+
+def test_recovery_views_have_labels_on_their_free_space(dataset):
+    from hybrid_drive.augment import displaced_camera, viewpoint_transform
+
+    rec = open_dataset(dataset)
+    checked = 0
+    for i in np.flatnonzero(rec.table["augmented"]):
+        row = rec.row(int(i))
+        target = displaced_camera(rec.rig.middle, row["augment_lateral_m"],
+                                  row["augment_yaw_rad"])
+        ones = np.full((240, 320, 3), 255, np.uint8)
+        valid = viewpoint_transform(ones, np.zeros(5), False, rec.rig.middle, target)[2]
+        x, lane, _ = rec.labels(int(i))
+        mask = rec.masks(int(i))[1]
+        for r in (200, 235):
+            left = x[1, 0] + (x[1, 1] - x[1, 0]) * r / 239.0
+            right = x[1, 2] + (x[1, 3] - x[1, 2]) * r / 239.0
+            inside = [int(round(c)) for c in (left, right) if 2 <= c <= 317]
+            if not inside or not all(valid[r, c - 2:c + 3].all() for c in inside):
+                continue
+            cols = np.flatnonzero(mask[r])
+            for c in inside:
+                assert min(abs(cols - c)) <= 1.5
+            checked += 1
+    assert checked >= 3
+
+
+def test_torch_dataset_items(dataset):
+    from hybrid_drive.dataset.torch_dataset import RoadVehicleDataset
+
+    frames = RoadVehicleDataset(dataset)
+    item = frames[0]
+    assert item["image"].shape == (3, 3, 240, 320) and item["x"].shape == (3, 5)
+    assert 0.0 <= float(item["image"].min()) and float(item["image"].max()) <= 1.0
+    views = RoadVehicleDataset(dataset, items="views", views=("middle",))
+    assert len(views) == 52
+    item = views[5]
+    assert item["image"].shape == (3, 240, 320) and item["x"].shape == (5,)
+    assert int(item["view"]) == 1 and item["mask"].shape == (240, 320)
+    with pytest.raises(ValueError, match="unknown view"):
+        RoadVehicleDataset(dataset, items="views", views=("rear",))
+
+
+def test_show_draws_a_png(dataset, tmp_path, capsys):
+    out = tmp_path / "show.png"
+    assert main(["dataset", "show", str(dataset), "--index", "3", "--out", str(out)]) == 0
+    image = cv2.imread(str(out))
+    assert image.shape == (262, 960, 3)
+
+
+def _recording(tmp_path, rows=4, labels=True, fmt="csv"):
+    """A user's recording: images, a CSV table and calibration.json."""
+    root = tmp_path / "recording"
+    (root / "cams").mkdir(parents=True)
+    table = {c: [] for c in IMAGE_COLUMNS}
+    for i in range(rows):
+        for col in IMAGE_COLUMNS:
+            rel = f"cams/{i}_{col}.png"
+            cv2.imwrite(str(root / rel), np.full((240, 320, 3), 100, np.uint8))
+            table[col].append(rel)
+    if labels:
+        for col in LABEL_COLUMNS:
+            if col.endswith("_lane"):
+                table[col] = [1] * rows
+            elif col.endswith("_obstacle"):
+                table[col] = [0] * rows
+            else:
+                table[col] = [120.0] * rows
+    table["speed"] = [10.0] * rows
+    arrow = pa.table(table)
+    if fmt == "csv":
+        pacsv.write_csv(arrow, root / "frames.csv")
+    else:
+        pq.write_table(arrow, root / "frames.parquet")
+    CameraRig().save(root / "calibration.json")
+    return root
+
+
+@pytest.mark.parametrize("labels, fmt", [(True, "csv"), (False, "csv"), (True, "parquet")])
+def test_a_users_recording_is_read(tmp_path, labels, fmt):
+    from hybrid_drive.dataset.torch_dataset import RoadVehicleDataset
+
+    root = _recording(tmp_path, labels=labels, fmt=fmt)
+    rec = open_dataset(root)
+    assert len(rec) == 4 and rec.labelled == labels and rec.masks(0) is None
+    item = RoadVehicleDataset(root)[2]
+    assert item["image"].shape == (3, 3, 240, 320)
+    assert np.isnan(item["x"].numpy()).all() != labels
+
+
+def _break(root, how):
+    table = pacsv.read_csv(root / "frames.csv")
+    if how == "missing column":
+        table = table.drop(["image_right"])
+    elif how == "some labels":
+        table = table.drop(["left_p_lt", "middle_p_o"])
+    elif how == "label out of image":
+        col = table.column_names.index("middle_p_lb")
+        table = table.set_column(col, "middle_p_lb", pa.array([1e5] * table.num_rows))
+    elif how == "missing image":
+        (root / table.column("image_left")[1].as_py()).unlink()
+    elif how == "unreadable image":
+        (root / table.column("image_left")[0].as_py()).write_bytes(b"not a png")
+    elif how == "negative height":
+        calib = json.loads((root / "calibration.json").read_text())
+        calib["left"]["extrinsics"]["height_m"] = -1.5
+        (root / "calibration.json").write_text(json.dumps(calib))
+    elif how == "zero focal length":
+        calib = json.loads((root / "calibration.json").read_text())
+        calib["middle"]["intrinsics"]["f"] = 0
+        (root / "calibration.json").write_text(json.dumps(calib))
+    elif how == "no calibration":
+        (root / "calibration.json").unlink()
+    pacsv.write_csv(table, root / "frames.csv")
+
+
+@pytest.mark.parametrize("how, message", [
+    ("missing column", "lacks the column.* image_right"),
+    ("some labels", "lacks left_p_lt, middle_p_o"),
+    ("label out of image", "middle_p_lb = 100000 px is out of the image"),
+    ("missing image", "1 file.* of column image_left are missing"),
+    ("negative height", "left camera: extrinsics height_m"),
+    ("zero focal length", "middle camera: intrinsics f"),
+    ("no calibration", "no calibration"),
+])
+def test_bad_recordings_name_the_problem(tmp_path, how, message):
+    root = _recording(tmp_path)
+    _break(root, how)
+    with pytest.raises(DatasetError, match=message):
+        open_dataset(root)
+
+
+@pytest.mark.parametrize("how, message", [
+    ("unreadable image", "cannot read image"),
+    ("missing column", "lacks the column"),
+    ("negative height", "height_m"),
+])
+def test_bad_input_on_the_command_line(tmp_path, how, message):
+    root = _recording(tmp_path)
+    _break(root, how)
+    out = tmp_path / "show.png"
+    proc = subprocess.run([sys.executable, "-m", "hybrid_drive.cli", "dataset", "show",
+                           str(root), "--index", "0", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message.split()[0] in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".show*"))
+
+
+def test_generate_refuses_a_non_empty_folder_and_leaves_nothing_on_failure(tmp_path,
+                                                                         monkeypatch):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["dataset", "generate", "--out", str(out), "--frames", "3", "--quiet"]) == 2
+    assert (out / "keep.txt").read_text() == "mine"
+
+    import hybrid_drive.dataset.generate as gen
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(gen, "_write_table", broken)
+    with pytest.raises(RuntimeError):
+        generate_dataset(tmp_path / "new", GenerateSettings(frames=3, conditions=("clear",)),
+                         progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--frames", "0"], "must be >= 1"),
+    (["--frames", "5", "--conditions", "hail"], "invalid choice"),
+    (["--frames", "5", "--augment-fraction", "0.95"], "augment_fraction"),
+])
+def test_generate_bad_arguments(tmp_path, capsys, args, message):
+    assert main(["dataset", "generate", "--out", str(tmp_path / "x"), *args]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_check_summarises(dataset, capsys):
+    assert main(["dataset", "check", str(dataset)]) == 0
+    out = capsys.readouterr().out
+    assert "52 frames, labelled, with free-space masks" in out and "night" in out
+
+
+def test_copy_without_meta_but_with_calibration_json_still_opens(dataset, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(dataset, copy)
+    meta = json.loads((copy / "meta.json").read_text())
+    (copy / "meta.json").unlink()
+    (copy / "calibration.json").write_text(json.dumps(meta["calibration"]))
+    assert len(open_dataset(copy)) == 52
