@@ -27,16 +27,18 @@ def run_bench(repeats: int = 5) -> dict:
     -------
     sim_realtime_factor
         Simulated seconds per wall second of a whole closed-loop run of the driver model on
-        ``paper-a`` at state level (no images): road construction, perception, the paper's
-        algorithms, the controller, 100 Hz physics and logging; median over ``repeats`` runs.
+        ``paper-a`` at state level (``--perception state``, no cameras): road construction,
+        the cognitive map, the paper's algorithms, the controller, 100 Hz physics and logging;
+        median over ``repeats`` runs.
     sim_control_tick_us
         Wall time per 20 Hz control tick of that run (median) [us].
     frenet_projection_us
         One warm-started Cartesian-to-Frenet projection on ``curved-highway`` [us].
     vehicle_physics_step_us
         One 100 Hz step of the kinematic bicycle with its actuator [us].
-    sim_realtime_factor_noisy
-        As ``sim_realtime_factor`` with ``--perception noisy``.
+    sim_realtime_factor_truth, sim_realtime_factor_noisy
+        As ``sim_realtime_factor`` with ``--perception truth`` and ``noisy`` (exact or noisy
+        labels of the three cameras through the geometry of eq. 2-6 every tick).
     labels_us, geometry_us
         Exact labels of the three views of a scene, and the basic cognitive map from them by
         eq. 2-6 [us] (both run every tick with truth and noisy perception).
@@ -52,12 +54,15 @@ def run_bench(repeats: int = 5) -> dict:
     from .sim.road import Road
     from .types import SPEED, STATE_SIZE
 
+    from .sim.perception import make_perception
+
     scenario = BUILTIN_SCENARIOS["paper-a"]
     controller = make_controller("driver")
-    simulate(scenario, controller, seed=0)  # warm-up
+    state = make_perception("state")
+    simulate(scenario, controller, seed=0, perception=state)  # warm-up
     factors, tick_us, sim_s = [], [], 0.0
     for _ in range(repeats):
-        result = simulate(scenario, controller, seed=0)
+        result = simulate(scenario, controller, seed=0, perception=state)
         sim_s = result.sim_time_s
         factors.append(result.sim_time_s / result.wall_time_s)
         tick_us.append(result.wall_time_s / len(result.log["t"]) * 1e6)
@@ -73,12 +78,13 @@ def run_bench(repeats: int = 5) -> dict:
     vehicle = Vehicle(SimSettings().vehicle, "kinematic", 0.01, state)
     physics = _median_us(lambda: vehicle.advance(0.01, 11.0, 1), 2000, repeats)
 
-    from .sim.perception import NoisyPerception
-
-    noisy = []
-    for _ in range(repeats):
-        result = simulate(scenario, controller, seed=0, perception=NoisyPerception())
-        noisy.append(result.sim_time_s / result.wall_time_s)
+    camera_modes = {}
+    for mode in ("truth", "noisy"):
+        rates = []
+        for _ in range(repeats):
+            result = simulate(scenario, controller, seed=0, perception=make_perception(mode))
+            rates.append(result.sim_time_s / result.wall_time_s)
+        camera_modes[mode] = statistics.median(rates)
     labels_us, geometry_us = _perception_us(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
@@ -91,7 +97,8 @@ def run_bench(repeats: int = 5) -> dict:
         "sim_control_tick_us": round(statistics.median(tick_us), 2),
         "frenet_projection_us": round(frenet, 3),
         "vehicle_physics_step_us": round(physics, 3),
-        "sim_realtime_factor_noisy": round(statistics.median(noisy), 1),
+        "sim_realtime_factor_truth": round(camera_modes["truth"], 1),
+        "sim_realtime_factor_noisy": round(camera_modes["noisy"], 1),
         "labels_us": round(labels_us, 2),
         "geometry_us": round(geometry_us, 2),
         "render_fps": round(fps, 1),

@@ -48,7 +48,7 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         settings = SimSettings()
         controller = make_controller(controller_name, ControllerContext(
             vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
-        perception = make_perception(perception_name)
+        perception = make_perception(perception_name, vehicle=settings.vehicle)
     except (ScenarioError, UnknownControllerError, ValueError) as exc:
         raise InputError(str(exc)) from None
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
@@ -61,7 +61,7 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         extra = {"controller_params": params} if dataclasses.is_dataclass(params) else {}
         extra["perception"] = {"mode": perception.name, "calibration": perception.rig.to_dict(),
                                **{k: v for k, v in vars(perception).items()
-                                  if dataclasses.is_dataclass(v) and k != "rig"}}
+                                  if dataclasses.is_dataclass(v) and k not in ("rig", "vehicle")}}
         write_run(result, metrics, out_dir, extra)
     return metrics
 
@@ -197,9 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="one closed-loop run")
     p.add_argument("--scenario", required=True, help="built-in name or a .toml / .json file")
     p.add_argument("--controller", required=True, help="registered controller name")
-    p.add_argument("--perception", choices=["truth", "noisy"], default="truth",
-                   help="perception mode: truth (exact labels of the scene through the paper's "
-                        "geometry) or noisy (the same with a seeded error model)")
+    p.add_argument("--perception", choices=["state", "truth", "noisy"], default="truth",
+                   help="perception mode: truth (default; exact labels of the scene through the "
+                        "paper's geometry), noisy (the same with a seeded error model) or state "
+                        "(no cameras: the map from the car's state, fastest)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")

@@ -98,3 +98,23 @@ def test_bench_reports_the_realtime_factor(tmp_path, capsys):
     figures = json.loads(path.read_text())
     assert figures["sim_realtime_factor"] > 0 and figures["sim_scenario"] == "paper-a"
     assert json.loads(capsys.readouterr().out) == figures
+
+
+def test_simulate_with_noisy_perception_writes_the_perceived_map(tmp_path, capsys):
+    out = tmp_path / "noisy"
+    assert main(["simulate", "--scenario", "nav-change-right", "--controller", "driver",
+                 "--perception", "noisy", "--seed", "2", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["perception"] == "noisy" and metrics["completed"]
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["perception"]["mode"] == "noisy"
+    assert settings["perception"]["noise"]["line_sigma_px"] == 3.0
+    assert settings["perception"]["calibration"]["middle"]["extrinsics"]["height_m"] == 1.8
+    log = pq.read_table(out / "log.parquet").to_pydict()
+    assert "offset_perceived" in log and "offset_true" in log
+
+
+def test_simulate_rejects_an_unknown_perception_mode(capsys):
+    assert main(["simulate", "--scenario", "paper-a", "--controller", "driver",
+                 "--perception", "cnn"]) == 2
+    assert "invalid choice: 'cnn'" in capsys.readouterr().err

@@ -58,22 +58,13 @@ def test_straight_road_round_trip(lanes, width, lane, offset, heading, dists, pi
     vehicles = _vehicles(road, s, [(k, dist) for k, dist in zip(range(lanes), dists)])
     view = basic_cognitive_map(exact_labels(Scene.at(road, s, d, heading, vehicles), rig),
                                rig, FRONT)
-    obstacles = [_Obstacle(v) for v in vehicles]
-    ref = lane_view(road, s, d, heading, FRONT, FRONT, obstacles)
+    ref = lane_view(road, s, d, heading, FRONT, FRONT, vehicles)
     for name in ("d_m_left", "d_m_right", "d_l_left", "d_l_right", "d_r_left", "d_r_right"):
         a, b = getattr(view, name), getattr(ref, name)
         assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, abs=1e-6), name
     assert view.heading == pytest.approx(heading, abs=1e-9)
     for name in ("o_c", "o_l", "o_r"):
         assert getattr(view, name) == pytest.approx(getattr(ref, name), abs=1e-6), name
-
-
-class _Obstacle:
-    """The attributes of a simulator obstacle that :func:`lane_view` reads."""
-
-    def __init__(self, veh):
-        self.revealed, self.s = True, veh.s
-        self.spec = type("Spec", (), {"lane": veh.lane, "length_m": veh.length_m})
 
 
 @pytest.mark.parametrize("radius", [250.0, -400.0])

@@ -4,17 +4,18 @@ Every mode delivers a :class:`~hybrid_drive.geometry.Percept` (X = [p_lt, p_lb, 
 per view, eq. 1) and the same geometry (eq. 2-6, :func:`~hybrid_drive.geometry.basic_cognitive_map`)
 turns it into the cognitive map, so the CNN can take the place of these modes unchanged:
 
+- ``state``: no cameras; the cognitive map straight from the car's Frenet state
+  (:func:`lane_view`), the reference of the geometry tests and the fastest mode;
 - ``truth``: the exact labels of the scene (:func:`~hybrid_drive.sim.labels.exact_labels`);
 - ``noisy``: the exact labels through a seeded error model (:class:`NoiseModel`): Gaussian pixel
   noise, whole-camera dropouts, missed obstacles and occasional outliers on the boundary points.
 
-:func:`lane_view` is the state-level reference: the same quantities straight from the car's
-Frenet position, without cameras (tests compare the geometry with it).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -24,16 +25,21 @@ from .._checks import require_positive
 from ..camera import CameraRig
 from ..geometry import LaneView, Percept
 from .labels import LabelSettings, exact_labels
-from .obstacles import Obstacle
 from .road import Road
-from .scene import Scene
+from .scene import Scene, SceneVehicle
+from .vehicle import VehicleParams
 
 NAN = math.nan
 INF = math.inf
 
 
 class Perception(Protocol):
-    """A perception mode: the paper's X for the three views of a scene."""
+    """A perception mode: the paper's X for the three views of a scene.
+
+    ``perceive`` returns a :class:`~hybrid_drive.geometry.Percept`, which the simulator passes
+    through eq. 2-6; only the camera-less ``state`` mode returns the
+    :class:`~hybrid_drive.geometry.LaneView` itself.
+    """
 
     name: str
     rig: CameraRig
@@ -41,8 +47,40 @@ class Perception(Protocol):
     def reset(self, seed: int | None = None) -> None:
         """Start a run; ``seed`` seeds the mode's randomness."""
 
-    def perceive(self, scene: Scene) -> Percept:
+    def perceive(self, scene: Scene) -> Percept | LaneView:
         """The percept of one tick."""
+
+
+@dataclass
+class StatePerception:
+    """The cognitive map straight from the car's Frenet state, no cameras (``state``).
+
+    The reference the geometry is tested against, and the fastest mode (for sweeps and
+    training data at the level of the cognitive map).
+
+    Attributes
+    ----------
+    vehicle : VehicleParams
+        The car, for the distances from its centre of gravity to its bumpers.
+    rig : CameraRig
+        Unused by this mode; kept so that every mode names its calibration.
+    """
+
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    rig: CameraRig = field(default_factory=CameraRig)
+    name: str = "state"
+
+    def __post_init__(self) -> None:
+        half, offset = 0.5 * self.vehicle.length_m, self.vehicle.footprint_offset_m
+        self.front_m, self.rear_m = half + offset, half - offset
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the mode is deterministic."""
+
+    def perceive(self, scene: Scene) -> LaneView:
+        """The state-level :class:`LaneView` of ``scene``."""
+        return lane_view(scene.road, scene.s, scene.d, scene.heading, self.front_m, self.rear_m,
+                         scene.vehicles)
 
 
 @dataclass
@@ -161,12 +199,24 @@ class NoisyPerception:
 
 
 #: Perception modes built in here; ``cnn`` comes with the perception network.
-PERCEPTION_MODES = ("truth", "noisy")
+PERCEPTION_MODES = ("state", "truth", "noisy")
 
 
-def make_perception(name: str, rig: CameraRig | None = None) -> Perception:
-    """Build a perception mode by name; ``ValueError`` for an unknown name."""
+def make_perception(name: str, rig: CameraRig | None = None,
+                    vehicle: VehicleParams | None = None) -> Perception:
+    """Build a perception mode by name; ``ValueError`` for an unknown name.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PERCEPTION_MODES`.
+    rig : CameraRig, optional
+    vehicle : VehicleParams, optional
+        The car (its bumpers, for the ``state`` mode).
+    """
     rig = rig or CameraRig()
+    if name == "state":
+        return StatePerception(vehicle or VehicleParams(), rig)
     if name == "truth":
         return TruthPerception(rig)
     if name == "noisy":
@@ -175,8 +225,8 @@ def make_perception(name: str, rig: CameraRig | None = None) -> Perception:
 
 
 def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,
-                  obstacles: list[Obstacle]) -> float:
-    """Gap from the car's front to the nearest revealed obstacle in ``lane`` [m].
+                  vehicles: Sequence[SceneVehicle]) -> float:
+    """Gap from the car's front to the nearest vehicle in ``lane`` [m].
 
     Parameters
     ----------
@@ -188,7 +238,8 @@ def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,
         Distance from the car's centre to its front and rear bumper [m].
     lanes : int
         Number of lanes of the road (a lane outside ``[0, lanes)`` gives 0).
-    obstacles : list of Obstacle
+    vehicles : sequence of SceneVehicle
+        The scene's vehicles (obstacles of their lanes).
 
     Returns
     -------
@@ -198,18 +249,18 @@ def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,
     if lane < 0 or lane >= lanes:
         return 0.0
     best = INF
-    for ob in obstacles:
-        if not ob.revealed or ob.spec.lane != lane:
+    for veh in vehicles:
+        if veh.lane != lane:
             continue
-        half = 0.5 * ob.spec.length_m
-        if ob.s + half < s - rear:
+        half = 0.5 * veh.length_m
+        if veh.s + half < s - rear:
             continue  # fully behind the car: the cameras look forward
-        best = min(best, max(0.0, ob.s - half - (s + front)))
+        best = min(best, max(0.0, veh.s - half - (s + front)))
     return best
 
 
 def lane_view(road: Road, s: float, d: float, heading: float, front: float, rear: float,
-              obstacles: list[Obstacle]) -> LaneView:
+              vehicles: Sequence[SceneVehicle]) -> LaneView:
     """The state-level reference :class:`LaneView` for a car at Frenet (s, d).
 
     Parameters
@@ -221,7 +272,7 @@ def lane_view(road: Road, s: float, d: float, heading: float, front: float, rear
         Heading of the car relative to the road [rad].
     front, rear : float
         Distance from the centre to the front and rear bumper [m].
-    obstacles : list of Obstacle
+    vehicles : sequence of SceneVehicle
     """
     w, lanes = road.lane_width, road.lanes
     k = min(max(int(math.floor(d / w)), 0), lanes - 1)
@@ -232,6 +283,6 @@ def lane_view(road: Road, s: float, d: float, heading: float, front: float, rear
         d_m_left=left, d_m_right=right,
         d_l_left=left + w if has_left else NAN, d_l_right=left if has_left else NAN,
         d_r_left=right if has_right else NAN, d_r_right=right - w if has_right else NAN,
-        heading=heading, o_c=free_distance(k, s, front, rear, lanes, obstacles),
-        o_l=free_distance(k + 1, s, front, rear, lanes, obstacles),
-        o_r=free_distance(k - 1, s, front, rear, lanes, obstacles))
+        heading=heading, o_c=free_distance(k, s, front, rear, lanes, vehicles),
+        o_l=free_distance(k + 1, s, front, rear, lanes, vehicles),
+        o_r=free_distance(k - 1, s, front, rear, lanes, vehicles))

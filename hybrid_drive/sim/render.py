@@ -32,6 +32,11 @@ MARKING_WIDTH_M = 0.15
 DASHES = {"highway": (6.0, 15.0), "moderate_urban": (2.0, 6.0), "heavy_urban": (2.0, 6.0)}
 ROAD_RANGE_M = 200.0
 _UP = np.array([0.0, 0.0, 1.0, 1.0])  # z pattern of an upright quad (bottom edge first)
+_NOISE_OFFSET = 40.0  # grey levels; the noise texture is stored shifted by this
+#: Per condition: contrast and brightness of the final pass (cloudy, rain and snow are flat).
+_CONTRAST = {"clear": (1.0, 0.0), "illumination": (1.1, 0.0), "cloudy": (0.75, 35.0),
+             "rain": (0.8, 15.0), "snow": (0.8, 40.0), "night": (1.0, 0.0), "fog": (1.0, 0.0)}
+_MIN_QUAD_PX = 0.75  # quads smaller than this across are not drawn
 MARKING_RANGE_M = 120.0
 _NEAR_SPLIT_M = 8.0  # marking pieces that start this close to the camera are cut into 1 m
 SCENERY_RANGE_M = 150.0
@@ -89,10 +94,15 @@ class Renderer:
         self._backgrounds = [self._background(cam) for cam in rig.cameras]
         sigma = noise_sigma * (3.0 if cond == "night" else 1.0)
         rng = np.random.default_rng(12345)  # fixed texture: per-frame randomness picks crops
-        self._noise = np.clip(rng.normal(0, sigma, (2 * height, 2 * width, 1)), -40, 40)
-        self._noise_pos = np.maximum(self._noise, 0).astype(np.uint8).repeat(3, axis=2)
-        self._noise_neg = np.maximum(-self._noise, 0).astype(np.uint8).repeat(3, axis=2)
-        self._overlay = self._weather_layer(rng, cond)
+        # one texture holds the sensor noise (offset by _NOISE_OFFSET, so that it can go
+        # negative) and the rain or snow: the condition pass adds a crop of it in one operation
+        noise = np.clip(rng.normal(0, sigma, (2 * height, 2 * width, 1)), -_NOISE_OFFSET,
+                        _NOISE_OFFSET)
+        texture = np.repeat(noise + _NOISE_OFFSET, 3, axis=2)
+        weather = self._weather_layer(rng, cond)
+        if weather is not None:
+            texture = texture + weather
+        self._texture = np.clip(texture, 0, 255).astype(np.uint8)
         self._fog = [self._fog_layers(cam) for cam in rig.cameras] if cond == "fog" else None
         self._night = [self._headlights(cam) for cam in rig.cameras] if cond == "night" else None
         self._glare = self._glare_blob() if cond == "illumination" else None
@@ -236,60 +246,87 @@ class Renderer:
             quads_d.append(np.tile([d - half, d - half, d + half, d + half], (a.size, 1)))
         marking_sl = add(np.concatenate(quads_s), np.concatenate(quads_d))
 
-        # standing quads: (distance for sorting, s (n,4), d (n,4), z (n,4), colours (n,3))
-        groups = []
+        # standing quads (buildings, poles, vehicle faces), each with the distance of its
+        # object for the painter's order; a stable sort keeps the faces of one vehicle in order
+        keys, qs, qd, qz, cols = [], [], [], [], []
         b = sc.buildings
         if len(b):
             b = b[(b[:, 1] > s_cam) & (b[:, 0] < s_cam + SCENERY_RANGE_M)]
-            for row in b:
-                g = float(row[4])
-                groups.append((max(row[0], s_cam) - s_cam + 20.0, row[None, [0, 1, 1, 0]],
-                               np.full((1, 4), row[2]), row[None, 3] * _UP[None, :],
-                               np.array([[g, g, min(255.0, g * 1.05)]])))
+            keys.append(np.maximum(b[:, 0], s_cam) - s_cam + 20.0)
+            qs.append(b[:, [0, 1, 1, 0]])
+            qd.append(np.repeat(b[:, 2:3], 4, axis=1))
+            qz.append(b[:, 3:4] * _UP)
+            cols.append(np.stack([b[:, 4], b[:, 4], np.minimum(255.0, 1.05 * b[:, 4])], axis=1))
         pl = sc.poles
         if len(pl):
             pl = pl[(pl[:, 0] > s_cam) & (pl[:, 0] < s_cam + SCENERY_RANGE_M)]
-            for s, d, h in pl:
-                groups.append((s - s_cam, np.full((1, 4), s), d + np.array([[-.1, .1, .1, -.1]]),
-                               h * _UP[None, :], np.array([[70.0, 70.0, 70.0]])))
-        for veh in tuple(scene.vehicles) + tuple(sc.parked):
-            if veh.s + 0.5 * veh.length_m > s_cam + 1.0 and veh.s < s_cam + SCENERY_RANGE_M:
-                groups.append(self._vehicle(veh, scene, s_cam))
-        groups.sort(key=lambda item: -item[0])
+            keys.append(pl[:, 0] - s_cam)
+            qs.append(np.repeat(pl[:, 0:1], 4, axis=1))
+            qd.append(pl[:, 1:2] + np.array([-0.1, 0.1, 0.1, -0.1]))
+            qz.append(pl[:, 2:3] * _UP)
+            cols.append(np.full((len(pl), 3), 70.0))
+        vehicles = [v for v in tuple(scene.vehicles) + tuple(sc.parked)
+                    if v.s + 0.5 * v.length_m > s_cam + 1.0 and v.s < s_cam + SCENERY_RANGE_M]
+        if vehicles:
+            key, s4, d4, z4, col = self._vehicle_quads(vehicles, scene.d, s_cam)
+            keys.append(key)
+            qs.append(s4)
+            qd.append(d4)
+            qz.append(z4)
+            cols.append(col)
         standing_sl, colours = None, np.zeros((0, 3))
-        if groups:
-            standing_sl = add(np.concatenate([g[1] for g in groups]),
-                              np.concatenate([g[2] for g in groups]),
-                              np.concatenate([g[3] for g in groups]))
-            colours = np.concatenate([g[4] for g in groups])
+        if keys:
+            order = np.argsort(-np.concatenate(keys), kind="stable")
+            standing_sl = add(np.concatenate(qs)[order], np.concatenate(qd)[order],
+                              np.concatenate(qz)[order])
+            colours = np.concatenate(cols)[order]
         points = scene.frenet_to_vehicle(np.concatenate(parts_s), np.concatenate(parts_d),
                                          np.concatenate(parts_z))
         return {"points": points, "road": road_sl, "shadows": shadow_sl, "markings": marking_sl,
                 "standing": standing_sl, "colours": colours}
 
-    def _vehicle(self, veh: SceneVehicle, scene: Scene, s_cam: float) -> tuple:
-        """The quads of one vehicle in drawing order: shadow, near side, roof, rear details."""
-        rear = veh.s - 0.5 * veh.length_m
-        front = veh.s + 0.5 * veh.length_m
-        hw, h = 0.5 * veh.width_m, veh.height_m
-        d0, d1 = veh.d - hw, veh.d + hw
-        side = d1 if veh.d < scene.d else d0
-        r = max(rear, s_cam + 1.0)
-        body = np.array(veh.colour, dtype=float)
-        s = [[rear - 0.3, front + 0.3, front + 0.3, rear - 0.3], [r, front, front, r],
-             [r, front - 0.5, front - 0.5, r]]
-        d = [[d0 - 0.2, d0 - 0.2, d1 + 0.2, d1 + 0.2], [side] * 4, [d0, d0, d1, d1]]
-        z = [[0.0] * 4, list(h * _UP), [h] * 4]
-        col = [np.full(3, 25.0), body * 0.55, body * 0.75 + 64]
-        if rear >= s_cam + 1.0:
-            s += [[rear] * 4] * 4
-            d += [[d1, d0, d0, d1], [d1 - 0.15, d0 + 0.15, d0 + 0.25, d1 - 0.25],
-                  [d1 - 0.1, d1 - 0.35, d1 - 0.35, d1 - 0.1], [d0 + 0.35, d0 + 0.1, d0 + 0.1, d0 + 0.35]]
-            z += [list(h * _UP), list(h * np.array([0.62, 0.62, 0.95, 0.95]))] + \
-                 [list(h * np.array([0.45, 0.45, 0.6, 0.6]))] * 2
-            tail = (40.0, 40.0, 255.0) if self.scenery.condition == "night" else (30.0, 30.0, 200.0)
-            col += [body, np.array([45.0, 35.0, 35.0]), np.array(tail), np.array(tail)]
-        return (rear - s_cam, np.array(s), np.array(d), np.array(z), np.array(col))
+    def _vehicle_quads(self, vehicles: list[SceneVehicle], ego_d: float, s_cam: float):
+        """Quads of vehicles in drawing order per vehicle: shadow, near side, roof, and when the
+        rear is in view the rear, rear window and two tail lights.
+
+        Returns per quad: sort key (the vehicle's rear distance), s, d, z (each (n, 4)) and
+        colour (n, 3).
+        """
+        arr = np.array([(v.s, v.d, v.length_m, v.width_m, v.height_m, *v.colour)
+                        for v in vehicles], dtype=float)
+        s, d, length, width, h = arr[:, :5].T
+        body = arr[:, 5:8]
+        rear, front = s - 0.5 * length, s + 0.5 * length
+        d0, d1 = d - 0.5 * width, d + 0.5 * width
+        side = np.where(d < ego_d, d1, d0)
+        r = np.maximum(rear, s_cam + 1.0)
+        rr = np.repeat(rear[:, None], 4, axis=1)
+        one = np.ones(4)
+        n = len(vehicles)
+        qs = np.stack([
+            np.stack([rear - 0.3, front + 0.3, front + 0.3, rear - 0.3], 1),
+            np.stack([r, front, front, r], 1),
+            np.stack([r, front - 0.5, front - 0.5, r], 1), rr, rr, rr, rr], axis=1)
+        qd = np.stack([
+            np.stack([d0 - 0.2, d0 - 0.2, d1 + 0.2, d1 + 0.2], 1), side[:, None] * one,
+            np.stack([d0, d0, d1, d1], 1), np.stack([d1, d0, d0, d1], 1),
+            np.stack([d1 - 0.15, d0 + 0.15, d0 + 0.25, d1 - 0.25], 1),
+            np.stack([d1 - 0.1, d1 - 0.35, d1 - 0.35, d1 - 0.1], 1),
+            np.stack([d0 + 0.35, d0 + 0.1, d0 + 0.1, d0 + 0.35], 1)], axis=1)
+        hz = h[:, None]
+        qz = np.stack([np.zeros((n, 4)), hz * _UP, hz * one, hz * _UP,
+                       hz * np.array([0.62, 0.62, 0.95, 0.95]),
+                       hz * np.array([0.45, 0.45, 0.6, 0.6]),
+                       hz * np.array([0.45, 0.45, 0.6, 0.6])], axis=1)
+        tail = np.array((40.0, 40.0, 255.0) if self.scenery.condition == "night"
+                        else (30.0, 30.0, 200.0))
+        col = np.stack([np.full((n, 3), 25.0), body * 0.55, body * 0.75 + 64, body,
+                        np.full((n, 3), [45.0, 35.0, 35.0]), np.tile(tail, (n, 1)),
+                        np.tile(tail, (n, 1))], axis=1)
+        keep = np.ones((n, 7), dtype=bool)
+        keep[:, 3:] = (rear >= s_cam + 1.0)[:, None]  # the rear only when it is in front
+        key = np.repeat((rear - s_cam)[:, None], 7, axis=1)
+        return key[keep], qs[keep], qd[keep], qz[keep], col[keep]
 
     def _draw(self, img: np.ndarray, uv: np.ndarray, depth: np.ndarray, prims: dict,
               cam: Camera, scene: Scene) -> None:
@@ -333,41 +370,30 @@ class Renderer:
         lo, hi = q.min(axis=1), q.max(axis=1)
         ok &= (hi[:, 0] >= 0) & (lo[:, 0] < width * _SCALE) & (hi[:, 1] >= 0)
         ok &= lo[:, 1] < height * _SCALE
-        ok &= (hi - lo).max(axis=1) >= 4  # at least a quarter pixel across
+        ok &= (hi - lo).max(axis=1) >= _MIN_QUAD_PX * _SCALE
         return ok if ok.any() else None
 
     def _condition(self, img: np.ndarray, i: int, cam: Camera, scene: Scene,
                    rng: np.random.Generator, gain: float) -> None:
         cond = self.scenery.condition
-        width, height = self.size
-        if cond == "cloudy":
-            cv2.convertScaleAbs(img, dst=img, alpha=0.75 * gain, beta=35)
-        elif cond == "rain":
+        if cond == "rain":
             cv2.blur(img, (3, 3), dst=img)
-            cv2.convertScaleAbs(img, dst=img, alpha=0.8 * gain, beta=15)
-            cv2.add(img, self._crop(self._overlay, rng), dst=img)
-        elif cond == "snow":
-            cv2.convertScaleAbs(img, dst=img, alpha=0.8 * gain, beta=40)
-            cv2.add(img, self._crop(self._overlay, rng), dst=img)
         elif cond == "fog":
             keep, add = self._fog[i]
             cv2.multiply(img, keep, dst=img, scale=1 / 255)
             cv2.add(img, add, dst=img)
         elif cond == "night":
-            cv2.multiply(img, self._night[i], dst=img, scale=gain / 255)
+            cv2.multiply(img, self._night[i], dst=img, scale=1 / 255)
         elif cond == "illumination":
-            cv2.convertScaleAbs(img, dst=img, alpha=1.1 * gain, beta=0)
             rel = (self.scenery.sun_azimuth - scene.yaw - cam.extrinsics.yaw_rad + math.pi) % (
                 2 * math.pi) - math.pi
             if abs(rel) < 0.7:  # the sun is in view: glare near the horizon
                 k = cam.intrinsics
-                cx = int(k.cx - k.f * math.tan(rel))
-                cy = int(cam.horizon_row - 25)
-                self._add_blob(img, cx, cy)
-        else:
-            cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0)
-        cv2.add(img, self._crop(self._noise_pos, rng), dst=img)
-        cv2.subtract(img, self._crop(self._noise_neg, rng), dst=img)
+                self._add_blob(img, int(k.cx - k.f * math.tan(rel)), int(cam.horizon_row - 25))
+        alpha, beta = _CONTRAST[cond]
+        # contrast, brightness jitter, sensor noise and rain / snow in one pass
+        cv2.addWeighted(img, alpha * gain, self._crop(self._texture, rng), 1.0,
+                        beta - _NOISE_OFFSET, dst=img)
 
     def _crop(self, layer: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         width, height = self.size

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..cognitive import CognitiveSettings, LaneChangePlanner, driving_intention, speed_command
 from ..controllers import SteeringController
-from ..geometry import Percept, basic_cognitive_map
+from ..geometry import LaneView, Percept, basic_cognitive_map
 from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
                      ControlObservation, Intention, LaneState, NavCommand)
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
@@ -289,7 +289,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     dt = settings.control_dt_s
     substeps = int(round(dt / settings.physics_dt_s))
     offset = vp.footprint_offset_m
-    front, rear = 0.5 * vp.length_m + offset, 0.5 * vp.length_m - offset
+    front = 0.5 * vp.length_m + offset  # centre of gravity to the front bumper [m]
     road_width = road.lanes * road.lane_width
     lane_width = road.lane_width
     end_s = scenario.end_s
@@ -304,6 +304,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     completed = False
     hint = -1
     hold = _Hold(int(round(settings.hold_s / dt)))
+    vehicles, n_revealed = (), 0
+    any_moving = any(ob.spec.speed_mps > 0 for ob in obstacles)
     prev_lane = road.lane_of(d0)
     st = vehicle.state
     for tick in range(n_ticks):
@@ -321,10 +323,16 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         hit = _collides(st, offset, vp, road, obstacles, s)
         collisions += hit
 
-        scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint,
-                      obstacle_vehicles(obstacles, road))
-        percept, held = hold(perception.perceive(scene))
-        view = basic_cognitive_map(percept, rig, front)
+        revealed = sum(ob.revealed for ob in obstacles)
+        if revealed != n_revealed or any_moving:  # stopped obstacles stay where they appeared
+            vehicles, n_revealed = obstacle_vehicles(obstacles, road), revealed
+        scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint, vehicles)
+        seen = perception.perceive(scene)
+        if isinstance(seen, LaneView):
+            view, held = seen, 0
+        else:
+            percept, held = hold(seen)
+            view = basic_cognitive_map(percept, rig, front)
         lane = road.lane_of(d)
         if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
             lane_changes[-1].crossed_t = t
