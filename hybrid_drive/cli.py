@@ -88,8 +88,38 @@ def _cmd_demo(args) -> int:
     for scenario in ("paper-a", "nav-change-left"):
         metrics = _run_one(scenario, "driver", args.seed, out / scenario)
         print(_summary(metrics, out / scenario))
-    print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes")
+    cameras = out / "paper-a" / "cameras.png"
+    _demo_cameras(args.seed, cameras)
+    print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes and at {cameras} "
+          f"for what the three cameras saw as the first car came up (labels drawn)")
     return 0
+
+
+def _demo_cameras(seed: int, out: Path) -> None:
+    """The three camera views of paper-a at the tick the first obstacle is 50 m ahead or less."""
+    import numpy as np
+
+    from .controllers import make_controller
+    from .dataset.show import show_scene
+    from .sim import BUILTIN_SCENARIOS, simulate
+    from .sim.scenery import make_scenery
+
+    seen = []
+
+    def observe(record):
+        if not seen and record.cmap.o_c <= 50.0:
+            seen.append(record)
+
+    result = simulate(BUILTIN_SCENARIOS["paper-a"], make_controller("driver"), seed=seed,
+                      observer=observe)
+    if seen:
+        record = seen[0]
+        scenery = make_scenery(result.road, "highway", "clear", np.random.default_rng(seed),
+                               traffic=False)
+        from .camera import CameraRig
+
+        show_scene(record.scene, CameraRig(), scenery, out,
+                   f"paper-a t = {record.t:.1f} s, O_C = {record.cmap.o_c:.1f} m")
 
 
 def _cmd_bench(args) -> int:

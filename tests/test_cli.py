@@ -90,6 +90,8 @@ def test_demo_says_where_its_outputs_are(tmp_path, capsys):
     out = capsys.readouterr().out
     assert str(tmp_path / "demo" / "paper-a" / "trajectory.png") in out
     assert (tmp_path / "demo" / "nav-change-left" / "metrics.json").exists()
+    cameras = tmp_path / "demo" / "paper-a" / "cameras.png"
+    assert str(cameras) in out and cameras.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_bench_reports_the_realtime_factor(tmp_path, capsys):

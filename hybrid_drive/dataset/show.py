@@ -53,13 +53,7 @@ def show_frame(recording: Recording, index: int, out: Path) -> None:
     if not 0 <= index < len(recording):
         raise IndexError(f"--index {index} is out of range: the data set has {len(recording)} "
                          f"frames (0 .. {len(recording) - 1})")
-    images = recording.images(index)
     x, lane, obstacle = recording.labels(index)
-    masks = recording.masks(index)
-    views = [draw_labels(images[i], x[i], bool(lane[i]), bool(obstacle[i]),
-                         None if masks is None else masks[i]) for i in range(3)]
-    width = images.shape[2]
-    caption = np.full((22, 3 * width, 3), 32, dtype=np.uint8)
     row = recording.row(index)
     text = f"frame {index}"
     for key in ("scene_class", "condition"):
@@ -67,13 +61,32 @@ def show_frame(recording: Recording, index: int, out: Path) -> None:
             text += f"  {row[key]}"
     if row.get("augmented"):
         text += "  recovery view"
-    text += "  |  " + "   ".join(VIEWS)
-    cv2.putText(caption, text, (6, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (230, 230, 230), 1,
-                cv2.LINE_AA)
-    sheet = np.concatenate([caption, np.concatenate(views, axis=1)], axis=0)
+    _write_sheet(recording.images(index), x, lane, obstacle, recording.masks(index), text, out)
+
+
+def show_scene(scene, rig, scenery, out: Path, caption: str = "") -> None:
+    """Render a simulator scene's three views and write them with their exact labels."""
+    from ..sim.labels import exact_labels, free_space_masks
+    from ..sim.render import Renderer
+
+    percept = exact_labels(scene, rig)
+    images = Renderer(rig, scenery).render(scene, np.random.default_rng(0))
+    masks = free_space_masks(scene, rig, percept=percept)
+    _write_sheet(images, percept.x, percept.lane, percept.obstacle, masks, caption, out)
+
+
+def _write_sheet(images: np.ndarray, x: np.ndarray, lane: np.ndarray, obstacle: np.ndarray,
+                 masks: np.ndarray | None, text: str, out: Path) -> None:
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise ValueError(f"--out {out} must be a .png file")
+    views = [draw_labels(images[i], x[i], bool(lane[i]), bool(obstacle[i]),
+                         None if masks is None else masks[i]) for i in range(3)]
+    width = images.shape[2]
+    caption = np.full((22, 3 * width, 3), 32, dtype=np.uint8)
+    cv2.putText(caption, f"{text}  |  " + "   ".join(VIEWS), (6, 15), cv2.FONT_HERSHEY_SIMPLEX,
+                0.45, (230, 230, 230), 1, cv2.LINE_AA)
+    sheet = np.concatenate([caption, np.concatenate(views, axis=1)], axis=0)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.png")
     if not cv2.imwrite(str(tmp), sheet):
