@@ -179,7 +179,13 @@ def _cmd_dataset_show(args) -> int:
 def _cmd_dataset_check(args) -> int:
     from collections import Counter
 
+    from .dataset import DatasetError
+
     recording = _open_dataset(args.data)
+    try:
+        recording.verify_images(progress=not args.quiet)
+    except DatasetError as exc:
+        raise InputError(str(exc)) from None
     table = recording.table
     print(f"{args.data}: {len(recording)} frames, "
           f"{'labelled' if recording.labelled else 'no labels'}, "
@@ -261,8 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--index", type=_non_negative_int, required=True, help="frame index")
     s.add_argument("--out", type=Path, required=True, help="PNG file to write")
     s.set_defaults(func=_cmd_dataset_show)
-    c = dsub.add_parser("check", help="validate a data set or a recording and summarise it")
+    c = dsub.add_parser("check", help="validate a data set or a recording (decoding every "
+                                      "image) and summarise it")
     c.add_argument("data", type=Path, help="data-set folder")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_dataset_check)
 
     p = sub.add_parser("bench", help="performance figures as JSON")

@@ -111,6 +111,14 @@ class Recording:
         return np.stack([self._read(self.table[c][index], cv2.IMREAD_GRAYSCALE,
                                     (height, width)) > 127 for c in MASK_COLUMNS]).astype(np.uint8)
 
+    def verify_images(self, progress: bool = False) -> None:
+        """Decode every image and mask once; ``DatasetError`` names the first bad file."""
+        from tqdm import tqdm
+
+        for i in tqdm(range(len(self)), desc="images", unit="frame", disable=not progress):
+            self.images(i)
+            self.masks(i)
+
     def row(self, index: int) -> dict:
         """All table values of a frame."""
         return {k: v[index].item() if hasattr(v[index], "item") else v[index]

@@ -189,18 +189,19 @@ def test_bad_recordings_name_the_problem(tmp_path, how, message):
         open_dataset(root)
 
 
+@pytest.mark.parametrize("command", ["show", "check"])
 @pytest.mark.parametrize("how, message", [
     ("unreadable image", "cannot read image"),
     ("missing column", "lacks the column"),
     ("negative height", "height_m"),
 ])
-def test_bad_input_on_the_command_line(tmp_path, how, message):
+def test_bad_input_on_the_command_line(tmp_path, how, message, command):
     root = _recording(tmp_path)
     _break(root, how)
     out = tmp_path / "show.png"
-    proc = subprocess.run([sys.executable, "-m", "hybrid_drive.cli", "dataset", "show",
-                           str(root), "--index", "0", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    extra = ["--index", "0", "--out", str(out)] if command == "show" else ["--quiet"]
+    proc = subprocess.run([sys.executable, "-m", "hybrid_drive.cli", "dataset", command,
+                           str(root), *extra], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message.split()[0] in lines[0] and "Traceback" not in proc.stderr
@@ -239,7 +240,7 @@ def test_generate_bad_arguments(tmp_path, capsys, args, message):
 
 
 def test_check_summarises(dataset, capsys):
-    assert main(["dataset", "check", str(dataset)]) == 0
+    assert main(["dataset", "check", str(dataset), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "52 frames, labelled, with free-space masks" in out and "night" in out
 
