@@ -3,14 +3,14 @@
 Frames are shared out evenly over every (scene class, condition) pair asked for. Each pair gets
 drives of its own: a random road of that class (lanes, width, a curve or not), a sampled
 human-like driver (:func:`~hybrid_drive.sim.driver.sample_driver`) in closed loop with truth
-perception, other traffic and stopped cars that appear ahead (so the drives hold the paper's lane
-changes and obstacles), and navigation commands. Every ``frame_interval_s`` the three views are
-rendered and stored with the exact labels, free-space masks, vehicle states, the driver's
+perception, other traffic and stopped cars that appear ahead (so the drives hold the paper's
+lane changes and obstacles), and navigation commands. Every ``frame_interval_s`` the three views
+are rendered and stored with the exact labels, free-space masks, vehicle states, the driver's
 actions (steering-wheel angle; accelerator and brake as the speed law's acceleration over its
-limits) and the cognitive map the driver saw. ``augment_fraction`` of the frames are recovery views (sec. IV-B,
-V-A-1): the car displaced sideways and yawed, each view synthesised from the nearest camera by
-viewpoint transformation, its labels and masks transformed with the same homography; their
-actions are NaN (what the driver would do from that pose was not recorded).
+limits) and the cognitive map the driver saw. ``augment_fraction`` of the frames are recovery
+views (sec. IV-B, V-A-1): the car displaced sideways and yawed, each view synthesised from the
+nearest camera by viewpoint transformation, its labels and masks transformed with the same
+homography; their actions are NaN (what the driver would do from that pose was not recorded).
 """
 
 from __future__ import annotations
@@ -240,7 +240,8 @@ def _row(frame: int, sequence: int, scene_class: str, condition: str, record, pe
     accel = vp.speed_gain_per_s * (record.speed_cmd - v)
     row = {
         "frame": frame, "sequence": sequence, "scene_class": scene_class, "condition": condition,
-        "augmented": False, "augment_lateral_m": 0.0, "augment_yaw_rad": 0.0, "t": record.t, "speed": v, "yaw_rate": st[YAW_RATE],
+        "augmented": False, "augment_lateral_m": 0.0, "augment_yaw_rad": 0.0, "t": record.t,
+        "speed": v, "yaw_rate": st[YAW_RATE],
         "steer": st[STEER], "lat_accel": record.lat_accel, "x": st[X], "y": st[Y],
         "yaw": st[YAW], "s": scene.s, "d": scene.d, "heading": scene.heading,
         "lateral_offset": scene.d - road.lane_centre_d(lane), "lane_index": lane,

@@ -76,7 +76,8 @@ class RoadVehicleDataset(Dataset):
         x, lane, obstacle = rec.labels(frame)
         masks = rec.masks(frame)
         item = {"image": self._to_tensor(images), "x": torch.from_numpy(x[views]).float(),
-                "lane": torch.from_numpy(lane[views]), "obstacle": torch.from_numpy(obstacle[views]),
+                "lane": torch.from_numpy(lane[views]),
+                "obstacle": torch.from_numpy(obstacle[views]),
                 "view": torch.tensor(views), "index": frame}
         if masks is not None:
             item["mask"] = torch.from_numpy(masks[views])

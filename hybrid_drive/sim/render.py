@@ -228,7 +228,8 @@ class Renderer:
                                       np.full(stations.size, -0.3)]))
         shadow_sl = None
         if len(sc.shadows):
-            sh = sc.shadows[(sc.shadows[:, 1] > s_cam - 2) & (sc.shadows[:, 0] < s_cam + SCENERY_RANGE_M)]
+            near = (sc.shadows[:, 1] > s_cam - 2) & (sc.shadows[:, 0] < s_cam + SCENERY_RANGE_M)
+            sh = sc.shadows[near]
             if len(sh):
                 shadow_sl = add(sh[:, [0, 1, 1, 0]], sh[:, [2, 2, 3, 3]])
         half = 0.5 * MARKING_WIDTH_M
