@@ -220,7 +220,7 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
                 frame = len(rows)
                 images = renderer.render(record.scene, rng)
                 percept = exact_labels(record.scene, rig)
-                masks = free_space_masks(record.scene, rig, percept=percept)
+                masks = free_space_masks(record.scene, rig)
                 row = _row(frame, sequence, scene_class, condition, record, percept, road, vp)
                 _write_frame(tmp, row, images, masks)
                 rows.append(row)

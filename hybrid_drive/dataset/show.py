@@ -71,7 +71,7 @@ def show_scene(scene, rig, scenery, out: Path, caption: str = "") -> None:
 
     percept = exact_labels(scene, rig)
     images = Renderer(rig, scenery).render(scene, np.random.default_rng(0))
-    masks = free_space_masks(scene, rig, percept=percept)
+    masks = free_space_masks(scene, rig)
     _write_sheet(images, percept.x, percept.lane, percept.obstacle, masks, caption, out)
 
 

@@ -147,8 +147,8 @@ def _contact_station(scene: Scene, lane: int, s_cam: float, near: float,
     return best
 
 
-def free_space_masks(scene: Scene, rig: CameraRig, settings: LabelSettings | None = None,
-                     percept: Percept | None = None) -> np.ndarray:
+def free_space_masks(scene: Scene, rig: CameraRig,
+                     settings: LabelSettings | None = None) -> np.ndarray:
     """Per-pixel free space of each view's lane, (3, height, width) uint8 (1 = free).
 
     Parameters
@@ -156,8 +156,6 @@ def free_space_masks(scene: Scene, rig: CameraRig, settings: LabelSettings | Non
     scene : Scene
     rig : CameraRig
     settings : LabelSettings, optional
-    percept : Percept, optional
-        The exact labels of the same scene, if already computed.
     """
     settings = settings or LabelSettings()
     width, height = rig.image_size

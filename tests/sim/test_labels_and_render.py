@@ -41,7 +41,7 @@ def test_free_space_ends_at_the_obstacle_and_follows_the_lane():
     road = _solid_road()
     scene = Scene.at(road, 100.0, 5.25, 0.0, (SceneVehicle(140.0, 5.25, lane=1),))
     percept = exact_labels(scene, RIG)
-    masks = free_space_masks(scene, RIG, percept=percept)
+    masks = free_space_masks(scene, RIG)
     middle = masks[1]
     rows = np.flatnonzero(middle.any(axis=1))
     assert rows.max() == 239
