@@ -48,6 +48,9 @@ def run_bench(repeats: int = 5) -> dict:
     render_fps_2proc
         The same with two processes rendering at once (this machine's two cores), in images
         per second of both together.
+    kf_step_us, kf_step_fraction_of_tick
+        One step of the lane-state Kalman filter (prediction, six lines measured, gated and
+        fused) [us], and that as a share of the 50 ms control period.
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -86,6 +89,7 @@ def run_bench(repeats: int = 5) -> dict:
             rates.append(result.sim_time_s / result.wall_time_s)
         camera_modes[mode] = statistics.median(rates)
     labels_us, geometry_us = _perception_us(repeats)
+    kf_us = _kf_step_us(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
     return {
@@ -101,6 +105,8 @@ def run_bench(repeats: int = 5) -> dict:
         "sim_realtime_factor_noisy": round(camera_modes["noisy"], 1),
         "labels_us": round(labels_us, 2),
         "geometry_us": round(geometry_us, 2),
+        "kf_step_us": round(kf_us, 2),
+        "kf_step_fraction_of_tick": round(kf_us * 1e-6 / SimSettings().control_dt_s, 5),
         "render_fps": round(fps, 1),
         "render_fps_2proc": round(fps2, 1),
         "render_size": "320x240",
@@ -176,3 +182,20 @@ def _perception_us(repeats: int) -> tuple[float, float]:
     labels = _median_us(lambda: exact_labels(scene, rig), 500, repeats)
     geometry = _median_us(lambda: basic_cognitive_map(percept, rig, 2.14), 500, repeats)
     return labels, geometry
+
+
+def _kf_step_us(repeats: int) -> float:
+    from .camera import CameraRig
+    from .estimators import LaneKalmanFilter
+    from .sim import SimSettings
+    from .sim.labels import exact_labels
+    from .sim.road import Road, RoadSpec
+    from .sim.scene import Scene
+
+    vp = SimSettings().vehicle
+    rig = CameraRig()
+    percept = exact_labels(Scene.at(Road(RoadSpec(lanes=3)), 100.0, 5.0, 0.02), rig)
+    kf = LaneKalmanFilter(rig, vp.wheelbase_m, vp.cg_to_rear_m)
+    for _ in range(50):
+        kf.step(percept, 11.0, 0.01, 0.005, 0.05)
+    return _median_us(lambda: kf.step(percept, 11.0, 0.01, 0.005, 0.05), 500, repeats)

@@ -34,8 +34,22 @@ def _summary(metrics: dict, out_dir: Path | None) -> str:
             f"{metrics['wall_time_s']:.2f} s{where}")
 
 
+def _make_estimator(name: str | None, perception, vehicle):
+    """The lane-state filter by name; the default is ``kf`` for noisy perception."""
+    if name is None:
+        name = "kf" if perception.name == "noisy" else "none"
+    if name == "none":
+        return None
+    if perception.name == "state":
+        raise InputError("--estimator kf needs camera perception (truth or noisy); "
+                         "--perception state has no labels to filter")
+    from .estimators import LaneKalmanFilter
+
+    return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m)
+
+
 def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
-             perception_name: str = "truth"):
+             perception_name: str = "truth", estimator_name: str | None = None):
     """Load, simulate and (optionally) write one run; returns its metrics."""
     from .analysis.metrics import run_metrics
     from .controllers import ControllerContext, UnknownControllerError, make_controller
@@ -51,17 +65,22 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         perception = make_perception(perception_name, vehicle=settings.vehicle)
     except (ScenarioError, UnknownControllerError, ValueError) as exc:
         raise InputError(str(exc)) from None
+    estimator = _make_estimator(estimator_name, perception, settings.vehicle)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} exists and is not a folder")
-    result = simulate(scenario, controller, seed=seed, settings=settings, perception=perception)
+    result = simulate(scenario, controller, seed=seed, settings=settings, perception=perception,
+                      estimator=estimator)
     metrics = run_metrics(result)
     metrics["perception"] = perception.name
+    metrics["estimator"] = estimator.name if estimator is not None else "none"
     if out_dir is not None:
         params = getattr(controller, "params", None)
         extra = {"controller_params": params} if dataclasses.is_dataclass(params) else {}
         extra["perception"] = {"mode": perception.name, "calibration": perception.rig.to_dict(),
                                **{k: v for k, v in vars(perception).items()
                                   if dataclasses.is_dataclass(v) and k not in ("rig", "vehicle")}}
+        extra["estimator"] = ({"name": estimator.name, "settings": estimator.settings}
+                              if estimator is not None else {"name": "none"})
         write_run(result, metrics, out_dir, extra)
     return metrics
 
@@ -75,7 +94,8 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception)
+    metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception,
+                       args.estimator)
     print(_summary(metrics, args.out))
     return 0
 
@@ -237,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception mode: truth (default; exact labels of the scene through the "
                         "paper's geometry), noisy (the same with a seeded error model) or state "
                         "(no cameras: the map from the car's state, fastest)")
+    p.add_argument("--estimator", choices=["none", "kf"], default=None,
+                   help="lane-state filter between perception and control (default: kf with "
+                        "noisy perception, none otherwise)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")

@@ -142,6 +142,28 @@ def obstacle_depth(camera: Camera, row: float) -> float:
     return k.f * camera.extrinsics.height_m / (row - k.cy)
 
 
+def boundary_line(camera: Camera, top_x: float, bottom_x: float):
+    """Eq. 2-5 for one boundary line given by its x at the top and bottom rows, in the vehicle
+    frame.
+
+    Returns
+    -------
+    d : float
+        Signed lateral distance from the centre of gravity to the line, left positive [m].
+    heading : float
+        Heading of the vehicle relative to the line, positive left [rad].
+    points : tuple of float
+        The two ground points (X_m, Z_m, X_b, Z_b) in the camera's ground frame [m].
+    """
+    e = camera.extrinsics
+    xm, zm = ground_point(camera, top_x, 0.0)
+    xb, zb = ground_point(camera, bottom_x, camera.intrinsics.height - 1.0)
+    d_cam, angle = line_distance_angle(xm, zm, xb, zb)
+    heading = angle - e.yaw_rad
+    return (d_cam + e.x_m * math.sin(heading) + e.y_m * math.cos(heading), heading,
+            (xm, zm, xb, zb))
+
+
 @dataclass(frozen=True, slots=True)
 class ViewGeometry:
     """The physical quantities of one view, in the vehicle frame.
@@ -178,19 +200,13 @@ def view_geometry(camera: Camera, x: np.ndarray, has_obstacle: bool,
     front_m : float
         Distance from the centre of gravity to the front bumper [m].
     """
-    bottom = camera.intrinsics.height - 1.0
     e = camera.extrinsics
     lines = []
     for top_x, bottom_x in ((x[P_LT], x[P_LB]), (x[P_RT], x[P_RB])):
         if not (math.isfinite(top_x) and math.isfinite(bottom_x)):
             lines.append((math.nan, math.nan, None))
             continue
-        xm, zm = ground_point(camera, top_x, 0.0)
-        xb, zb = ground_point(camera, bottom_x, bottom)
-        d_cam, angle = line_distance_angle(xm, zm, xb, zb)
-        heading = angle - e.yaw_rad
-        d = d_cam + e.x_m * math.sin(heading) + e.y_m * math.cos(heading)
-        lines.append((d, heading, (xm, zm, xb, zb)))
+        lines.append(boundary_line(camera, top_x, bottom_x))
 
     gap = math.inf
     if has_obstacle:
@@ -249,6 +265,6 @@ def _mean_finite(values: list[float]) -> float:
     return sum(good) / len(good) if good else math.nan
 
 
-__all__ = ["LABEL_NAMES", "LaneView", "P_LB", "P_LT", "P_O", "P_RB", "P_RT", "Percept",
-           "VIEWS", "ViewGeometry", "basic_cognitive_map", "ground_point", "level",
+__all__ = ["LABEL_NAMES", "LaneView", "P_LB", "P_LT", "P_O", "P_RB", "P_RT", "Percept", "VIEWS",
+           "ViewGeometry", "basic_cognitive_map", "boundary_line", "ground_point", "level",
            "line_distance_angle", "obstacle_depth", "view_geometry"]

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -35,7 +36,11 @@ def test_simulate_writes_all_outputs_and_is_deterministic(tmp_path, capsys):
                    "lateral_error", "active_controller"):
         assert column in log.column_names
     assert log.num_rows == int(round(metrics["sim_time_s"] / 0.05)) + 1
-    assert pq.read_table(b / "log.parquet").equals(log)
+    other = pq.read_table(b / "log.parquet").to_pydict()
+    for name, column in log.to_pydict().items():  # NaN-aware: est_* are NaN without a filter
+        mine, theirs = np.asarray(column), np.asarray(other[name])
+        assert (np.array_equal(mine, theirs, equal_nan=True) if mine.dtype.kind == "f"
+                else np.array_equal(mine, theirs)), name
     assert (a / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
     settings = json.loads((a / "settings.json").read_text())
     assert settings["seed"] == 4 and "near_distance_m" in settings["controller_params"]
@@ -120,3 +125,31 @@ def test_simulate_rejects_an_unknown_perception_mode(capsys):
     assert main(["simulate", "--scenario", "paper-a", "--controller", "driver",
                  "--perception", "cnn"]) == 2
     assert "invalid choice: 'cnn'" in capsys.readouterr().err
+
+
+def test_simulate_with_the_kalman_filter_reports_raw_and_estimate_errors(tmp_path):
+    out = tmp_path / "kf"
+    assert main(["simulate", "--scenario", "paper-b", "--controller", "driver", "--perception",
+                 "noisy", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["estimator"] == "kf"  # the default with noisy perception
+    for key in ("estimate_rms_offset_m", "raw_rms_offset_m", "estimate_rms_heading_rad",
+                "raw_rms_heading_rad", "nis_in_bounds_fraction"):
+        assert metrics[key] is not None, key
+    assert metrics["estimate_rms_offset_m"] < 0.5 * metrics["raw_rms_offset_m"]
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["estimator"]["settings"]["gate"] == 9.21
+    log = pq.read_table(out / "log.parquet").to_pydict()
+    assert "est_offset" in log and "kf_nis" in log
+
+
+def test_estimator_none_and_bad_combinations(tmp_path, capsys):
+    out = tmp_path / "none"
+    assert main(["simulate", "--scenario", "paper-b", "--controller", "driver", "--perception",
+                 "noisy", "--estimator", "none", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["estimator"] == "none" and metrics["estimate_rms_offset_m"] is None
+    assert metrics["raw_rms_offset_m"] > 0.01
+    assert main(["simulate", "--scenario", "paper-b", "--controller", "driver", "--perception",
+                 "state", "--estimator", "kf"]) == 2
+    assert "needs camera perception" in capsys.readouterr().err

@@ -89,6 +89,54 @@ def lane_change_durations(log: dict, lane_changes: list) -> list[float]:
     return out
 
 
+def _wrap_lane(err: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """An offset difference taken to the nearest lane: within +-width/2 [m]."""
+    return (err + 0.5 * width) % width - 0.5 * width
+
+
+def estimation_metrics(log: dict) -> dict:
+    """Perception and estimator errors against the truth (issue "Kalman lane-state estimator").
+
+    ``raw_rms_offset_m`` / ``raw_rms_heading_rad``: perception alone (the geometry of eq. 2-6
+    on the labels, after the sample and hold of dropped cameras) against the true offset to the
+    lane centre and heading; ``estimate_rms_offset_m`` / ``estimate_rms_heading_rad``: the
+    filter's estimate; ``nis_in_bounds_fraction``: share of the ticks with fused lines whose
+    normalised innovation squared lies inside its two-sided 95 % chi-square interval;
+    ``estimate_max_jump_m``: the largest change of the estimate's error from one tick to the
+    next (a step at a lane crossing would show here); ``estimate_healthy_fraction``. Offset
+    differences are taken to the nearest lane, so a lane index that switches a tick earlier in
+    one signal than in the other does not count as a lane-width error. The estimator keys are
+    None without an estimator.
+    """
+    from scipy.stats import chi2
+
+    width = log["lane_width_true"]
+    raw = _wrap_lane(log["offset_perceived"] - log["offset_true"], width)
+    out = {"raw_rms_offset_m": rms(_finite(raw)),
+           "raw_rms_heading_rad": rms(_finite(log["heading_perceived"] - log["heading_error"]))}
+    est = _wrap_lane(log["est_offset"] - log["offset_true"], width)
+    ran = np.isfinite(est)
+    if not ran.any():
+        return {**out, "estimate_rms_offset_m": None, "estimate_rms_heading_rad": None,
+                "nis_in_bounds_fraction": None, "estimate_max_jump_m": None,
+                "estimate_healthy_fraction": None}
+    dof, nis = log["kf_nis_dof"], log["kf_nis"]
+    fused = dof > 0
+    nis, dof = nis[fused], dof[fused]
+    inside = (nis >= chi2.ppf(0.025, dof)) & (nis <= chi2.ppf(0.975, dof))
+    return {**out,
+            "estimate_rms_offset_m": rms(est[ran]),
+            "estimate_rms_heading_rad": rms(_finite(log["est_heading"] - log["heading_error"])),
+            "nis_in_bounds_fraction": float(np.mean(inside)) if fused.any() else None,
+            "estimate_max_jump_m": float(np.max(np.abs(np.diff(est[ran])))) if ran.sum() > 1
+            else 0.0,
+            "estimate_healthy_fraction": float(np.mean(log["est_healthy"][ran]))}
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    return values[np.isfinite(values)]
+
+
 def run_metrics(result) -> dict:
     """The ``metrics.json`` content of a :class:`~hybrid_drive.sim.RunResult`.
 
@@ -99,7 +147,7 @@ def run_metrics(result) -> dict:
     ``max_lateral_accel_mps2``, ``sim_time_s``, ``wall_time_s``; and
     ``steering_reversal_rate_2hz_per_min`` (2 Hz / 0.1 degree), ``lane_changes_started``,
     ``lane_change_durations_s``, ``mean_lane_change_duration_s``, ``scenario``, ``controller``,
-    ``seed``.
+    ``seed``; and the perception / estimator errors of :func:`estimation_metrics`.
     """
     log = result.log
     dt = result.settings.control_dt_s
@@ -129,5 +177,6 @@ def run_metrics(result) -> dict:
         "max_lateral_accel_mps2": float(np.max(np.abs(log["lat_accel"]))) if err.size else 0.0,
         "sim_time_s": float(result.sim_time_s),
         "wall_time_s": float(result.wall_time_s),
+        **estimation_metrics(log),
     }
 

@@ -7,9 +7,10 @@ Each control tick (20 Hz by default):
 3. the perception mode reports the paper's X for the three cameras (exact labels of the scene
    for ``truth``, with errors for ``noisy``); a camera that delivers nothing is held at its last
    reading for up to :attr:`SimSettings.hold_s`; the geometry of eq. 2-6 gives the basic
-   cognitive map; Algorithm 1 gives D_i, Algorithm 2 gives D_o; the speed command follows
-   traffic knowledge. The road curvature in the map comes from the road (navigation-map
-   knowledge): eq. 2-6 give none;
+   cognitive map; with an estimator (:mod:`hybrid_drive.estimators`) its lane-state estimate,
+   from the raw labels, replaces the perceived lane distances and heading. Algorithm 1 gives
+   D_i, Algorithm 2 gives D_o; the speed command follows traffic knowledge. The road
+   curvature in the map comes from the road (navigation-map knowledge): eq. 2-6 give none;
 4. the controller steps on a :class:`~hybrid_drive.types.ControlObservation`;
 5. the car is integrated over the tick at the physics step (100 Hz by default).
 
@@ -179,8 +180,16 @@ LOG_COLUMNS = (
     ("d_o", "m"), ("lateral_error", "m"), ("speed_cmd", "m/s"), ("o_c", "m"), ("o_l", "m"),
     ("o_r", "m"), ("off_road", "-"), ("collision", "-"), ("offset_true", "m"),
     ("offset_perceived", "m"), ("heading_perceived", "rad"), ("cameras_held", "-"),
+    ("lane_width_true", "m"), ("curvature_true", "1/m"),
+    ("est_offset", "m"), ("est_heading", "rad"), ("est_lane_width", "m"),
+    ("est_curvature", "1/m"), ("est_offset_std", "m"), ("est_heading_std", "rad"),
+    ("est_lane_width_std", "m"), ("est_curvature_std", "1/m"), ("est_healthy", "-"),
+    ("kf_nis", "-"), ("kf_nis_dof", "-"), ("kf_accepted", "-"), ("kf_rejected", "-"),
+    ("kf_lane_shift", "-"),
 )
-_INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held"}
+_NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0)
+_INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held",
+                "est_healthy", "kf_nis_dof", "kf_accepted", "kf_rejected", "kf_lane_shift"}
 
 
 class _Hold:
@@ -233,6 +242,27 @@ class _Navigator:
                     return
 
 
+def _estimated_view(est, view: LaneView, lane: np.ndarray) -> LaneView:
+    """The geometric cognitive map from the filter's estimate (obstacles stay perceived).
+
+    The side lanes exist where perception says so; the filter's lane is perception's ego lane
+    except for the tick of a crossing, when the lane flags are taken one view over.
+    """
+    w, e_y = est.lane_width, est.offset
+    shift = est.perception_lane  # perception's ego lane relative to the filter's lane
+
+    def exists(rel: int) -> bool:
+        view_index = 1 - (rel - shift)  # views are left, middle, right: lane +1, 0, -1
+        return 0 <= view_index < 3 and bool(lane[view_index])
+
+    nan = math.nan
+    left, right = exists(1), exists(-1)
+    return LaneView(0.5 * w - e_y, -0.5 * w - e_y,
+                    1.5 * w - e_y if left else nan, 0.5 * w - e_y if left else nan,
+                    -0.5 * w - e_y if right else nan, -1.5 * w - e_y if right else nan,
+                    est.heading, view.o_c, view.o_l, view.o_r)
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -240,7 +270,8 @@ def _wrap(angle: float) -> float:
 def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
              settings: SimSettings | None = None,
              perception: Perception | None = None,
-             observer: Callable[[TickRecord], None] | None = None) -> RunResult:
+             observer: Callable[[TickRecord], None] | None = None,
+             estimator=None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
@@ -258,6 +289,10 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     observer : callable, optional
         Called every control tick with a :class:`TickRecord` (the data-set generator uses it
         to render the drive).
+    estimator : hybrid_drive.estimators.LaneKalmanFilter, optional
+        Lane-state filter between perception and the paper's algorithms and controllers; it
+        reads the raw labels (dropouts as NaN, no hold) and its estimate replaces the
+        perceived lane distances, heading and lane state (obstacle distances stay perceived).
 
     Returns
     -------
@@ -271,6 +306,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     controller.reset(int(seq.generate_state(1)[0]))
     perception = perception or TruthPerception()
     perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
+    if estimator is not None:
+        estimator.reset()
     rig = perception.rig
 
     road = Road(scenario.road)
@@ -328,11 +365,18 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
             vehicles, n_revealed = obstacle_vehicles(obstacles, road), revealed
         scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint, vehicles)
         seen = perception.perceive(scene)
+        est = None
         if isinstance(seen, LaneView):
+            if estimator is not None:
+                raise ValueError(f"the {estimator.name} estimator needs camera labels; the "
+                                 f"{perception.name} perception gives none")
             view, held = seen, 0
         else:
             percept, held = hold(seen)
             view = basic_cognitive_map(percept, rig, front)
+            if estimator is not None:  # the filter sees the raw labels, dropouts as NaN
+                est = estimator.step(seen, st[SPEED], st[YAW_RATE], st[STEER], dt)
+        mapview = view if est is None else _estimated_view(est, view, seen.lane)
         lane = road.lane_of(d)
         if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
             lane_changes[-1].crossed_t = t
@@ -341,8 +385,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         wanted = driving_intention(g_navi, view.o_c, view.o_l, view.o_r,
                                    cog.safety_distance(st[SPEED]))
         was_changing = planner.changing
-        plan = planner.step(wanted, view.d_m_left, view.d_m_right, view.d_l_left,
-                            view.d_l_right, view.d_r_left, view.d_r_right)
+        plan = planner.step(wanted, mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
+                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right)
         if planner.changing is not None and was_changing is None:
             lane_changes.append(LaneChange(planner.changing, t))
         if plan.completed is not None:
@@ -350,16 +394,27 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
             nav.completed(plan.completed, t, s)
         v_cmd = speed_command(view.o_c, plan.intention, scenario.desired_speed_mps, cog)
 
-        cmap = CognitiveMap(view.d_m_left, view.d_m_right, view.d_l_left, view.d_l_right,
-                            view.d_r_left, view.d_r_right, view.heading, kappa, view.o_c,
-                            view.o_l, view.o_r, plan.intention, st[SPEED], st[YAW_RATE],
-                            st[STEER], plan.d_o)
-        measured_width = view.d_m_left - view.d_m_right
+        cmap = CognitiveMap(mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
+                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right,
+                            mapview.heading, kappa, view.o_c, view.o_l, view.o_r, plan.intention,
+                            st[SPEED], st[YAW_RATE], st[STEER], plan.d_o)
         offset_perceived = -0.5 * (view.d_m_left + view.d_m_right)
-        lane_state = LaneState(
-            offset=offset_perceived, heading=view.heading,
-            lane_width=measured_width if math.isfinite(measured_width) else lane_width,
-            curvature=kappa)
+        if est is None:
+            measured_width = view.d_m_left - view.d_m_right
+            lane_state = LaneState(
+                offset=offset_perceived, heading=view.heading,
+                lane_width=measured_width if math.isfinite(measured_width) else lane_width,
+                curvature=kappa)
+            est_row = _NO_ESTIMATE
+        else:
+            lane_state = LaneState(est.offset, est.heading, est.lane_width,
+                                   est.curvature if estimator.settings.curvature else kappa,
+                                   est.covariance, est.healthy)
+            est_row = (est.offset, est.heading, est.lane_width, est.curvature,
+                       math.sqrt(est.covariance[0, 0]), math.sqrt(est.covariance[1, 1]),
+                       math.sqrt(est.covariance[2, 2]), math.sqrt(est.covariance[3, 3]),
+                       int(est.healthy), est.nis, est.nis_dof, est.accepted, est.rejected,
+                       est.lane_shift)
         # truth error to the target: the centre of the real lane that the perceived D_o points to
         lateral_error = math.nan
         if math.isfinite(plan.d_o):
@@ -375,7 +430,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
                      int(plan.intention), plan.d_o, lateral_error, v_cmd, view.o_c, view.o_l,
                      view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
                                                                               road.lanes - 1)),
-                     offset_perceived, view.heading, held))
+                     offset_perceived, view.heading, held, lane_width, kappa) + est_row)
         if observer is not None:
             observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
                                 cmap))

@@ -53,7 +53,8 @@ def test_same_seed_same_run_and_other_seed_other_run():
     b = simulate(sc, make_controller("driver"), seed=7).log
     c = simulate(sc, make_controller("driver"), seed=8).log
     for key in a:
-        assert np.array_equal(a[key], b[key]), key
+        nan_aware = a[key].dtype.kind == "f"  # est_* columns are NaN without an estimator
+        assert np.array_equal(a[key], b[key], equal_nan=nan_aware), key
     assert not np.array_equal(a["steer"][:500], c["steer"][:500])
 
 

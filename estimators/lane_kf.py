@@ -1,0 +1,456 @@
+"""Kalman lane-state filter between perception and control (filterpy).
+
+State (lane frame of the lane the car is in, SI units)::
+
+    x = [e_y, e_psi, w, kappa]
+        e_y    lateral offset of the centre of gravity from the lane centre, left positive [m]
+        e_psi  heading of the car relative to the lane, positive left [rad]
+        w      lane width [m]
+        kappa  road curvature, positive turning left [1/m]
+
+Process model (kinematic bicycle at the centre of gravity, control period dt, speed v, yaw rate
+r and side-slip beta = atan(l_r tan(delta) / L) from the vehicle states of the cognitive map,
+each the mean of its values at the two ends of the tick)::
+
+    e_y'   = e_y + v dt (e_psi + beta) + v dt^2 / 2 (r - v kappa)
+    e_psi' = e_psi + dt (r - v kappa)
+    w'     = w,  kappa' = kappa           (random walks)
+
+i.e. ``x' = F x + B u`` with u = [r, beta]; Q is diagonal per tick (documented in
+:class:`LaneFilterSettings`). Curvature is in the state because on curves the heading would
+otherwise carry a bias of v kappa / (dt gain); the README quotes the measured difference.
+
+Measurements: every boundary line a camera reports (the paper's p_lt, p_lb or p_rt, p_rb) gives
+its distance d (eq. 4, signed) and the heading V_a it implies (eq. 5), in the vehicle frame:
+
+    d_k = (k - 1/2) w - e_y,   V_a = e_psi
+
+for the boundary k lanes to the left of the ego lane's right boundary (the middle camera sees
+k = 0, 1, the left camera k = 1, 2, the right camera k = -1, 0). The 2x2 noise R of a line is
+the pixel noise pushed through eq. 2-5: R = J J^T sigma_px^2 with J the derivative of (d, V_a)
+by the line's two pixel coordinates (numerical), so that far lines of the side cameras count for
+less. Each line is gated on its own: its Mahalanobis distance nu^T S^-1 nu with S = H P H^T + R
+must stay below the chi-square 1 % quantile for 2 degrees of freedom (9.21, Autoware's value);
+accepted lines are fused in one update. A camera that delivers nothing contributes nothing: the
+filter predicts and P grows by Q.
+
+Lane crossings. Perception's "ego lane" switches when the car's centre crosses a boundary; the
+filter keeps its own lane and associates each line with the boundary index shift (-1, 0, +1)
+that best explains the lines, and re-anchors itself (e_y -/+ w, P transformed with it) when its
+own e_y passes +-w/2, so the estimate of the car's position never jumps.
+
+Health: unhealthy while the offset or heading standard deviation exceeds its limit, while more
+than a share of recent lines is rejected, or when no line was accepted for longer than a stale
+time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from hybrid_drive.camera import CameraRig
+from hybrid_drive.geometry import P_LB, P_LT, P_RB, P_RT, Percept, boundary_line
+
+#: Boundary index (k, see the module docstring) of each view's left and right line.
+_LINE_BOUNDARY = {0: (2, 1), 1: (1, 0), 2: (0, -1)}
+#: Chi-square 1 % quantile for 2 degrees of freedom (per-line gate).
+CHI2_GATE_2DOF = 9.21
+
+
+@dataclass(frozen=True)
+class LaneFilterSettings:
+    """Settings of :class:`LaneKalmanFilter`; every standard deviation is per control tick.
+
+    Attributes
+    ----------
+    pixel_sigma_px : float
+        Pixel noise of the boundary points the filter assumes [px] (the ``noisy`` model's 3 px).
+    q_offset_m, q_heading_rad, q_width_m, q_curvature_per_m : float
+        Process noise standard deviations per tick of e_y [m], e_psi [rad], w [m], kappa
+        [1/m]: what the model leaves out (steering and yaw rate changing within the tick,
+        tyre slip of a dynamic car, curvature changing on clothoids: 1/250 m over 60 m at
+        22 m/s is 7e-5 a tick). Tuned on the built-in scenarios with ``noisy`` perception so
+        that the normalised errors stay near 1 without being overconfident (README).
+    gate : float
+        Per-line chi-square gate (2 degrees of freedom) [-].
+    initial_width_m : float
+        Lane width assumed until measured [m].
+    max_offset_std_m, max_heading_std_rad : float
+        Health limits on the standard deviations [m], [rad].
+    max_rejected_fraction : float
+        Health limit on the share of rejected lines over the last ``window_ticks`` ticks.
+    window_ticks : int
+        Ticks over which rejections are counted.
+    stale_s : float
+        Longest time without an accepted line before the estimate is stale [s]; lines that
+        arrive after that re-initialise the filter (a model gone wrong would otherwise gate
+        out every measurement for ever).
+    curvature : bool
+        Estimate the road curvature (4 states); False keeps kappa at 0 (3 effective states).
+    """
+
+    pixel_sigma_px: float = 3.0
+    q_offset_m: float = 5e-4
+    q_heading_rad: float = 2e-4
+    q_width_m: float = 1e-5
+    q_curvature_per_m: float = 8e-5
+    gate: float = CHI2_GATE_2DOF
+    initial_width_m: float = 3.5
+    max_offset_std_m: float = 0.3
+    max_heading_std_rad: float = 0.05
+    max_rejected_fraction: float = 0.3
+    window_ticks: int = 20
+    stale_s: float = 0.5
+    curvature: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("pixel_sigma_px", "q_offset_m", "q_heading_rad", "q_width_m",
+                     "q_curvature_per_m", "gate", "initial_width_m", "max_offset_std_m",
+                     "max_heading_std_rad", "stale_s"):
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not math.isfinite(value) or value <= 0):
+                raise ValueError(f"estimator {name} must be a positive number, got {value!r}")
+        if not 0 < self.max_rejected_fraction <= 1:
+            raise ValueError(f"estimator max_rejected_fraction must be in (0, 1], "
+                             f"got {self.max_rejected_fraction!r}")
+        if not (isinstance(self.window_ticks, int) and self.window_ticks >= 1):
+            raise ValueError(f"estimator window_ticks must be an integer >= 1, "
+                             f"got {self.window_ticks!r}")
+
+
+@dataclass(frozen=True)
+class LaneEstimate:
+    """The filter's output for one tick.
+
+    Attributes
+    ----------
+    offset, heading, lane_width, curvature : float
+        The state (see the module docstring) [m, rad, m, 1/m].
+    covariance : numpy.ndarray
+        4x4 covariance of the state.
+    healthy : bool
+    lane_shift : int
+        +1 / -1 when the car crossed into the lane to its left / right this tick, else 0.
+    perception_lane : int
+        Perception's ego lane relative to the filter's lane after this tick (0 but for a tick
+        at a crossing when the two switch lanes at different ticks).
+    accepted, rejected, missing : int
+        Lines fused, rejected by the gate (or non-finite), and not delivered this tick.
+    nis : float
+        Normalised innovation squared of the fused lines (NaN if none).
+    nis_dof : int
+        Its degrees of freedom (2 per fused line).
+    """
+
+    offset: float
+    heading: float
+    lane_width: float
+    curvature: float
+    covariance: np.ndarray
+    healthy: bool
+    lane_shift: int
+    perception_lane: int
+    accepted: int
+    rejected: int
+    missing: int
+    nis: float
+    nis_dof: int
+
+
+@dataclass
+class _Line:
+    boundary: int
+    z: np.ndarray
+    R: np.ndarray
+
+
+class LaneKalmanFilter:
+    """The lane-state Kalman filter (see the module docstring).
+
+    Parameters
+    ----------
+    rig : CameraRig
+        Calibration of the cameras whose labels are fused.
+    wheelbase_m, cg_to_rear_m : float
+        The car's geometry, for the side-slip angle of the kinematic model [m].
+    settings : LaneFilterSettings, optional
+    """
+
+    name = "kf"
+
+    def __init__(self, rig: CameraRig, wheelbase_m: float, cg_to_rear_m: float,
+                 settings: LaneFilterSettings | None = None) -> None:
+        if not (math.isfinite(wheelbase_m) and wheelbase_m > 0 and 0 < cg_to_rear_m
+                < wheelbase_m):
+            raise ValueError(f"estimator needs 0 < cg_to_rear_m < wheelbase_m, got "
+                             f"{cg_to_rear_m!r} and {wheelbase_m!r}")
+        self.rig = rig
+        self.settings = settings or LaneFilterSettings()
+        self.wheelbase_m, self.cg_to_rear_m = wheelbase_m, cg_to_rear_m
+        s = self.settings
+        self._q = np.diag(np.square([s.q_offset_m, s.q_heading_rad, s.q_width_m,
+                                     s.q_curvature_per_m if s.curvature else 0.0]))
+        self.reset()
+
+    # --- life cycle --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Forget everything; the next tick with lines initialises the state."""
+        self.kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.kf.Q = self._q.copy()       # process noise per tick
+        self.kf.R = np.eye(2)            # overridden per line
+        self._initialised = False
+        self._last_input: tuple[float, float, float] | None = None
+        self.restarts = 0
+        self._since_accept_s = math.inf
+        self._window: deque[tuple[int, int]] = deque(maxlen=self.settings.window_ticks)
+
+    # --- models ------------------------------------------------------------------------------
+    def transition(self, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """State transition F and input matrix B (u = [yaw rate, side slip]) for one tick."""
+        v = speed
+        F = np.array([[1.0, v * dt, 0.0, -0.5 * v * v * dt * dt],
+                      [0.0, 1.0, 0.0, -v * dt],
+                      [0.0, 0.0, 1.0, 0.0],
+                      [0.0, 0.0, 0.0, 1.0]])
+        if not self.settings.curvature:
+            F[:, 3] = 0.0
+            F[3, 3] = 1.0
+        B = np.array([[0.5 * v * dt * dt, v * dt], [dt, 0.0], [0.0, 0.0], [0.0, 0.0]])
+        return F, B
+
+    @staticmethod
+    def line_H(boundary: int) -> np.ndarray:
+        """Measurement matrix of one line: rows d_k = (k - 1/2) w - e_y and V_a = e_psi."""
+        return np.array([[-1.0, 0.0, boundary - 0.5, 0.0], [0.0, 1.0, 0.0, 0.0]])
+
+    def line_measurement(self, view: int, top_x: float, bottom_x: float):
+        """(z = [d, V_a], R) of one line: eq. 2-5 and its pixel noise pushed through them."""
+        camera = self.rig.cameras[view]
+        d, heading, points = boundary_line(camera, top_x, bottom_x)
+        J = _line_jacobian(camera, heading, points) if camera.extrinsics.pitch_rad == 0.0 \
+            else _numerical_line_jacobian(camera, top_x, bottom_x, d, heading)
+        return np.array([d, heading]), J @ J.T * self.settings.pixel_sigma_px ** 2
+
+    # --- one tick ----------------------------------------------------------------------------
+    def step(self, percept: Percept, speed: float, yaw_rate: float, steer: float,
+             dt: float) -> LaneEstimate:
+        """Predict with the vehicle states, then fuse the lines of ``percept``.
+
+        Parameters
+        ----------
+        percept : Percept
+            The raw perception output of the tick (no sample-and-hold): missing lines are NaN.
+        speed, yaw_rate, steer : float
+            Vehicle states of the cognitive map [m/s, rad/s, rad].
+        dt : float
+            Time since the previous tick [s].
+
+        Raises
+        ------
+        ValueError
+            For non-finite vehicle states or a time step <= 0, or a percept of the wrong shape.
+        """
+        for name, value in (("speed", speed), ("yaw_rate", yaw_rate), ("steer", steer),
+                            ("dt", dt)):
+            if not math.isfinite(value):
+                raise ValueError(f"estimator input {name} is not finite: {value!r}")
+        if dt <= 0:
+            raise ValueError(f"estimator time step must be > 0, got {dt!r}")
+        x = np.asarray(percept.x, dtype=float)
+        if x.shape != (3, 5) or np.shape(percept.lane) != (3,):
+            raise ValueError(f"percept must hold (3, 5) labels and 3 lane flags, got "
+                             f"{x.shape} and {np.shape(percept.lane)}")
+        lines, missing, invalid = self._lines(x, np.asarray(percept.lane, dtype=bool))
+        kf = self.kf
+        if self._initialised and lines and self._since_accept_s > self.settings.stale_s:
+            self._initialised = False  # stale: start again from the measurements
+            self.restarts += 1
+        if not self._initialised and not lines:
+            self._last_input = None
+            return self._estimate(0, 0, 0, invalid, missing, math.nan, 0)
+        beta = math.atan(self.cg_to_rear_m * math.tan(steer) / self.wheelbase_m)
+        if self._initialised and self._last_input is not None:
+            # trapezoidal rule: the mean of the vehicle states at both ends of the tick
+            v0, r0, b0 = self._last_input
+            F, B = self.transition(0.5 * (v0 + speed), dt)
+            kf.predict(u=np.array([0.5 * (r0 + yaw_rate), 0.5 * (b0 + beta)]), B=B, F=F)
+        self._last_input = (speed, yaw_rate, beta)
+        if not self._initialised:
+            self._initialise(lines)
+        shift = self._association(lines)
+        accepted, rejected = [], invalid
+        # per-line gate with the prior; H = [[-1, 0, c, 0], [0, 1, 0, 0]], written out
+        (e_y, e_psi, w, _), P = kf.x.tolist(), kf.P
+        p00, p01, p02, p11, p12, p22 = P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]
+        for line in lines:
+            c = line.boundary + shift - 0.5
+            nu = (line.z[0] - (c * w - e_y), line.z[1] - e_psi)
+            r = line.R
+            s00 = p00 - 2.0 * c * p02 + c * c * p22 + r[0, 0]
+            s01 = -p01 + c * p12 + r[0, 1]
+            s11 = p11 + r[1, 1]
+            if _mahalanobis_2(nu, s00, s01, s11) <= self.settings.gate:
+                accepted.append((self.line_H(line.boundary + shift), line))
+            else:
+                rejected += 1
+        nis, dof = math.nan, 0
+        if accepted:
+            H = np.vstack([h for h, _ in accepted])
+            z = np.concatenate([line.z for _, line in accepted])
+            R = _block_diagonal([line.R for _, line in accepted])
+            nu = z - H @ kf.x
+            S = H @ kf.P @ H.T + R
+            nis, dof = float(nu @ np.linalg.solve(S, nu)), 2 * len(accepted)
+            kf.update(z, R=R, H=H)
+            self._since_accept_s = 0.0
+        else:
+            self._since_accept_s += dt
+        self._window.append((len(accepted), rejected))
+        moved = self._reanchor()
+        return self._estimate(len(accepted), moved, shift - moved, rejected, missing, nis, dof)
+
+    def _lines(self, x: np.ndarray, lane: np.ndarray) -> tuple[list[_Line], int, int]:
+        lines, missing, invalid = [], 0, 0
+        for view in range(3):
+            if not lane[view]:
+                continue
+            for (top, bottom), k in zip(((P_LT, P_LB), (P_RT, P_RB)), _LINE_BOUNDARY[view]):
+                a, b = x[view, top], x[view, bottom]
+                if np.isnan(a) and np.isnan(b):
+                    missing += 1
+                    continue
+                if not (math.isfinite(a) and math.isfinite(b)):
+                    invalid += 1  # one end NaN or infinite: malformed, counted, not fused
+                    continue
+                z, R = self.line_measurement(view, a, b)
+                if not (np.isfinite(z).all() and np.isfinite(R).all()):
+                    invalid += 1
+                    continue
+                lines.append(_Line(k, z, R))
+        return lines, missing, invalid
+
+    def _initialise(self, lines: list[_Line]) -> None:
+        """First state from the lines: width from a pair of the middle camera, else assumed."""
+        s, kf = self.settings, self.kf
+        by_k = {line.boundary: line.z for line in lines}
+        width = by_k[1][0] - by_k[0][0] if 0 in by_k and 1 in by_k else s.initial_width_m
+        if not 2.0 <= width <= 6.0:
+            width = s.initial_width_m
+        offsets = [(k - 0.5) * width - z[0] for k, z in by_k.items()]
+        kf.x = np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width, 0.0])
+        kf.P = np.diag([0.5 ** 2, 0.05 ** 2, 0.3 ** 2, (1e-3 if s.curvature else 1e-12) ** 2])
+        self._initialised = True
+
+    def _association(self, lines: list[_Line]) -> int:
+        """Boundary-index shift (-1, 0, +1) from perception's lanes to the filter's lane."""
+        if not lines:
+            return 0
+        e_y, w = self.kf.x[0], self.kf.x[2]
+        best, cost = 0, math.inf
+        for shift in (0, -1, 1):
+            c = _median([abs((line.boundary + shift - 0.5) * w - line.z[0] - e_y)
+                         for line in lines])
+            if c < cost - 1e-9:
+                best, cost = shift, c
+        return best
+
+    def _reanchor(self) -> int:
+        """Move the filter's lane with the car when its centre has crossed a boundary."""
+        kf = self.kf
+        e_y, w = kf.x[0], kf.x[2]
+        if abs(e_y) <= 0.5 * w:
+            return 0
+        shift = 1 if e_y > 0 else -1
+        T = np.eye(4)
+        T[0, 2] = -shift  # e_y' = e_y - shift * w
+        kf.x = T @ kf.x
+        kf.P = T @ kf.P @ T.T
+        return shift
+
+    def _estimate(self, accepted: int, shift: int, perception_lane: int, rejected: int,
+                  missing: int, nis: float, dof: int) -> LaneEstimate:
+        s, kf = self.settings, self.kf
+        P = kf.P.copy()
+        done = sum(a for a, _ in self._window)
+        bad = sum(r for _, r in self._window)
+        healthy = (self._initialised
+                   and math.sqrt(P[0, 0]) <= s.max_offset_std_m
+                   and math.sqrt(P[1, 1]) <= s.max_heading_std_rad
+                   and (done + bad == 0 or bad / (done + bad) <= s.max_rejected_fraction)
+                   and self._since_accept_s <= s.stale_s)
+        x = kf.x if self._initialised else np.array([math.nan, math.nan, s.initial_width_m,
+                                                     0.0])
+        return LaneEstimate(float(x[0]), float(x[1]), float(x[2]), float(x[3]), P, healthy,
+                            shift, perception_lane, accepted, rejected, missing, nis, dof)
+
+
+def _mahalanobis_2(nu: tuple[float, float], s00: float, s01: float, s11: float) -> float:
+    """nu^T S^-1 nu for a 2-vector and the symmetric 2x2 S (inf if S is not positive)."""
+    det = s00 * s11 - s01 * s01
+    if not (det > 0 and s00 > 0):
+        return math.inf
+    x, y = nu
+    return (s11 * x * x - 2.0 * s01 * x * y + s00 * y * y) / det
+
+
+def _line_jacobian(camera, heading: float, points: tuple) -> np.ndarray:
+    """d(D, V_a) / d(x_top, x_bottom) of :func:`boundary_line` for a camera with pitch 0.
+
+    With the rows fixed, eq. 2 gives X_m = (x_top - c_x) a_t and X_b = (x_bottom - c_x) a_b
+    with a = H / (y - c_y) and Z constant; eq. 4-5 are then differentiated by hand (a test
+    compares this with finite differences).
+    """
+    k, e = camera.intrinsics, camera.extrinsics
+    a_t = e.height_m / (0.0 - k.cy)
+    a_b = e.height_m / (k.height - 1.0 - k.cy)
+    xm, zm, xb, zb = points
+    if zb < zm:  # line_distance_angle orders the points along +Z
+        xm, zm, xb, zb, a_t, a_b = xb, zb, xm, zm, a_b, a_t
+        swap = True
+    else:
+        swap = False
+    dx, dz = xb - xm, zb - zm
+    l2 = dx * dx + dz * dz
+    length = math.sqrt(l2)
+    d_cam = (xb * zm - xm * zb) / length
+    dh_dxb, dh_dxm = dz / l2, -dz / l2
+    dd_dxb = zm / length - d_cam * dx / l2
+    dd_dxm = -zb / length + d_cam * dx / l2
+    lever = e.x_m * math.cos(heading) - e.y_m * math.sin(heading)
+    J = np.array([[(dd_dxm + lever * dh_dxm) * a_t, (dd_dxb + lever * dh_dxb) * a_b],
+                  [dh_dxm * a_t, dh_dxb * a_b]])
+    return J[:, ::-1] if swap else J
+
+
+def _numerical_line_jacobian(camera, top_x: float, bottom_x: float, d: float,
+                             heading: float) -> np.ndarray:
+    step = 0.5  # px; the map is smooth on this scale
+    J = np.empty((2, 2))
+    for j, (a, b) in enumerate(((top_x + step, bottom_x), (top_x, bottom_x + step))):
+        d2, h2, _ = boundary_line(camera, a, b)
+        J[:, j] = ((d2 - d) / step, (h2 - heading) / step)
+    return J
+
+
+def _block_diagonal(blocks: list[np.ndarray]) -> np.ndarray:
+    """Block-diagonal matrix of 2x2 blocks (scipy.linalg.block_diag costs 0.2 ms here)."""
+    n = 2 * len(blocks)
+    out = np.zeros((n, n))
+    for i, block in enumerate(blocks):
+        out[2 * i:2 * i + 2, 2 * i:2 * i + 2] = block
+    return out
+
+
+def _median(values: list[float]) -> float:
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return float(ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid]))
+
+
+__all__ = ["CHI2_GATE_2DOF", "LaneEstimate", "LaneFilterSettings", "LaneKalmanFilter"]
