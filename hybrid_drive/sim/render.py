@@ -37,6 +37,7 @@ _NOISE_OFFSET = 40.0  # grey levels; the noise texture is stored shifted by this
 _CONTRAST = {"clear": (1.0, 0.0), "illumination": (1.1, 0.0), "cloudy": (0.75, 35.0),
              "rain": (0.8, 15.0), "snow": (0.8, 40.0), "night": (1.0, 0.0), "fog": (1.0, 0.0)}
 _MIN_QUAD_PX = 0.75  # quads smaller than this across are not drawn
+_DETAIL_RANGE_M = 40.0  # vehicles farther than this are drawn as side, rear and tail lights
 MARKING_RANGE_M = 120.0
 _NEAR_SPLIT_M = 8.0  # marking pieces that start this close to the camera are cut into 1 m
 SCENERY_RANGE_M = 150.0
@@ -288,7 +289,8 @@ class Renderer:
 
     def _vehicle_quads(self, vehicles: list[SceneVehicle], ego_d: float, s_cam: float):
         """Quads of vehicles in drawing order per vehicle: shadow, near side, roof, and when the
-        rear is in view the rear, rear window and two tail lights.
+        rear is in view the rear, rear window and two tail lights (beyond
+        :data:`_DETAIL_RANGE_M` only the side, the rear and the tail lights).
 
         Returns per quad: sort key (the vehicle's rear distance), s, d, z (each (n, 4)) and
         colour (n, 3).
@@ -326,6 +328,9 @@ class Renderer:
                         np.tile(tail, (n, 1))], axis=1)
         keep = np.ones((n, 7), dtype=bool)
         keep[:, 3:] = (rear >= s_cam + 1.0)[:, None]  # the rear only when it is in front
+        # level of detail: a few pixels across, shadow, roof and rear window are not seen
+        far = rear - s_cam > _DETAIL_RANGE_M
+        keep[far, 0] = keep[far, 2] = keep[far, 4] = False
         key = np.repeat((rear - s_cam)[:, None], 7, axis=1)
         return key[keep], qs[keep], qd[keep], qz[keep], col[keep]
 
@@ -355,13 +360,13 @@ class Renderer:
             return
         all_quads = uv[sl].reshape(-1, 4, 2)
         colours = prims["colours"]
-        index = np.flatnonzero(quads)
         # one fillPoly per run of equal colour keeps the painter's order
-        cols = colours[index]
+        drawn, cols = all_quads[quads], colours[quads]
         starts = np.flatnonzero(np.concatenate([[True], (cols[1:] != cols[:-1]).any(axis=1)]))
-        stops = np.append(starts[1:], index.size)
-        for a, b in zip(starts.tolist(), stops.tolist()):
-            cv2.fillPoly(img, all_quads[index[a:b]], cols[a].tolist(), cv2.LINE_8, _SHIFT)
+        stops = np.append(starts[1:], len(drawn)).tolist()
+        listed = cols.tolist()
+        for a, b in zip(starts.tolist(), stops):
+            cv2.fillPoly(img, drawn[a:b], listed[a], cv2.LINE_8, _SHIFT)
 
     def _visible_quads(self, uv: np.ndarray, depth: np.ndarray, sl: slice) -> np.ndarray | None:
         """Mask of the quads in ``sl`` that are in front of the camera and touch the image."""
