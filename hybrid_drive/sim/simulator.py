@@ -112,7 +112,8 @@ class RunResult:
     controller : str
     log : dict of numpy.ndarray
         One entry per control tick for each column (see :data:`LOG_COLUMNS`), plus
-        ``active_controller`` (strings) and ``diag_*`` columns from the controller diagnostics.
+        ``active_controller`` (strings) and ``diag_*`` columns from the controller diagnostics
+        (scalars as numbers, sequences such as a predicted path as one list per tick).
     obstacles : list of Obstacle
         Obstacles as they ended (revealed ones with their position).
     lane_changes : list of LaneChange
@@ -482,8 +483,15 @@ def _columns(rows: list[tuple], sources: list[str], diagnostics: list[dict]) -> 
         col = table[:, i]
         log[name] = col.astype(np.int64) if name in _INT_COLUMNS else col
     log["active_controller"] = np.array(sources, dtype=object)
-    keys = sorted({k for diag in diagnostics for k, v in diag.items()
-                   if isinstance(v, (int, float, bool, np.floating, np.integer))})
+    scalar = (int, float, bool, np.floating, np.integer)
+    keys = sorted({k for diag in diagnostics for k, v in diag.items() if isinstance(v, scalar)})
     for key in keys:
         log[f"diag_{key}"] = np.array([float(diag.get(key, math.nan)) for diag in diagnostics])
+    # sequences (an MPC's predicted path) become one list per tick (a Parquet list column)
+    lists = sorted({k for diag in diagnostics for k, v in diag.items()
+                    if isinstance(v, (list, tuple))})
+    for key in lists:
+        column = np.empty(len(diagnostics), dtype=object)
+        column[:] = [list(map(float, diag.get(key, ()))) for diag in diagnostics]
+        log[f"diag_{key}"] = column
     return log

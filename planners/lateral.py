@@ -1,0 +1,177 @@
+"""What the model-based controllers share: the lateral error model, delay compensation, the
+tracking state read from the observation, and speed-scheduled weights.
+
+Error state (path coordinates of the target lane centre D_o, SI units)::
+
+    x = [e_y, e_psi, delta]
+        e_y    lateral position of the centre of gravity relative to the target, left
+               positive [m] (= -D_o of the cognitive map)
+        e_psi  heading relative to the lane [rad]
+        delta  road-wheel steering angle [rad]
+    u = the commanded steering angle [rad]; kappa (road curvature) enters as a disturbance.
+
+Nonlinear kinematic bicycle at the centre of gravity with side slip beta = atan(l_r tan(delta)
+/ L) and the vehicle's first-order steering lag tau::
+
+    e_y'   = v sin(e_psi + beta)
+    e_psi' = v cos(beta) tan(delta) / L - v kappa cos(e_psi + beta) / (1 - kappa e_y)
+    delta' = (u - delta) / tau
+
+Linearised about the lane (e_psi, delta, beta small)::
+
+    e_y'   = v e_psi + v (l_r / L) delta
+    e_psi' = (v / L) delta - v kappa
+    delta' = (u - delta) / tau
+
+Steady state on a curve (curvature feed-forward): delta = atan(L kappa), e_psi = -beta.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from hybrid_drive.sim.vehicle import VehicleParams
+from hybrid_drive.types import ControlObservation
+
+#: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
+MIN_MODEL_SPEED_MPS = 0.5
+
+
+@dataclass(frozen=True)
+class LateralModel:
+    """The lateral error model of one car.
+
+    Attributes
+    ----------
+    wheelbase_m, cg_to_rear_m : float
+        L and l_r [m].
+    steer_time_constant_s : float
+        First-order steering lag tau [s] (> 0).
+    """
+
+    wheelbase_m: float
+    cg_to_rear_m: float
+    steer_time_constant_s: float
+
+    @classmethod
+    def of(cls, vehicle: VehicleParams) -> "LateralModel":
+        """The model of ``vehicle`` (a lag of 0 is taken as 10 ms, the model needs one)."""
+        return cls(vehicle.wheelbase_m, vehicle.cg_to_rear_m,
+                   max(vehicle.steer_time_constant_s, 0.01))
+
+    def continuous(self, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Linear model (A, B, E): x' = A x + B u + E kappa, at ``speed`` [m/s]."""
+        v = max(speed, MIN_MODEL_SPEED_MPS)
+        L, lr, tau = self.wheelbase_m, self.cg_to_rear_m, self.steer_time_constant_s
+        A = np.array([[0.0, v, v * lr / L], [0.0, 0.0, v / L], [0.0, 0.0, -1.0 / tau]])
+        B = np.array([0.0, 0.0, 1.0 / tau])
+        E = np.array([0.0, -v, 0.0])
+        return A, B, E
+
+    def discrete(self, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero-order-hold discretisation (Ad, Bd, Ed) over ``dt`` [s] (exact, by expm)."""
+        A, B, E = self.continuous(speed)
+        M = np.zeros((5, 5))
+        M[:3, :3], M[:3, 3], M[:3, 4] = A, B, E
+        Md = expm(M * dt)
+        return Md[:3, :3], Md[:3, 3], Md[:3, 4]
+
+    def feedforward(self, curvature: float) -> tuple[float, float]:
+        """Steady-state (steering, heading) that holds the lane centre on ``curvature``."""
+        delta = math.atan(self.wheelbase_m * curvature)
+        beta = math.atan(self.cg_to_rear_m * math.tan(delta) / self.wheelbase_m)
+        return delta, -beta
+
+    def step(self, x: np.ndarray, u: float, speed: float, curvature: float,
+             dt: float) -> np.ndarray:
+        """One RK4 step of the nonlinear model [SI]."""
+        L, lr, tau = self.wheelbase_m, self.cg_to_rear_m, self.steer_time_constant_s
+        v = speed
+
+        def f(s):
+            e_y, e_psi, delta = s
+            beta = math.atan(lr * math.tan(delta) / L)
+            return np.array([v * math.sin(e_psi + beta),
+                             v * math.cos(beta) * math.tan(delta) / L
+                             - v * curvature * math.cos(e_psi + beta) / (1.0 - curvature * e_y),
+                             (u - delta) / tau])
+
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+class InFlight:
+    """Commands sent but not yet acting (actuation delay), for delay compensation.
+
+    Parameters
+    ----------
+    delay_s : float
+        Actuation delay [s].
+    control_dt_s : float
+        Control period [s]; the delay is rounded to whole ticks.
+    """
+
+    def __init__(self, delay_s: float, control_dt_s: float) -> None:
+        self.ticks = int(round(delay_s / control_dt_s))
+        self.dt = control_dt_s
+        self.reset(0.0)
+
+    def reset(self, steer: float) -> None:
+        """Nothing in flight but ``steer`` held."""
+        self._queue: deque[float] = deque([steer] * self.ticks, maxlen=max(self.ticks, 1))
+
+    def predict(self, model: LateralModel, x: np.ndarray, speed: float,
+                curvature: float) -> np.ndarray:
+        """The state when the next command starts to act: ``x`` driven by the commands in
+        flight, each for one control period."""
+        for u in list(self._queue)[-self.ticks:] if self.ticks else ():
+            x = model.step(x, u, speed, curvature, self.dt)
+        return x
+
+    def sent(self, u: float) -> None:
+        """Record the command sent this tick."""
+        if self.ticks:
+            self._queue.append(u)
+
+
+def tracking_state(obs: ControlObservation) -> tuple[np.ndarray, float, float]:
+    """(x = [e_y, e_psi, delta], speed, curvature) from an observation: e_y = -D_o."""
+    return (np.array([-obs.cmap.d_o, obs.lane.heading, obs.steer]), max(obs.speed, 0.0),
+            obs.lane.curvature)
+
+
+def speed_weight(weight: float, speed: float, reference_speed: float) -> float:
+    """Lateral-error weight scheduled with speed: ``weight * (v_ref / v)^2``.
+
+    The steering-to-lateral-error gain of the car grows with v^2 (the error's second
+    derivative is v^2 / L times the steering), so a fixed weight over-steers at speed and
+    under-steers slowly; dividing by v^2 keeps the closed loop's lateral behaviour about the
+    same at every speed.
+    """
+    v = max(speed, MIN_MODEL_SPEED_MPS)
+    return weight * (reference_speed / v) ** 2
+
+
+def lateral_steer_bound(max_lateral_accel: float, speed: float, wheelbase: float) -> float:
+    """Steering angle beyond which the car's lateral acceleration exceeds the limit [rad]."""
+    v = max(speed, MIN_MODEL_SPEED_MPS)
+    return math.atan(max_lateral_accel * wheelbase / (v * v))
+
+
+def require_settings(owner, positive: tuple[str, ...], non_negative: tuple[str, ...] = ()) -> None:
+    """``ValueError`` naming the field unless ``positive`` are > 0 and ``non_negative`` >= 0."""
+    for name in positive + non_negative:
+        value = getattr(owner, name)
+        ok = (not isinstance(value, bool) and isinstance(value, (int, float))
+              and math.isfinite(value) and (value > 0 if name in positive else value >= 0))
+        if not ok:
+            kind = "a positive number" if name in positive else "a number >= 0"
+            raise ValueError(f"{type(owner).__name__} {name} must be {kind}, got {value!r}")

@@ -1,0 +1,169 @@
+"""LQR (python-control ``dlqr``) on the linear lateral error model, tracking D_o.
+
+u = u_ref - K (x - x_ref) with x = [e_y, e_psi, delta], x_ref = [0, -beta(u_ref), u_ref] and
+u_ref = atan(L kappa) (curvature feed-forward), K from ``control.dlqr`` on the model
+discretised at the control period (zero-order hold), computed per speed (cached on a 0.25 m/s
+grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). The command is
+delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond the
+curve's, steering angle and rate).
+
+For notebooks: :func:`lateral_statespace` gives the model as a ``control.ss`` system and
+:func:`loop_analysis` its closed-loop poles and the stability margins of the loop broken at
+the steering command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from hybrid_drive.types import ControlObservation, SteeringCommand
+
+from .lateral import (InFlight, LateralModel, lateral_steer_bound, require_settings,
+                      speed_weight, tracking_state)
+
+_SPEED_GRID_MPS = 0.25
+
+
+@dataclass(frozen=True)
+class LQRSettings:
+    """Weights of :class:`LQR`: Q = diag(w_y(v), w_psi, w_delta), R = w_u.
+
+    Attributes
+    ----------
+    weight_offset, weight_heading, weight_delta, weight_steer : float
+        [1/m^2], [1/rad^2], [1/rad^2], [1/rad^2]; ``weight_offset`` at ``reference_speed_mps``.
+    reference_speed_mps : float
+    max_lateral_accel_mps2 : float
+        The command saturates where the lateral acceleration beyond the curve's would exceed
+        this, as the MPCs' constraint [m/s^2].
+    max_offset_m : float
+        The offset error the gain sees is limited to this [m].
+    """
+
+    weight_offset: float = 1.0
+    weight_heading: float = 2.0
+    weight_delta: float = 0.0
+    weight_steer: float = 2.0
+    reference_speed_mps: float = 11.0
+    max_lateral_accel_mps2: float = 2.5
+    max_offset_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_settings(self, ("weight_offset", "weight_steer", "reference_speed_mps",
+                                "max_lateral_accel_mps2", "max_offset_m"),
+                         ("weight_heading", "weight_delta"))
+
+
+def lateral_statespace(vehicle, speed: float, dt: float | None = None) -> control.StateSpace:
+    """The linear lateral error model as ``control.ss`` (outputs e_y and e_psi).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    speed : float
+        [m/s]
+    dt : float, optional
+        Sampling time [s] for the zero-order-hold discrete model; continuous if None.
+    """
+    model = LateralModel.of(vehicle)
+    C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    if dt is None:
+        A, B, _ = model.continuous(speed)
+        return control.ss(A, B.reshape(3, 1), C, np.zeros((2, 1)),
+                          states=["e_y", "e_psi", "delta"], inputs=["u"], outputs=["e_y", "e_psi"])
+    Ad, Bd, _ = model.discrete(speed, dt)
+    return control.ss(Ad, Bd.reshape(3, 1), C, np.zeros((2, 1)), dt,
+                      states=["e_y", "e_psi", "delta"], inputs=["u"], outputs=["e_y", "e_psi"])
+
+
+class LQR:
+    """The LQR steering controller (``lqr``).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    control_dt_s : float
+    settings : LQRSettings, optional
+    """
+
+    name = "lqr"
+
+    def __init__(self, vehicle, control_dt_s: float, settings: LQRSettings | None = None):
+        self.settings = settings or LQRSettings()
+        self.vehicle = vehicle
+        self.dt = control_dt_s
+        self.model = LateralModel.of(vehicle)
+        self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        self._gains: dict[float, np.ndarray] = {}
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the commands in flight."""
+        self._last_u: float | None = None
+
+    def weights(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Q, R) at ``speed``."""
+        s = self.settings
+        Q = np.diag([speed_weight(s.weight_offset, speed, s.reference_speed_mps),
+                     s.weight_heading, s.weight_delta])
+        return Q, np.array([[s.weight_steer]])
+
+    def gain(self, speed: float) -> np.ndarray:
+        """The (1, 3) LQR gain at ``speed`` (on the 0.25 m/s grid)."""
+        v = max(round(speed / _SPEED_GRID_MPS) * _SPEED_GRID_MPS, _SPEED_GRID_MPS)
+        if v not in self._gains:
+            Ad, Bd, _ = self.model.discrete(v, self.dt)
+            Q, R = self.weights(v)
+            K, _, _ = control.dlqr(Ad, Bd.reshape(3, 1), Q, R)
+            self._gains[v] = np.asarray(K)
+        return self._gains[v]
+
+    def step(self, obs: ControlObservation) -> SteeringCommand:
+        """Delay-compensated LQR command for this tick."""
+        x, speed, curvature = tracking_state(obs)
+        vp = self.vehicle
+        if self._last_u is None:
+            self.in_flight.reset(obs.steer)
+            self._last_u = obs.steer
+        if not np.isfinite(x).all() or not math.isfinite(curvature):
+            u, status = self._last_u, 1
+        else:
+            x0 = self.in_flight.predict(self.model, x, speed, curvature)
+            # a lane change is a 3-4 m step: limited, it is driven at a bounded approach
+            # angle instead of winding up the saturation below (and overshooting)
+            x0[0] = min(max(x0[0], -self.settings.max_offset_m), self.settings.max_offset_m)
+            u_ref, psi_ref = self.model.feedforward(curvature)
+            u = u_ref - float((self.gain(speed) @ (x0 - np.array([0.0, psi_ref, u_ref])))[0])
+            status = 0
+        # the MPCs' limits as saturation: lateral acceleration beyond the curve's, angle, rate
+        u_ref = self.model.feedforward(curvature)[0] if math.isfinite(curvature) else 0.0
+        lat = lateral_steer_bound(self.settings.max_lateral_accel_mps2, speed, vp.wheelbase_m)
+        rate = vp.max_steer_rate_radps * self.dt
+        u = min(max(u, u_ref - lat, self._last_u - rate, -vp.max_steer_rad),
+                u_ref + lat, self._last_u + rate, vp.max_steer_rad)
+        self.in_flight.sent(u)
+        self._last_u = u
+        return SteeringCommand(u, self.name, {"status": status})
+
+
+def loop_analysis(vehicle, speed: float, dt: float, settings: LQRSettings | None = None) -> dict:
+    """Closed-loop poles and margins of the LQR at ``speed`` (for notebooks and tests).
+
+    Returns
+    -------
+    dict
+        ``gain`` (1, 3), ``poles`` (closed loop, discrete), ``gain_margin``, ``phase_margin_deg``
+        and their crossover frequencies [rad/s] of the loop K (zI - A)^-1 B broken at u.
+    """
+    lqr = LQR(vehicle, dt, settings)
+    K = lqr.gain(speed)
+    Ad, Bd, _ = lqr.model.discrete(speed, dt)
+    loop = control.ss(Ad, Bd.reshape(3, 1), K, np.zeros((1, 1)), dt)
+    gm, pm, wcg, wcp = control.margin(loop)
+    return {"gain": K, "poles": np.linalg.eigvals(Ad - np.outer(Bd, K)),
+            "gain_margin": gm, "phase_margin_deg": pm, "gain_crossover_radps": wcg,
+            "phase_crossover_radps": wcp}

@@ -1,0 +1,269 @@
+"""Nonlinear MPC (CasADi) on the kinematic bicycle in path coordinates, tracking D_o.
+
+Problem, over N steps of h seconds from the state predicted at the end of the actuation delay
+(multiple shooting, one RK4 step per interval; model of :mod:`hybrid_drive.planners.lateral`)::
+
+    min  sum_k  w_y(v) e_y,k^2 + w_psi (e_psi,k - e_psi_ref)^2 + w_u (u_k - u_ref)^2
+                + w_du ((u_k - u_k-1) / h)^2
+    s.t. x_k+1 = RK4(x_k, u_k),  |u_k| <= delta_max,  |delta_k - u_ref| <= delta_lat(v),
+         |u_k - u_k-1| <= rate_max h   (u_-1 = the last command sent)
+
+with u_ref = atan(L kappa) and e_psi_ref = -beta(u_ref) the curvature feed-forward,
+w_y(v) = w_y (v_ref / v)^2 the speed-scheduled lateral weight, and delta_lat(v) the steering
+beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``.
+
+Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
+Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
+real-time iteration), warm-started from the shifted last solution and multipliers; ``ipopt``
+is the reference (solved to convergence, also warm-started). A failed or non-finite solve
+falls back to the next command of the last good plan (or the feed-forward) and says so in the
+diagnostics (``status`` 0 = ok, 1 = fallback).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hybrid_drive.types import ControlObservation, SteeringCommand
+
+from .lateral import (InFlight, LateralModel, lateral_steer_bound, require_settings,
+                      speed_weight, tracking_state)
+
+SOLVERS = ("sqp", "ipopt")
+
+
+@dataclass(frozen=True)
+class NMPCSettings:
+    """Settings of :class:`NonlinearMPC`.
+
+    Attributes
+    ----------
+    horizon_steps : int
+        N, >= 2.
+    step_s : float
+        h [s]; the horizon is N h (default 20 x 0.1 = 2 s).
+    weight_offset, weight_heading, weight_steer, weight_rate : float
+        w_y (at ``reference_speed_mps``) [1/m^2], w_psi [1/rad^2], w_u [1/rad^2],
+        w_du [s^2/rad^2].
+    reference_speed_mps : float
+        Speed at which ``weight_offset`` applies unscaled [m/s].
+    max_lateral_accel_mps2 : float
+        Lateral acceleration the plan may add to the curve's [m/s^2].
+    solver : str
+        ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
+    max_sqp_iter : int
+        SQP iterations per tick for ``sqp``.
+    """
+
+    horizon_steps: int = 20
+    step_s: float = 0.1
+    weight_offset: float = 1.0
+    weight_heading: float = 2.0
+    weight_steer: float = 1.0
+    weight_rate: float = 0.3
+    reference_speed_mps: float = 11.0
+    max_lateral_accel_mps2: float = 2.5
+    solver: str = "sqp"
+    max_sqp_iter: int = 1
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
+            raise ValueError(f"NMPCSettings horizon_steps must be an integer in [2, 200], "
+                             f"got {self.horizon_steps!r}")
+        if not (isinstance(self.max_sqp_iter, int) and self.max_sqp_iter >= 1):
+            raise ValueError(f"NMPCSettings max_sqp_iter must be an integer >= 1, "
+                             f"got {self.max_sqp_iter!r}")
+        require_settings(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
+                                "weight_offset"),
+                         ("weight_heading", "weight_steer", "weight_rate"))
+        if self.solver not in SOLVERS:
+            raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
+
+
+class NonlinearMPC:
+    """The NMPC steering controller (``nmpc``).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    control_dt_s : float
+        Control period [s] (for the delay compensation).
+    settings : NMPCSettings, optional
+    """
+
+    name = "nmpc"
+
+    def __init__(self, vehicle, control_dt_s: float, settings: NMPCSettings | None = None):
+        self.settings = s = settings or NMPCSettings()
+        self.vehicle = vehicle
+        self.model = LateralModel.of(vehicle)
+        self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        self._solver, self._ng = self._build()
+        self._nx = 3 * (s.horizon_steps + 1) + s.horizon_steps
+        self.reset()
+
+    # --- problem -----------------------------------------------------------------------------
+    def _build(self):
+        s, m = self.settings, self.model
+        N, h = s.horizon_steps, s.step_s
+        L, lr, tau = m.wheelbase_m, m.cg_to_rear_m, m.steer_time_constant_s
+        x = ca.SX.sym("x", 3)
+        u = ca.SX.sym("u")
+        vk = ca.SX.sym("vk", 2)  # speed, curvature
+
+        def f(z):
+            beta = ca.atan(lr * ca.tan(z[2]) / L)
+            return ca.vertcat(vk[0] * ca.sin(z[1] + beta),
+                              vk[0] * ca.cos(beta) * ca.tan(z[2]) / L
+                              - vk[0] * vk[1] * ca.cos(z[1] + beta) / (1 - vk[1] * z[0]),
+                              (u - z[2]) / tau)
+
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        rk4 = ca.Function("rk4", [x, u, vk], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+        X = ca.SX.sym("X", 3, N + 1)
+        U = ca.SX.sym("U", N)
+        # parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref, psi_ref
+        P = ca.SX.sym("P", 9)
+        g = [X[:, 0] - P[0:3]]
+        J = 0
+        prev = P[5]
+        for k in range(N):
+            g.append(X[:, k + 1] - rk4(X[:, k], U[k], P[3:5]))
+            g.append(U[k] - prev)
+            J += (P[6] * X[0, k + 1] ** 2 + s.weight_heading * (X[1, k + 1] - P[8]) ** 2
+                  + s.weight_steer * (U[k] - P[7]) ** 2 + s.weight_rate * ((U[k] - prev) / h) ** 2)
+            prev = U[k]
+        w = ca.vertcat(ca.vec(X), U)
+        G = ca.vertcat(*g)
+        nlp = {"x": w, "p": P, "f": J, "g": G}
+        if s.solver == "sqp":
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", G.shape[0])
+            gauss_newton = ca.Function("hess_lag", [w, P, lam_f, lam_g],
+                                       [lam_f * ca.hessian(J, w)[0]],
+                                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+            opts = {"qpsol": "qrqp", "max_iter": s.max_sqp_iter, "hess_lag": gauss_newton,
+                    "print_header": False, "print_iteration": False, "print_status": False,
+                    "print_time": False, "error_on_fail": False,
+                    "qpsol_options": {"print_iter": False, "print_header": False,
+                                      "error_on_fail": False}}
+            solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
+        else:
+            solver = ca.nlpsol("nmpc", "ipopt", nlp, {
+                "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                "ipopt.warm_start_init_point": "yes", "error_on_fail": False})
+        return solver, G.shape[0]
+
+    def _bounds(self, speed: float, u_ref: float):
+        s, vp = self.settings, self.vehicle
+        N = s.horizon_steps
+        lat = lateral_steer_bound(s.max_lateral_accel_mps2, speed, vp.wheelbase_m)
+        lo = max(-vp.max_steer_rad, u_ref - lat)
+        hi = min(vp.max_steer_rad, u_ref + lat)
+        lbx = np.concatenate([np.tile([-np.inf, -np.inf, -vp.max_steer_rad], N + 1),
+                              np.full(N, lo)])
+        ubx = np.concatenate([np.tile([np.inf, np.inf, vp.max_steer_rad], N + 1),
+                              np.full(N, hi)])
+        lbg, ubg = np.zeros(self._ng), np.zeros(self._ng)
+        rate = vp.max_steer_rate_radps * s.step_s
+        rows = 3 + 4 * np.arange(N) + 3
+        lbg[rows], ubg[rows] = -rate, rate
+        return lbx, ubx, lbg, ubg
+
+    # --- controller interface -----------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the plan and the commands in flight."""
+        self._w = np.zeros(self._nx)
+        self._lam_x = np.zeros(self._nx)
+        self._lam_g = np.zeros(self._ng)
+        self._last_u: float | None = None
+        self._plan_u: np.ndarray | None = None
+
+    def solve(self, x0: np.ndarray, speed: float, curvature: float,
+              last_u: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        """One solve from ``x0``: (commands (N,), states (N+1, 3), ok, seconds)."""
+        s = self.settings
+        N = s.horizon_steps
+        u_ref, psi_ref = self.model.feedforward(curvature)
+        p = np.array([*x0, speed, curvature, last_u,
+                      speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref])
+        lbx, ubx, lbg, ubg = self._bounds(speed, u_ref)
+        w0 = np.clip(self._w, lbx, ubx)
+        w0[:3] = x0
+        t0 = time.perf_counter()
+        res = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                           lam_x0=self._lam_x, lam_g0=self._lam_g)
+        seconds = time.perf_counter() - t0
+        w = np.asarray(res["x"]).ravel()
+        stats = self._solver.stats()
+        ok = bool(np.isfinite(w).all()) and (stats.get("success", False) or (
+            s.solver == "sqp" and stats.get("return_status") == "Maximum_Iterations_Exceeded"))
+        if ok:
+            self._w = self._shift(w)
+            self._lam_x = np.asarray(res["lam_x"]).ravel()
+            self._lam_g = np.asarray(res["lam_g"]).ravel()
+        states = w[:3 * (N + 1)].reshape(N + 1, 3)
+        return w[3 * (N + 1):], states, ok, seconds
+
+    def _shift(self, w: np.ndarray) -> np.ndarray:
+        """Warm start for the next tick: the plan moved on by one control period.
+
+        The control period is a fraction of the step h, so the states are interpolated at
+        (k + dt / h) h and the commands taken piecewise constant; the end is held.
+        """
+        N = self.settings.horizon_steps
+        X = w[:3 * (N + 1)].reshape(N + 1, 3)
+        U = w[3 * (N + 1):]
+        t = np.arange(N + 1) + self.in_flight.dt / self.settings.step_s
+        i = np.minimum(np.floor(t).astype(int), N)
+        frac = (t - i)[:, None]
+        j = np.minimum(i + 1, N)
+        X_shift = X[i] + frac * (X[j] - X[i])
+        U_shift = U[np.minimum(i[:N], N - 1)]
+        return np.concatenate([X_shift.ravel(), U_shift])
+
+    def step(self, obs: ControlObservation) -> SteeringCommand:
+        """Delay-compensated NMPC command for this tick."""
+        x, speed, curvature = tracking_state(obs)
+        if self._last_u is None:
+            self.in_flight.reset(obs.steer)
+            self._last_u = obs.steer
+        if not np.isfinite(x).all() or not math.isfinite(curvature):
+            return self._fallback(obs, "no_target", 0.0)
+        x0 = self.in_flight.predict(self.model, x, speed, curvature)
+        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u)
+        if not ok or not math.isfinite(u[0]):
+            return self._fallback(obs, "solver_failed", seconds)
+        self._plan_u = u
+        return self._send(float(u[0]), 0, seconds, states)
+
+    def _send(self, u: float, status: int, seconds: float, states) -> SteeringCommand:
+        self.in_flight.sent(u)
+        self._last_u = u
+        diag = {"solve_time_s": seconds, "status": status}
+        if states is not None:
+            diag["predicted_offset_m"] = states[:, 0].tolist()
+            diag["predicted_offset_end_m"] = float(states[-1, 0])
+        return SteeringCommand(u, self.name, diag)
+
+    def _fallback(self, obs: ControlObservation, reason: str, seconds: float) -> SteeringCommand:
+        """Hold a safe command: the plan's next step if there is one, else the curve's
+        feed-forward (or the current angle when even the curvature is unknown)."""
+        if self._plan_u is not None and len(self._plan_u) > 1:
+            u = float(self._plan_u[1])
+            self._plan_u = self._plan_u[1:]
+        elif math.isfinite(obs.lane.curvature):
+            u = self.model.feedforward(obs.lane.curvature)[0]
+        else:
+            u = obs.steer
+        cmd = self._send(u, 1, seconds, None)
+        cmd.diagnostics["fallback_reason"] = reason
+        return cmd
