@@ -51,6 +51,11 @@ def run_bench(repeats: int = 5) -> dict:
     kf_step_us, kf_step_fraction_of_tick
         One step of the lane-state Kalman filter (prediction, six lines measured, gated and
         fused) [us], and that as a share of the 50 ms control period.
+    nmpc_solve_ms_median, nmpc_solve_ms_p99, nmpc_ipopt_ms_median, lmpc_solve_ms_median
+        Solve times of the same problem (horizon 20 x 0.1 s = 2 s) over every tick of a
+        closed-loop ``paper-a`` run (lane keeping and both lane changes) driven by each:
+        the fast NMPC (real-time iteration, sqpmethod + qrqp), the NMPC with IPOPT, and the
+        OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is the ratio of the medians.
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -90,6 +95,7 @@ def run_bench(repeats: int = 5) -> dict:
         camera_modes[mode] = statistics.median(rates)
     labels_us, geometry_us = _perception_us(repeats)
     kf_us = _kf_step_us(repeats)
+    mpc = _mpc_solve_ms()
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
     return {
@@ -107,6 +113,7 @@ def run_bench(repeats: int = 5) -> dict:
         "geometry_us": round(geometry_us, 2),
         "kf_step_us": round(kf_us, 2),
         "kf_step_fraction_of_tick": round(kf_us * 1e-6 / SimSettings().control_dt_s, 5),
+        **mpc,
         "render_fps": round(fps, 1),
         "render_fps_2proc": round(fps2, 1),
         "render_size": "320x240",
@@ -199,3 +206,27 @@ def _kf_step_us(repeats: int) -> float:
     for _ in range(50):
         kf.step(percept, 11.0, 0.01, 0.005, 0.05)
     return _median_us(lambda: kf.step(percept, 11.0, 0.01, 0.005, 0.05), 500, repeats)
+
+
+def _mpc_solve_ms() -> dict:
+    from .controllers import ControllerContext, make_controller
+    from .sim import BUILTIN_SCENARIOS, simulate
+    from .planners.nmpc import NMPCSettings
+
+    scenario = BUILTIN_SCENARIOS["paper-a"]
+    times = {}
+    for key, name, options in (
+            ("nmpc", "nmpc", {}),
+            ("nmpc_ipopt", "nmpc", {"nmpc_settings": NMPCSettings(solver="ipopt")}),
+            ("lmpc", "lmpc", {})):
+        controller = make_controller(name, ControllerContext(options=options))
+        log = simulate(scenario, controller, seed=0).log
+        times[key] = log["diag_solve_time_s"] * 1e3
+    out = {"nmpc_solve_ms_median": round(float(np.median(times["nmpc"])), 4),
+           "nmpc_solve_ms_p99": round(float(np.percentile(times["nmpc"], 99)), 4),
+           "nmpc_ipopt_ms_median": round(float(np.median(times["nmpc_ipopt"])), 4),
+           "lmpc_solve_ms_median": round(float(np.median(times["lmpc"])), 4)}
+    out["nmpc_speedup_vs_ipopt"] = round(out["nmpc_ipopt_ms_median"]
+                                         / out["nmpc_solve_ms_median"], 1)
+    out["mpc_horizon"] = "20 x 0.1 s"
+    return out

@@ -27,6 +27,8 @@ import math
 
 from hybrid_drive.types import ControlObservation, Intention, SteeringCommand
 
+from .lateral import clip_command
+
 #: DeepDriving's gains k per situation.
 GAINS = {"in_lane": 1.5, "near_marking": 0.4, "between_lanes": 0.3, "change_start": 6.0,
          "crossing": 20.0}
@@ -80,9 +82,7 @@ class DeepDrivingRule:
         situation = self.situation(obs)
         width = ROAD_WIDTH_PER_LANE_WIDTH * obs.lane.lane_width
         u = (-e_psi - e_y / width) / GAINS[situation]
-        rate = vp.max_steer_rate_radps * self.dt
-        u = min(max(u, self._last_u - rate, -vp.max_steer_rad), self._last_u + rate,
-                vp.max_steer_rad)
+        u = clip_command(u, self._last_u, vp, self.dt)
         self._last_u = u
         return SteeringCommand(u, self.name, {"status": 0, "situation": SITUATIONS.index(
             situation), "gain_k": GAINS[situation]})

@@ -166,6 +166,16 @@ def lateral_steer_bound(max_lateral_accel: float, speed: float, wheelbase: float
     return math.atan(max_lateral_accel * wheelbase / (v * v))
 
 
+def clip_command(u: float, last_u: float, vehicle: VehicleParams, dt: float,
+                 lo: float = -math.inf, hi: float = math.inf) -> float:
+    """``u`` within the steering limit, the rate limit over ``dt`` from ``last_u``, and
+    [``lo``, ``hi``] (solvers meet constraints only to their tolerance; the car gets exact
+    limits)."""
+    rate = vehicle.max_steer_rate_radps * dt
+    return min(max(u, lo, last_u - rate, -vehicle.max_steer_rad), hi, last_u + rate,
+               vehicle.max_steer_rad)
+
+
 def require_settings(owner, positive: tuple[str, ...], non_negative: tuple[str, ...] = ()) -> None:
     """``ValueError`` naming the field unless ``positive`` are > 0 and ``non_negative`` >= 0."""
     for name in positive + non_negative:

@@ -4,10 +4,12 @@ Decision vector z = [x_1 .. x_N, u_0 .. u_N-1] (x = [e_y, e_psi, delta], the zer
 model of :class:`~hybrid_drive.planners.lateral.LateralModel` at the current speed);
 x_0 is the state predicted at the end of the actuation delay. Equalities
 x_k+1 = Ad x_k + Bd u_k + Ed kappa; bounds |u| <= delta_max, |delta - u_ref| <= delta_lat(v),
-|u_k - u_k-1| <= rate h; cost as the NMPC's (speed-scheduled lateral weight, feed-forward
+|u_k - u_k-1| <= rate h (rate dt for the first, a control period after the last command
+sent); cost as the NMPC's (speed-scheduled lateral weight, feed-forward
 references, rate penalty). The QP is set up once; each tick only the numbers change
-(``OSQP.update`` of q, l, u and the values of P and A in their fixed sparsity pattern) and
-the solver is warm-started from the last primal and dual solution.
+(``OSQP.update`` of q, l, u every tick, and of the values of P and A in their fixed sparsity
+pattern when the speed has changed) and the solver is warm-started from its last primal and
+dual solution.
 """
 
 from __future__ import annotations
@@ -22,8 +24,13 @@ from scipy import sparse
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
-from .lateral import (InFlight, LateralModel, lateral_steer_bound, require_settings,
-                      speed_weight, tracking_state)
+from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
+                      require_settings, speed_weight, tracking_state)
+
+
+#: The QP's matrices (model and speed-scheduled weights) are updated when the speed has moved
+#: by more than this since they were last set [m/s]; q, l and u are updated every tick.
+_RELINEARISE_MPS = 0.01
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,7 @@ class LinearMPC:
         self.qp = osqp.OSQP()
         self.qp.setup(P, q, A, lo, hi, verbose=False, warm_starting=True, polishing=False,
                       eps_abs=1e-5, eps_rel=1e-5, max_iter=4000)
+        self._matrix_speed = 11.0
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -133,8 +141,8 @@ class LinearMPC:
                              np.full(N, -du)])
         hi = np.concatenate([beq, np.full(N, vp.max_steer_rad), np.full(N, u_hi),
                              np.full(N, du)])
-        lo[5 * N] += last_u
-        hi[5 * N] += last_u
+        first = vp.max_steer_rate_radps * self.in_flight.dt  # a control period after last_u
+        lo[5 * N], hi[5 * N] = last_u - first, last_u + first
         return p_vals[self._p_perm], q, a_vals[self._a_perm], lo, hi
 
     def solve(self, x0: np.ndarray, speed: float, curvature: float,
@@ -143,8 +151,13 @@ class LinearMPC:
         N = self.settings.horizon_steps
         p_data, q, a_data, lo, hi = self._values(x0, speed, curvature, last_u)
         t0 = time.perf_counter()
-        self.qp.update(q=q, l=lo, u=hi, Px=p_data, Ax=a_data)
-        res = self.qp.solve()
+        if abs(speed - self._matrix_speed) > _RELINEARISE_MPS:
+            # new speed: new model and weights (refactorises OSQP's KKT system)
+            self.qp.update(q=q, l=lo, u=hi, Px=p_data, Ax=a_data)
+            self._matrix_speed = speed
+        else:
+            self.qp.update(q=q, l=lo, u=hi)
+        res = self.qp.solve(raise_error=False)
         seconds = time.perf_counter() - t0
         ok = res.info.status_val in (1, 2) and res.x is not None and np.isfinite(res.x).all()
         z = res.x if ok else np.full(self._n, np.nan)
@@ -175,6 +188,7 @@ class LinearMPC:
         return obs.steer
 
     def _send(self, u: float, status: int, seconds: float, states, reason) -> SteeringCommand:
+        u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
         self.in_flight.sent(u)
         self._last_u = u
         diag = {"solve_time_s": seconds, "status": status}

@@ -22,8 +22,8 @@ import numpy as np
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
-from .lateral import (InFlight, LateralModel, lateral_steer_bound, require_settings,
-                      speed_weight, tracking_state)
+from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
+                      require_settings, speed_weight, tracking_state)
 
 _SPEED_GRID_MPS = 0.25
 
@@ -142,9 +142,7 @@ class LQR:
         # the MPCs' limits as saturation: lateral acceleration beyond the curve's, angle, rate
         u_ref = self.model.feedforward(curvature)[0] if math.isfinite(curvature) else 0.0
         lat = lateral_steer_bound(self.settings.max_lateral_accel_mps2, speed, vp.wheelbase_m)
-        rate = vp.max_steer_rate_radps * self.dt
-        u = min(max(u, u_ref - lat, self._last_u - rate, -vp.max_steer_rad),
-                u_ref + lat, self._last_u + rate, vp.max_steer_rad)
+        u = clip_command(u, self._last_u, vp, self.dt, u_ref - lat, u_ref + lat)
         self.in_flight.sent(u)
         self._last_u = u
         return SteeringCommand(u, self.name, {"status": status})
@@ -156,14 +154,20 @@ def loop_analysis(vehicle, speed: float, dt: float, settings: LQRSettings | None
     Returns
     -------
     dict
-        ``gain`` (1, 3), ``poles`` (closed loop, discrete), ``gain_margin``, ``phase_margin_deg``
-        and their crossover frequencies [rad/s] of the loop K (zI - A)^-1 B broken at u.
+        ``gain`` (1, 3), ``poles`` (closed loop, discrete), ``phase_margin_deg`` and
+        ``gain_crossover_radps`` of the loop K (zI - A)^-1 B broken at u, and
+        ``upper_gain_margin``: the smallest gain margin at a phase crossover above the gain
+        crossover (``inf`` if none; the plant's double integrator puts a phase crossover near
+        0 rad/s, below the gain crossover, which bounds only gain reductions to 0).
     """
     lqr = LQR(vehicle, dt, settings)
     K = lqr.gain(speed)
     Ad, Bd, _ = lqr.model.discrete(speed, dt)
     loop = control.ss(Ad, Bd.reshape(3, 1), K, np.zeros((1, 1)), dt)
-    gm, pm, wcg, wcp = control.margin(loop)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(loop, returnall=True)
+    i = int(np.argmin(np.abs(np.asarray(pm))))
+    w_gain = float(np.asarray(wgc)[i])
+    upper = [g for g, w in zip(np.atleast_1d(gm), np.atleast_1d(wpc)) if w > w_gain]
     return {"gain": K, "poles": np.linalg.eigvals(Ad - np.outer(Bd, K)),
-            "gain_margin": gm, "phase_margin_deg": pm, "gain_crossover_radps": wcg,
-            "phase_crossover_radps": wcp}
+            "phase_margin_deg": float(np.asarray(pm)[i]), "gain_crossover_radps": w_gain,
+            "upper_gain_margin": float(min(upper)) if upper else math.inf}

@@ -6,7 +6,8 @@ Problem, over N steps of h seconds from the state predicted at the end of the ac
     min  sum_k  w_y(v) e_y,k^2 + w_psi (e_psi,k - e_psi_ref)^2 + w_u (u_k - u_ref)^2
                 + w_du ((u_k - u_k-1) / h)^2
     s.t. x_k+1 = RK4(x_k, u_k),  |u_k| <= delta_max,  |delta_k - u_ref| <= delta_lat(v),
-         |u_k - u_k-1| <= rate_max h   (u_-1 = the last command sent)
+         |u_k - u_k-1| <= rate_max h   (u_-1 = the last command sent, a control period
+                                        earlier: rate_max dt for k = 0)
 
 with u_ref = atan(L kappa) and e_psi_ref = -beta(u_ref) the curvature feed-forward,
 w_y(v) = w_y (v_ref / v)^2 the speed-scheduled lateral weight, and delta_lat(v) the steering
@@ -31,8 +32,8 @@ import numpy as np
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
-from .lateral import (InFlight, LateralModel, lateral_steer_bound, require_settings,
-                      speed_weight, tracking_state)
+from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
+                      require_settings, speed_weight, tracking_state)
 
 SOLVERS = ("sqp", "ipopt")
 
@@ -105,7 +106,22 @@ class NonlinearMPC:
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self._solver, self._ng = self._build()
         self._nx = 3 * (s.horizon_steps + 1) + s.horizon_steps
+        self._constraint_bounds()
+        self._step = self._packed()
         self.reset()
+
+    def _packed(self) -> ca.Function:
+        """The solver as one Function of one vector [w0, p, lbx, ubx, lam_x0, lam_g0] giving
+        [w, g, lam_x, lam_g]: one conversion per call instead of eight (half the time of a
+        real-time iteration here is the Python-side argument handling)."""
+        nx, ng = self._nx, self._ng
+        z = ca.MX.sym("z", 4 * nx + 9 + ng)
+        parts = ca.vertsplit(z, [0, nx, nx + 9, 2 * nx + 9, 3 * nx + 9, 4 * nx + 9,
+                                 4 * nx + 9 + ng])
+        r = self._solver(x0=parts[0], p=parts[1], lbx=parts[2], ubx=parts[3], lbg=self._lbg,
+                         ubg=self._ubg, lam_x0=parts[4], lam_g0=parts[5])
+        return ca.Function("nmpc_step", [z], [ca.vertcat(r["x"], r["g"], r["lam_x"],
+                                                        r["lam_g"])])
 
     # --- problem -----------------------------------------------------------------------------
     def _build(self):
@@ -151,6 +167,7 @@ class NonlinearMPC:
                                        [lam_f * ca.hessian(J, w)[0]],
                                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
             opts = {"qpsol": "qrqp", "max_iter": s.max_sqp_iter, "hess_lag": gauss_newton,
+                    "max_iter_ls": 0,  # real-time iteration: the full Newton step
                     "print_header": False, "print_iteration": False, "print_status": False,
                     "print_time": False, "error_on_fail": False,
                     "qpsol_options": {"print_iter": False, "print_header": False,
@@ -162,7 +179,9 @@ class NonlinearMPC:
                 "ipopt.warm_start_init_point": "yes", "error_on_fail": False})
         return solver, G.shape[0]
 
-    def _bounds(self, speed: float, u_ref: float):
+    def _box(self, speed: float, u_ref: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the decision vector: steering angle, and the command within the
+        lateral-acceleration band about the curve's feed-forward."""
         s, vp = self.settings, self.vehicle
         N = s.horizon_steps
         lat = lateral_steer_bound(s.max_lateral_accel_mps2, speed, vp.wheelbase_m)
@@ -172,11 +191,21 @@ class NonlinearMPC:
                               np.full(N, lo)])
         ubx = np.concatenate([np.tile([np.inf, np.inf, vp.max_steer_rad], N + 1),
                               np.full(N, hi)])
+        return lbx, ubx
+
+    def _constraint_bounds(self) -> None:
+        """Bounds of g (fixed): dynamics = 0, command steps within the rate limit."""
+        s, vp = self.settings, self.vehicle
+        N = s.horizon_steps
         lbg, ubg = np.zeros(self._ng), np.zeros(self._ng)
         rate = vp.max_steer_rate_radps * s.step_s
         rows = 3 + 4 * np.arange(N) + 3
         lbg[rows], ubg[rows] = -rate, rate
-        return lbx, ubx, lbg, ubg
+        # the first command follows the last one sent a control period later, not a step
+        first = vp.max_steer_rate_radps * self.in_flight.dt
+        lbg[rows[0]], ubg[rows[0]] = -first, first
+        self._lbg_np, self._ubg_np = lbg, ubg
+        self._lbg, self._ubg = ca.DM(lbg), ca.DM(ubg)
 
     # --- controller interface -----------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -195,21 +224,25 @@ class NonlinearMPC:
         u_ref, psi_ref = self.model.feedforward(curvature)
         p = np.array([*x0, speed, curvature, last_u,
                       speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref])
-        lbx, ubx, lbg, ubg = self._bounds(speed, u_ref)
+        lbx, ubx = self._box(speed, u_ref)
         w0 = np.clip(self._w, lbx, ubx)
         w0[:3] = x0
+        nx, ng = self._nx, self._ng
         t0 = time.perf_counter()
-        res = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
-                           lam_x0=self._lam_x, lam_g0=self._lam_g)
+        out = self._step(np.concatenate([w0, p, lbx, ubx, self._lam_x, self._lam_g]))
+        out = out.full().ravel()
         seconds = time.perf_counter() - t0
-        w = np.asarray(res["x"]).ravel()
-        stats = self._solver.stats()
-        ok = bool(np.isfinite(w).all()) and (stats.get("success", False) or (
-            s.solver == "sqp" and stats.get("return_status") == "Maximum_Iterations_Exceeded"))
+        w, g = out[:nx], out[nx:nx + ng]
+        lam_x, lam_g = out[nx + ng:2 * nx + ng], out[2 * nx + ng:]
+        # success judged on the result: finite, and the constraints met (IPOPT to 1e-6; the
+        # real-time iteration stops after max_sqp_iter by design and leaves the linearisation
+        # error of the dynamics, well below 1e-2, which a failed QP is not)
+        violation = np.max(np.maximum(self._lbg_np - g, g - self._ubg_np)) if g.size else 0.0
+        tolerance = 1e-6 if s.solver == "ipopt" else 1e-2
+        ok = bool(np.isfinite(w).all()) and bool(np.isfinite(g).all()) and violation < tolerance
         if ok:
             self._w = self._shift(w)
-            self._lam_x = np.asarray(res["lam_x"]).ravel()
-            self._lam_g = np.asarray(res["lam_g"]).ravel()
+            self._lam_x, self._lam_g = lam_x, lam_g
         states = w[:3 * (N + 1)].reshape(N + 1, 3)
         return w[3 * (N + 1):], states, ok, seconds
 
@@ -246,6 +279,7 @@ class NonlinearMPC:
         return self._send(float(u[0]), 0, seconds, states)
 
     def _send(self, u: float, status: int, seconds: float, states) -> SteeringCommand:
+        u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
         self.in_flight.sent(u)
         self._last_u = u
         diag = {"solve_time_s": seconds, "status": status}

@@ -49,7 +49,7 @@ def test_steady_state_gain_matches_dlqe():
 
 
 def test_analytic_line_noise_matches_finite_differences():
-    from estimators.lane_kf import _line_jacobian, _numerical_line_jacobian
+    from hybrid_drive.estimators.lane_kf import _line_jacobian, _numerical_line_jacobian
     from hybrid_drive.geometry import boundary_line
 
     for camera in RIG.cameras:

@@ -1,0 +1,185 @@
+"""Model-based steering: solvers against each other and against references, the closed loop,
+constraints, fallbacks and bad settings."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from hybrid_drive.controllers import ControllerContext, make_controller
+from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
+from hybrid_drive.sim.vehicle import VehicleParams
+from hybrid_drive.types import CognitiveMap, ControlObservation, Intention, LaneState
+from hybrid_drive.planners.deepdriving import GAINS, DeepDrivingRule
+from hybrid_drive.planners.lateral import InFlight, LateralModel, speed_weight
+from hybrid_drive.planners.lmpc import LinearMPC, LMPCSettings
+from hybrid_drive.planners.lqr import LQR, LQRSettings, lateral_statespace, loop_analysis
+from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
+
+VP = VehicleParams()
+DT = 0.05
+
+
+def _converged(mpc, x0, speed, curvature, last_u=0.0, iterations=40):
+    for _ in range(iterations):
+        u, states, ok, _ = mpc.solve(x0, speed, curvature, last_u)
+        assert ok
+    return u, states
+
+
+@pytest.mark.parametrize("x0, speed, curvature", [
+    (np.array([-1.2, 0.03, 0.0]), 15.0, 1 / 400), (np.array([2.5, -0.02, 0.01]), 11.0, 0.0),
+    (np.array([0.3, 0.0, 0.0]), 22.0, -1 / 250)])
+def test_fast_nmpc_agrees_with_ipopt(x0, speed, curvature):
+    fast = NonlinearMPC(VP, DT, NMPCSettings(solver="sqp"))
+    ref = NonlinearMPC(VP, DT, NMPCSettings(solver="ipopt"))
+    u_fast, x_fast = _converged(fast, x0, speed, curvature)
+    u_ref, x_ref = _converged(ref, x0, speed, curvature, iterations=2)
+    assert abs(u_fast[0] - u_ref[0]) < 1e-4
+    assert np.max(np.abs(x_fast[:, 0] - x_ref[:, 0])) < 1e-3
+
+
+def test_nmpc_and_linear_mpc_agree_near_the_lane():
+    nmpc = NonlinearMPC(VP, DT)
+    lmpc = LinearMPC(VP, DT)
+    x0 = np.array([-0.05, 0.002, 0.0])
+    u_n, x_n = _converged(nmpc, x0, 15.0, 0.0)
+    u_l, x_l, ok, _ = lmpc.solve(x0, 15.0, 0.0, 0.0)
+    assert ok
+    assert abs(u_n[0] - u_l[0]) < 2e-4
+    assert np.max(np.abs(x_n[:, 0] - x_l[:, 0])) < 2e-3
+
+
+def test_lqr_gain_is_the_riccati_solution():
+    lqr = LQR(VP, DT)
+    for speed in (5.0, 11.0, 22.0):
+        Ad, Bd, _ = LateralModel.of(VP).discrete(speed, DT)
+        Q, R = lqr.weights(speed)
+        B = Bd.reshape(3, 1)
+        P = scipy.linalg.solve_discrete_are(Ad, B, Q, R)
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ Ad)
+        assert np.allclose(lqr.gain(speed), K, atol=1e-8)
+
+
+def test_lqr_model_and_margins_for_notebooks():
+    sys = lateral_statespace(VP, 15.0)
+    assert sys.nstates == 3 and sys.ninputs == 1 and sys.noutputs == 2 and sys.isctime()
+    assert lateral_statespace(VP, 15.0, DT).isdtime()
+    analysis = loop_analysis(VP, 15.0, DT)
+    assert np.all(np.abs(analysis["poles"]) < 1.0)  # stable closed loop
+    assert analysis["phase_margin_deg"] > 45.0
+    assert analysis["upper_gain_margin"] > 2.0
+
+
+def test_discretisation_matches_the_continuous_model():
+    model = LateralModel.of(VP)
+    Ad, Bd, Ed = model.discrete(12.0, DT)
+    A, B, E = model.continuous(12.0)
+    x, u, kappa = np.array([0.4, -0.02, 0.01]), 0.015, 1 / 300
+    fine = x.copy()
+    for _ in range(1000):
+        fine = fine + DT / 1000 * (A @ fine + B * u + E * kappa)
+    assert np.allclose(Ad @ x + Bd * u + Ed * kappa, fine, atol=1e-6)
+
+
+def test_delay_compensation_predicts_through_the_command_in_flight():
+    model = LateralModel.of(VP)
+    flight = InFlight(VP.actuation_delay_s, DT)
+    assert flight.ticks == 1
+    flight.reset(0.0)
+    flight.sent(0.1)  # the command that is still on its way
+    x = flight.predict(model, np.array([0.0, 0.0, 0.0]), 10.0, 0.0)
+    tau = VP.steer_time_constant_s
+    assert x[2] == pytest.approx(0.1 * (1 - math.exp(-DT / tau)), rel=1e-3)
+    assert x[1] > 0
+
+
+def test_speed_scheduling():
+    assert speed_weight(1.0, 22.0, 11.0) == pytest.approx(0.25)
+    assert speed_weight(1.0, 5.5, 11.0) == pytest.approx(4.0)
+
+
+SCENARIOS = ["paper-a", "paper-b", "paper-c", "paper-d", "paper-e", "paper-f", "curved-highway",
+             "iso3888-double-lane-change"]
+
+
+@pytest.mark.parametrize("controller", ["nmpc", "lmpc", "lqr", "deepdriving"])
+def test_every_controller_drives_the_scenarios_clean(controller):
+    c = make_controller(controller)
+    for name in SCENARIOS:
+        result = simulate(BUILTIN_SCENARIOS[name], c, seed=0)
+        assert result.completed and result.collisions == 0 and result.lane_departures == 0, name
+        assert all(math.isfinite(lc.complete_t) for lc in result.lane_changes), name
+        log = result.log
+        cmd = log["steer_cmd"]
+        assert np.all(np.abs(cmd) <= VP.max_steer_rad + 1e-9), name
+        assert np.all(np.abs(np.diff(cmd)) <= VP.max_steer_rate_radps * DT + 1e-6), name
+        if controller != "deepdriving":  # the MPCs' and LQR's lateral-acceleration limit
+            curve = log["speed"] ** 2 * np.abs(log["curvature_true"])
+            assert np.all(np.abs(log["lat_accel"]) <= 2.5 + curve + 0.3), name
+        if controller in ("nmpc", "lmpc"):
+            assert np.all(log["diag_status"] == 0), name
+            assert len(log["diag_predicted_offset_m"][0]) == 21
+
+
+def _obs(d_o=-0.2, heading=0.01, intention=Intention.STAY, d_left=1.95, d_right=-1.55):
+    cmap = CognitiveMap(d_left, d_right, math.nan, math.nan, math.nan, math.nan, heading, 0.0,
+                        math.inf, math.inf, math.inf, intention, 11.0, 0.0, 0.0, d_o)
+    return ControlObservation(1.0, cmap, LaneState(-0.2, heading, 3.5, 0.0), 11.0, 0.0, DT)
+
+
+def test_deepdriving_formula_and_situations():
+    rule = DeepDrivingRule(VP, DT)
+    obs = _obs()
+    assert rule.situation(obs) == "in_lane"
+    expected = (-0.01 - 0.2 / 7.0) / GAINS["in_lane"]  # e_y = -D_o = 0.2, W = 2 x 3.5 m
+    assert rule.step(obs).steer == pytest.approx(max(expected, -VP.max_steer_rate_radps * DT))
+    assert rule.situation(_obs(d_left=0.5, d_right=-3.0)) == "between_lanes"
+    assert rule.situation(_obs(d_left=1.1, d_right=-2.4)) == "near_marking"
+    assert rule.situation(_obs(intention=Intention.CHANGE_LEFT)) == "change_start"
+    assert rule.situation(_obs(intention=Intention.CHANGE_LEFT, d_left=0.3,
+                               d_right=-3.2)) == "crossing"
+
+
+def test_solver_failures_fall_back_and_say_so(monkeypatch):
+    nmpc = NonlinearMPC(VP, DT)
+    nmpc.step(_obs())
+
+    def broken(z):  # a solver that returns NaN
+        import casadi
+
+        return casadi.DM(np.full(3 * nmpc._nx + nmpc._ng, np.nan))
+
+    monkeypatch.setattr(nmpc, "_step", broken)
+    cmd = nmpc.step(_obs())
+    assert math.isfinite(cmd.steer) and cmd.diagnostics["status"] == 1
+    assert cmd.diagnostics["fallback_reason"] == "solver_failed"
+    lmpc = LinearMPC(VP, DT)
+    lmpc.qp.update_settings(max_iter=1)  # cannot converge: OSQP reports it
+    cmd = lmpc.step(_obs(d_o=-2.0))
+    assert math.isfinite(cmd.steer) and cmd.diagnostics["status"] == 1
+    nan_obs = _obs(d_o=math.nan)
+    for controller in (NonlinearMPC(VP, DT), LinearMPC(VP, DT), LQR(VP, DT),
+                       DeepDrivingRule(VP, DT)):
+        assert math.isfinite(controller.step(nan_obs).steer)
+
+
+@pytest.mark.parametrize("factory, kwargs, match", [
+    (NMPCSettings, {"horizon_steps": 1}, "horizon_steps"),
+    (NMPCSettings, {"weight_offset": -1.0}, "weight_offset"),
+    (NMPCSettings, {"solver": "snopt"}, "solver"),
+    (NMPCSettings, {"step_s": 0.0}, "step_s"),
+    (LMPCSettings, {"weight_rate": -0.1}, "weight_rate"),
+    (LQRSettings, {"weight_steer": 0.0}, "weight_steer"),
+    (LQRSettings, {"max_offset_m": math.nan}, "max_offset_m"),
+])
+def test_bad_settings_are_refused(factory, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        factory(**kwargs)
+
+
+def test_settings_reach_the_controllers_through_the_registry():
+    c = make_controller("nmpc", ControllerContext(options={
+        "nmpc_settings": NMPCSettings(horizon_steps=25, solver="ipopt")}))
+    assert c.settings.horizon_steps == 25 and c.settings.solver == "ipopt"
