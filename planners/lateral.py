@@ -36,7 +36,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from hybrid_drive.sim.vehicle import VehicleParams
-from hybrid_drive.types import ControlObservation
+from hybrid_drive.types import ControlObservation, SteeringCommand
 
 #: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
 MIN_MODEL_SPEED_MPS = 0.5
@@ -185,3 +185,116 @@ def require_settings(owner, positive: tuple[str, ...], non_negative: tuple[str, 
         if not ok:
             kind = "a positive number" if name in positive else "a number >= 0"
             raise ValueError(f"{type(owner).__name__} {name} must be {kind}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """What the two MPCs share (see :mod:`~hybrid_drive.planners.nmpc` for the problem).
+
+    Attributes
+    ----------
+    horizon_steps : int
+        N, >= 2.
+    step_s : float
+        h [s]; the horizon is N h (default 20 x 0.1 = 2 s).
+    weight_offset, weight_heading, weight_steer, weight_rate : float
+        w_y (at ``reference_speed_mps``) [1/m^2], w_psi [1/rad^2], w_u [1/rad^2],
+        w_du [s^2/rad^2].
+    reference_speed_mps : float
+        Speed at which ``weight_offset`` applies unscaled [m/s].
+    max_lateral_accel_mps2 : float
+        Lateral acceleration the plan may add to the curve's [m/s^2].
+    """
+
+    horizon_steps: int = 20
+    step_s: float = 0.1
+    weight_offset: float = 1.0
+    weight_heading: float = 2.0
+    weight_steer: float = 1.0
+    weight_rate: float = 0.3
+    reference_speed_mps: float = 11.0
+    max_lateral_accel_mps2: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
+            raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
+                             f"[2, 200], got {self.horizon_steps!r}")
+        require_settings(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
+                                "weight_offset"),
+                         ("weight_heading", "weight_steer", "weight_rate"))
+
+
+class RecedingHorizon:
+    """The life cycle the two MPCs share: delay compensation, solve, fall back, send.
+
+    Subclasses provide ``solve(x0, speed, curvature, last_u) -> (commands, states, ok,
+    seconds)`` and may reset solver state in ``_reset_solver``. A tick whose target is unknown
+    or whose solve failed holds the next command of the last good plan (or the curve's
+    feed-forward) and says so in the diagnostics (``status`` 1, ``fallback_reason``).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    control_dt_s : float
+    settings : MPCSettings
+    """
+
+    name = "mpc"
+
+    def __init__(self, vehicle: VehicleParams, control_dt_s: float,
+                 settings: MPCSettings) -> None:
+        self.settings = settings
+        self.vehicle = vehicle
+        self.model = LateralModel.of(vehicle)
+        self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the plan, the commands in flight and any warm start."""
+        self._last_u: float | None = None
+        self._plan_u: np.ndarray | None = None
+        self._reset_solver()
+
+    def _reset_solver(self) -> None:
+        """Forget the solver's warm start (if it keeps one)."""
+
+    def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float):
+        raise NotImplementedError
+
+    def step(self, obs: ControlObservation) -> SteeringCommand:
+        """The delay-compensated command of this tick."""
+        x, speed, curvature = tracking_state(obs)
+        if self._last_u is None:
+            self.in_flight.reset(obs.steer)
+            self._last_u = obs.steer
+        if not np.isfinite(x).all() or not math.isfinite(curvature):
+            return self._fallback(obs, "no_target", 0.0)
+        x0 = self.in_flight.predict(self.model, x, speed, curvature)
+        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u)
+        if not ok or not math.isfinite(u[0]):
+            return self._fallback(obs, "solver_failed", seconds)
+        self._plan_u = u
+        return self._send(float(u[0]), 0, seconds, states)
+
+    def _send(self, u: float, status: int, seconds: float, states) -> SteeringCommand:
+        u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
+        self.in_flight.sent(u)
+        self._last_u = u
+        diag = {"solve_time_s": seconds, "status": status}
+        if states is not None:
+            diag["predicted_offset_m"] = states[:, 0].tolist()
+            diag["predicted_offset_end_m"] = float(states[-1, 0])
+        return SteeringCommand(u, self.name, diag)
+
+    def _fallback(self, obs: ControlObservation, reason: str, seconds: float) -> SteeringCommand:
+        """Hold a safe command: the plan's next step if there is one, else the curve's
+        feed-forward (or the current angle when even the curvature is unknown)."""
+        if self._plan_u is not None and len(self._plan_u) > 1:
+            self._plan_u = self._plan_u[1:]
+            u = float(self._plan_u[0])
+        elif math.isfinite(obs.lane.curvature):
+            u = self.model.feedforward(obs.lane.curvature)[0]
+        else:
+            u = obs.steer
+        cmd = self._send(u, 1, seconds, None)
+        cmd.diagnostics["fallback_reason"] = reason
+        return cmd

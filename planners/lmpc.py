@@ -14,7 +14,6 @@ dual solution.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -22,10 +21,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from hybrid_drive.types import ControlObservation, SteeringCommand
-
-from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
-                      require_settings, speed_weight, tracking_state)
+from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
 
 
 #: The QP's matrices (model and speed-scheduled weights) are updated when the speed has moved
@@ -34,28 +30,12 @@ _RELINEARISE_MPS = 0.01
 
 
 @dataclass(frozen=True)
-class LMPCSettings:
-    """Settings of :class:`LinearMPC` (the same meaning as :class:`~.nmpc.NMPCSettings`)."""
-
-    horizon_steps: int = 20
-    step_s: float = 0.1
-    weight_offset: float = 1.0
-    weight_heading: float = 2.0
-    weight_steer: float = 1.0
-    weight_rate: float = 0.3
-    reference_speed_mps: float = 11.0
-    max_lateral_accel_mps2: float = 2.5
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
-            raise ValueError(f"LMPCSettings horizon_steps must be an integer in [2, 200], "
-                             f"got {self.horizon_steps!r}")
-        require_settings(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset"),
-                         ("weight_heading", "weight_steer", "weight_rate"))
+class LMPCSettings(MPCSettings):
+    """Settings of :class:`LinearMPC`: those of
+    :class:`~hybrid_drive.planners.lateral.MPCSettings`."""
 
 
-class LinearMPC:
+class LinearMPC(RecedingHorizon):
     """The OSQP linear MPC steering controller (``lmpc``).
 
     Parameters
@@ -68,10 +48,7 @@ class LinearMPC:
     name = "lmpc"
 
     def __init__(self, vehicle, control_dt_s: float, settings: LMPCSettings | None = None):
-        self.settings = settings or LMPCSettings()
-        self.vehicle = vehicle
-        self.model = LateralModel.of(vehicle)
-        self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        super().__init__(vehicle, control_dt_s, settings or LMPCSettings())
         N = self.settings.horizon_steps
         self._n = 4 * N
         self._structure()
@@ -83,11 +60,6 @@ class LinearMPC:
                       eps_abs=1e-5, eps_rel=1e-5, max_iter=4000)
         self._matrix_speed = 11.0
         self.reset()
-
-    def reset(self, seed: int | None = None) -> None:
-        """Forget the plan and the commands in flight."""
-        self._last_u: float | None = None
-        self._plan_u: np.ndarray | None = None
 
     def _structure(self) -> None:
         """The fixed sparsity of P (upper triangle) and A: COO entries in a fixed order and
@@ -163,41 +135,6 @@ class LinearMPC:
         z = res.x if ok else np.full(self._n, np.nan)
         states = np.vstack([x0, z[:3 * N].reshape(N, 3)])
         return z[3 * N:], states, ok, seconds
-
-    def step(self, obs: ControlObservation) -> SteeringCommand:
-        """Delay-compensated linear-MPC command for this tick."""
-        x, speed, curvature = tracking_state(obs)
-        if self._last_u is None:
-            self.in_flight.reset(obs.steer)
-            self._last_u = obs.steer
-        if not np.isfinite(x).all() or not math.isfinite(curvature):
-            return self._send(self._hold(obs), 1, 0.0, None, "no_target")
-        x0 = self.in_flight.predict(self.model, x, speed, curvature)
-        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u)
-        if not ok:
-            return self._send(self._hold(obs), 1, seconds, None, "solver_failed")
-        self._plan_u = u
-        return self._send(float(u[0]), 0, seconds, states, None)
-
-    def _hold(self, obs: ControlObservation) -> float:
-        if self._plan_u is not None and len(self._plan_u) > 1:
-            self._plan_u = self._plan_u[1:]
-            return float(self._plan_u[0])
-        if math.isfinite(obs.lane.curvature):
-            return self.model.feedforward(obs.lane.curvature)[0]
-        return obs.steer
-
-    def _send(self, u: float, status: int, seconds: float, states, reason) -> SteeringCommand:
-        u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
-        self.in_flight.sent(u)
-        self._last_u = u
-        diag = {"solve_time_s": seconds, "status": status}
-        if states is not None:
-            diag["predicted_offset_m"] = states[:, 0].tolist()
-            diag["predicted_offset_end_m"] = float(states[-1, 0])
-        if reason:
-            diag["fallback_reason"] = reason
-        return SteeringCommand(u, self.name, diag)
 
 
 def _csc_pattern(rows: np.ndarray, cols: np.ndarray, shape) -> tuple[np.ndarray, tuple]:

@@ -23,70 +23,43 @@ diagnostics (``status`` 0 = ok, 1 = fallback).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from hybrid_drive.types import ControlObservation, SteeringCommand
-
-from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
-                      require_settings, speed_weight, tracking_state)
+from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
 
 SOLVERS = ("sqp", "ipopt")
 
 
 @dataclass(frozen=True)
-class NMPCSettings:
-    """Settings of :class:`NonlinearMPC`.
+class NMPCSettings(MPCSettings):
+    """Settings of :class:`NonlinearMPC`: those of
+    :class:`~hybrid_drive.planners.lateral.MPCSettings` and
 
     Attributes
     ----------
-    horizon_steps : int
-        N, >= 2.
-    step_s : float
-        h [s]; the horizon is N h (default 20 x 0.1 = 2 s).
-    weight_offset, weight_heading, weight_steer, weight_rate : float
-        w_y (at ``reference_speed_mps``) [1/m^2], w_psi [1/rad^2], w_u [1/rad^2],
-        w_du [s^2/rad^2].
-    reference_speed_mps : float
-        Speed at which ``weight_offset`` applies unscaled [m/s].
-    max_lateral_accel_mps2 : float
-        Lateral acceleration the plan may add to the curve's [m/s^2].
     solver : str
         ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
     max_sqp_iter : int
         SQP iterations per tick for ``sqp``.
     """
 
-    horizon_steps: int = 20
-    step_s: float = 0.1
-    weight_offset: float = 1.0
-    weight_heading: float = 2.0
-    weight_steer: float = 1.0
-    weight_rate: float = 0.3
-    reference_speed_mps: float = 11.0
-    max_lateral_accel_mps2: float = 2.5
     solver: str = "sqp"
     max_sqp_iter: int = 1
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
-            raise ValueError(f"NMPCSettings horizon_steps must be an integer in [2, 200], "
-                             f"got {self.horizon_steps!r}")
+        super().__post_init__()
         if not (isinstance(self.max_sqp_iter, int) and self.max_sqp_iter >= 1):
             raise ValueError(f"NMPCSettings max_sqp_iter must be an integer >= 1, "
                              f"got {self.max_sqp_iter!r}")
-        require_settings(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset"),
-                         ("weight_heading", "weight_steer", "weight_rate"))
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
 
 
-class NonlinearMPC:
+class NonlinearMPC(RecedingHorizon):
     """The NMPC steering controller (``nmpc``).
 
     Parameters
@@ -100,10 +73,8 @@ class NonlinearMPC:
     name = "nmpc"
 
     def __init__(self, vehicle, control_dt_s: float, settings: NMPCSettings | None = None):
-        self.settings = s = settings or NMPCSettings()
-        self.vehicle = vehicle
-        self.model = LateralModel.of(vehicle)
-        self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        super().__init__(vehicle, control_dt_s, settings or NMPCSettings())
+        s = self.settings
         self._solver, self._ng = self._build()
         self._nx = 3 * (s.horizon_steps + 1) + s.horizon_steps
         self._constraint_bounds()
@@ -208,13 +179,10 @@ class NonlinearMPC:
         self._lbg, self._ubg = ca.DM(lbg), ca.DM(ubg)
 
     # --- controller interface -----------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> None:
-        """Forget the plan and the commands in flight."""
+    def _reset_solver(self) -> None:
         self._w = np.zeros(self._nx)
         self._lam_x = np.zeros(self._nx)
         self._lam_g = np.zeros(self._ng)
-        self._last_u: float | None = None
-        self._plan_u: np.ndarray | None = None
 
     def solve(self, x0: np.ndarray, speed: float, curvature: float,
               last_u: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
@@ -262,42 +230,3 @@ class NonlinearMPC:
         X_shift = X[i] + frac * (X[j] - X[i])
         U_shift = U[np.minimum(i[:N], N - 1)]
         return np.concatenate([X_shift.ravel(), U_shift])
-
-    def step(self, obs: ControlObservation) -> SteeringCommand:
-        """Delay-compensated NMPC command for this tick."""
-        x, speed, curvature = tracking_state(obs)
-        if self._last_u is None:
-            self.in_flight.reset(obs.steer)
-            self._last_u = obs.steer
-        if not np.isfinite(x).all() or not math.isfinite(curvature):
-            return self._fallback(obs, "no_target", 0.0)
-        x0 = self.in_flight.predict(self.model, x, speed, curvature)
-        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u)
-        if not ok or not math.isfinite(u[0]):
-            return self._fallback(obs, "solver_failed", seconds)
-        self._plan_u = u
-        return self._send(float(u[0]), 0, seconds, states)
-
-    def _send(self, u: float, status: int, seconds: float, states) -> SteeringCommand:
-        u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
-        self.in_flight.sent(u)
-        self._last_u = u
-        diag = {"solve_time_s": seconds, "status": status}
-        if states is not None:
-            diag["predicted_offset_m"] = states[:, 0].tolist()
-            diag["predicted_offset_end_m"] = float(states[-1, 0])
-        return SteeringCommand(u, self.name, diag)
-
-    def _fallback(self, obs: ControlObservation, reason: str, seconds: float) -> SteeringCommand:
-        """Hold a safe command: the plan's next step if there is one, else the curve's
-        feed-forward (or the current angle when even the curvature is unknown)."""
-        if self._plan_u is not None and len(self._plan_u) > 1:
-            u = float(self._plan_u[1])
-            self._plan_u = self._plan_u[1:]
-        elif math.isfinite(obs.lane.curvature):
-            u = self.model.feedforward(obs.lane.curvature)[0]
-        else:
-            u = obs.steer
-        cmd = self._send(u, 1, seconds, None)
-        cmd.diagnostics["fallback_reason"] = reason
-        return cmd
