@@ -24,6 +24,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from .road import Road
 from .scenario import NavEvent, Scenario
 from .scene import Scene, obstacle_vehicles
 from .vehicle import Vehicle, VehicleParams
+
+if TYPE_CHECKING:  # filterpy loads only where the filter is used
+    from ..estimators import LaneKalmanFilter
 
 
 @dataclass(frozen=True)
@@ -272,7 +276,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
              settings: SimSettings | None = None,
              perception: Perception | None = None,
              observer: Callable[[TickRecord], None] | None = None,
-             estimator=None) -> RunResult:
+             estimator: LaneKalmanFilter | None = None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
