@@ -56,6 +56,10 @@ def run_bench(repeats: int = 5) -> dict:
         closed-loop ``paper-a`` run (lane keeping and both lane changes) driven by each:
         the fast NMPC (real-time iteration, sqpmethod + qrqp), the NMPC with IPOPT, and the
         OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is the ratio of the medians.
+    lstm_step_ms, lstm_stateful_step_ms
+        One control tick of the ``lstm`` controller (features, ring buffer of 20 maps, the
+        network at batch 1) [ms]; and, for comparison, one step of the same network carrying
+        its hidden state instead (one map a tick) [ms].
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -96,6 +100,7 @@ def run_bench(repeats: int = 5) -> dict:
     labels_us, geometry_us = _perception_us(repeats)
     kf_us = _kf_step_us(repeats)
     mpc = _mpc_solve_ms()
+    lstm = _lstm_step_ms(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
     return {
@@ -114,6 +119,7 @@ def run_bench(repeats: int = 5) -> dict:
         "kf_step_us": round(kf_us, 2),
         "kf_step_fraction_of_tick": round(kf_us * 1e-6 / SimSettings().control_dt_s, 5),
         **mpc,
+        **lstm,
         "render_fps": round(fps, 1),
         "render_fps_2proc": round(fps2, 1),
         "render_size": "320x240",
@@ -230,3 +236,36 @@ def _mpc_solve_ms() -> dict:
                                          / out["nmpc_solve_ms_median"], 1)
     out["mpc_horizon"] = "20 x 0.1 s"
     return out
+
+
+def _lstm_step_ms(repeats: int) -> dict:
+    import torch
+
+    from .models.lstm_policy import DEFAULT_WEIGHTS, LSTMController, features, load_policy
+    from .sim import SimSettings
+    from .types import CognitiveMap, ControlObservation, Intention, LaneState
+
+    if not DEFAULT_WEIGHTS.exists():
+        return {"lstm_step_ms": None, "lstm_stateful_step_ms": None}
+    policy = load_policy()
+    ctrl = LSTMController(policy, SimSettings().vehicle)
+    cmap = CognitiveMap(1.5, -2.0, 5.0, 1.5, -2.0, -5.5, 0.01, 0.0, 80.0, 100.0, 0.0,
+                        Intention.STAY, 11.0, 0.01, 0.005, -0.25)
+    obs = ControlObservation(0.0, cmap, LaneState(0.25, 0.01, 3.5, 0.0), 11.0, 0.005, 0.05)
+    for _ in range(30):
+        ctrl.step(obs)
+    ring = _median_us(lambda: ctrl.step(obs), 300, repeats) / 1e3
+    x = torch.from_numpy(features(cmap))[None, None]
+    state = None
+
+    @torch.inference_mode()
+    def stateful():
+        nonlocal state
+        r = policy.dense_in((x - policy.mean) / policy.std)
+        h, state = policy.lstm(r, state)
+        return policy.dense_out(h[:, -1])
+
+    for _ in range(30):
+        stateful()
+    return {"lstm_step_ms": round(ring, 4),
+            "lstm_stateful_step_ms": round(_median_us(stateful, 300, repeats) / 1e3, 4)}

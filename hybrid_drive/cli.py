@@ -63,7 +63,7 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         controller = make_controller(controller_name, ControllerContext(
             vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
         perception = make_perception(perception_name, vehicle=settings.vehicle)
-    except (ScenarioError, UnknownControllerError, ValueError) as exc:
+    except (ScenarioError, UnknownControllerError, ValueError) as exc:  # PolicyError too
         raise InputError(str(exc)) from None
     estimator = _make_estimator(estimator_name, perception, settings.vehicle)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
@@ -71,6 +71,16 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
     result = simulate(scenario, controller, seed=seed, settings=settings, perception=perception,
                       estimator=estimator)
     metrics = run_metrics(result)
+    if controller_name != "driver":
+        # the same scenario, seed, perception and estimator driven by the driver model
+        from .analysis.metrics import driver_similarity
+
+        reference = simulate(scenario, make_controller("driver", ControllerContext(
+            vehicle=settings.vehicle, control_dt_s=settings.control_dt_s)), seed=seed,
+            settings=settings, perception=make_perception(perception_name,
+                                                          vehicle=settings.vehicle),
+            estimator=_make_estimator(estimator_name, perception, settings.vehicle))
+        metrics.update(driver_similarity(result.log, reference.log))
     metrics["perception"] = perception.name
     metrics["estimator"] = estimator.name if estimator is not None else "none"
     if out_dir is not None:
@@ -218,6 +228,23 @@ def _cmd_dataset_check(args) -> int:
     return 0
 
 
+def _cmd_train_policy(args) -> int:
+    from .models.train_policy import PolicyTrainSettings, train_policy
+
+    try:
+        settings = PolicyTrainSettings(runs_per_scenario=args.runs, epochs=args.epochs,
+                                       seed=args.seed, recovery_fraction=args.recovery_fraction)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if args.out.suffix != ".pt":
+        raise InputError(f"--out {args.out} must end in .pt")
+    report = train_policy(args.out, settings, resume=args.resume, progress=not args.quiet)
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {report['train_windows']} "
+          f"training windows, best validation loss {report['best_validation_loss']:.4f} "
+          f"{report['loss_unit']}, {report['wall_time_s']:.0f} s")
+    return 0
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -295,6 +322,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", type=Path, help="data-set folder")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_dataset_check)
+
+    p = sub.add_parser("train", help="train a learned model")
+    tsub = p.add_subparsers(dest="train_command", required=True, parser_class=_Parser)
+    tp = tsub.add_parser("policy", help="the LSTM steering policy from driver-model data")
+    tp.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
+    tp.add_argument("--runs", type=_positive_int, default=10,
+                    help="training drives per built-in scenario (default 10)")
+    tp.add_argument("--epochs", type=_positive_int, default=12, help="most epochs (default 12)")
+    tp.add_argument("--recovery-fraction", type=float, default=0.5,
+                    help="share of drives with the steering disturbance (default 0.5)")
+    tp.add_argument("--seed", type=_non_negative_int, default=0)
+    tp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
+    tp.add_argument("--quiet", action="store_true", help="no progress bars")
+    tp.set_defaults(func=_cmd_train_policy)
 
     p = sub.add_parser("bench", help="performance figures as JSON")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON to this file")

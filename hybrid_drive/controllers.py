@@ -99,5 +99,6 @@ def make_controller(name: str, context: ControllerContext | None = None) -> Stee
 
 def _load_builtin() -> None:
     """Import the modules that register the built-in controllers (light imports only)."""
+    from .models import registry as _models  # noqa: F401  (registers lstm)
     from .planners import registry  # noqa: F401  (registers nmpc, lmpc, lqr, deepdriving)
     from .sim import driver  # noqa: F401  (registers "driver")

@@ -1,5 +1,7 @@
 """Learned networks of the CMA model (imported as ``hybrid_drive.models``).
 
-The perception CNN (paper sec. III-A) and the LSTM steering policy (sec. III-B) live here; they
-import torch, so ``import hybrid_drive`` does not import this package.
+The LSTM steering policy of sec. III-B (:mod:`.lstm_policy`, trained by :mod:`.train_policy`,
+weights in ``weights/``); the perception CNN of sec. III-A is to come. The submodules import
+torch; this package itself does not, so ``hybrid_drive.controllers`` can register ``lstm``
+without loading it.
 """

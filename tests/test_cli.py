@@ -153,3 +153,29 @@ def test_estimator_none_and_bad_combinations(tmp_path, capsys):
     assert main(["simulate", "--scenario", "paper-b", "--controller", "driver", "--perception",
                  "state", "--estimator", "kf"]) == 2
     assert "needs camera perception" in capsys.readouterr().err
+
+
+def test_train_policy_bad_input(tmp_path, capsys):
+    assert main(["train", "policy", "--out", str(tmp_path / "p.bin")]) == 2
+    assert "must end in .pt" in capsys.readouterr().err
+    assert main(["train", "policy", "--out", str(tmp_path / "p.pt"), "--recovery-fraction",
+                 "2"]) == 2
+    assert "recovery_fraction" in capsys.readouterr().err
+    assert not (tmp_path / "p.pt").exists()
+
+
+def test_lstm_with_missing_weights_is_one_line(tmp_path, monkeypatch, capsys):
+    import hybrid_drive.models.lstm_policy as lp
+
+    monkeypatch.setattr(lp, "DEFAULT_WEIGHTS", tmp_path / "gone.pt")
+    assert main(["simulate", "--scenario", "paper-a", "--controller", "lstm"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not found" in err[0]
+
+
+def test_simulate_reports_the_distance_to_the_driver(tmp_path):
+    out = tmp_path / "nmpc"
+    assert main(["simulate", "--scenario", "nav-change-left", "--controller", "nmpc",
+                 "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["dtw_to_driver_m"] > 0 and metrics["frechet_to_driver_m"] > 0

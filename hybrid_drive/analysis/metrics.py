@@ -133,6 +133,24 @@ def estimation_metrics(log: dict) -> dict:
             "estimate_healthy_fraction": float(np.mean(log["est_healthy"][ran]))}
 
 
+def driver_similarity(log: dict, driver_log: dict) -> dict:
+    """How close a run's lateral trajectory is to the driver model's on the same scenario and
+    seed: ``dtw_to_driver_m`` (dynamic time warping, dtaidistance, of the lateral positions d
+    tick by tick: the square root of the summed squared differences along the best warping
+    path [m]) and ``frechet_to_driver_m`` (discrete Frechet distance, similaritymeasures,
+    between the (s, d) paths sampled at 10 Hz, every second tick: the O(n m) recursion costs
+    0.7 s a run at 20 Hz [m])."""
+    from dtaidistance import dtw
+    import similaritymeasures
+
+    a = np.ascontiguousarray(log["d"], dtype=np.double)
+    b = np.ascontiguousarray(driver_log["d"], dtype=np.double)
+    path_a = np.column_stack([log["s"], log["d"]])[::2]
+    path_b = np.column_stack([driver_log["s"], driver_log["d"]])[::2]
+    return {"dtw_to_driver_m": float(dtw.distance_fast(a, b)),
+            "frechet_to_driver_m": float(similaritymeasures.frechet_dist(path_a, path_b))}
+
+
 def _finite(values: np.ndarray) -> np.ndarray:
     return values[np.isfinite(values)]
 

@@ -1,0 +1,250 @@
+"""``hybrid-drive train policy``: driving data from the driver model, then the LSTM trained on it.
+
+Data (sec. V-B: the simulator "augments the data of driver behaviors"): the built-in scenarios
+driven by human-like drivers, half sampled per run from the population
+(:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver,
+with noisy perception and the lane-state filter (the loop the policy will drive in), seeds
+disjoint from the evaluation's (from 1000). Recovery data: in ``recovery_fraction`` of the
+runs an Ornstein-Uhlenbeck disturbance is added to the executed steering while the label stays
+the driver's own command, so the data hold the driver's corrections from states a clean
+demonstration never visits (a policy trained without it drifts: README quotes the
+measurement). Each tick gives C^t (:func:`~hybrid_drive.models.lstm_policy.features`) and the
+driver's command; a sample is the window of the 20 maps up to a tick (the first map repeated
+before the start, as in the loop).
+
+Training: Adam, mean squared error of the steering angle, validation on held-out runs each
+epoch, early stopping, a checkpoint every epoch that ``--resume`` continues from, the seed of
+everything, and the resolved settings, data summary and validation loss beside the weights.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .lstm_policy import N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
+
+#: Scenarios the data come from (all built-ins).
+TRAIN_SCENARIOS = ("paper-a", "paper-b", "paper-c", "paper-d", "paper-e", "paper-f",
+                   "lane-keep-straight", "curved-highway", "iso3888-double-lane-change",
+                   "nav-change-left", "nav-change-right")
+_SEED_OFFSET = 1000
+
+
+@dataclass(frozen=True)
+class PolicyTrainSettings:
+    """Settings of :func:`train_policy` (saved beside the weights).
+
+    Attributes
+    ----------
+    runs_per_scenario : int
+        Drives per scenario for training (each with its own sampled driver and seed).
+    validation_runs_per_scenario : int
+        Further drives per scenario held out for validation.
+    sampled_driver_fraction : float
+        Share of the runs driven by a driver sampled from the population; the others by the
+        nominal driver (the one ``--controller driver`` is and the DTW target compares with).
+    recovery_fraction : float
+        Share of the runs with the steering disturbance (0 = clean demonstrations only).
+    recovery_sigma_rad : float
+        Stationary standard deviation of the disturbance [rad].
+    recovery_time_s : float
+        Its correlation time [s].
+    epochs, patience, batch_size : int
+        Most epochs; epochs without improvement before stopping; windows per batch.
+    learning_rate : float
+    seed : int
+    """
+
+    runs_per_scenario: int = 10
+    validation_runs_per_scenario: int = 2
+    sampled_driver_fraction: float = 0.5
+    recovery_fraction: float = 0.5
+    recovery_sigma_rad: float = 0.01
+    recovery_time_s: float = 0.5
+    epochs: int = 12
+    patience: int = 3
+    batch_size: int = 256
+    learning_rate: float = 2e-3
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("runs_per_scenario", "epochs", "patience", "batch_size"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"train policy {name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(self.validation_runs_per_scenario, int)
+                and self.validation_runs_per_scenario >= 1):
+            raise ValueError("train policy validation_runs_per_scenario must be >= 1")
+        for name in ("recovery_fraction", "sampled_driver_fraction"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"train policy {name} must be in [0, 1], got {value!r}")
+        for name in ("recovery_sigma_rad", "recovery_time_s", "learning_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"train policy {name} must be positive, got {value!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"train policy seed must be an integer >= 0, got {self.seed!r}")
+
+
+class _Recorder:
+    """Wraps the driver: records (C^t, the driver's command) and executes the command plus an
+    Ornstein-Uhlenbeck disturbance (zero for a clean run)."""
+
+    def __init__(self, driver, sigma: float, tau: float, dt: float, rng) -> None:
+        self.driver, self.name = driver, "driver"
+        self.sigma, self.a = sigma, math.exp(-dt / tau)
+        self.rng = rng
+        self.x: list[np.ndarray] = []
+        self.y: list[float] = []
+
+    def reset(self, seed: int | None = None) -> None:
+        self.driver.reset(seed)
+        self.noise = 0.0
+
+    def step(self, obs):
+        cmd = self.driver.step(obs)
+        c = features(obs.cmap)
+        if np.isfinite(c).all() and math.isfinite(cmd.steer):
+            self.x.append(c)
+            self.y.append(cmd.steer)
+        if self.sigma > 0:
+            self.noise = self.a * self.noise + self.sigma * math.sqrt(1 - self.a ** 2) * float(
+                self.rng.standard_normal())
+            cmd.steer += self.noise
+        return cmd
+
+
+def drive_data(runs: int, seed_base: int, settings: PolicyTrainSettings, rng,
+               progress=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(C^t sequence (T, 21), the driver's commands (T,)) of ``runs`` drives per scenario."""
+    from hybrid_drive.estimators import LaneKalmanFilter
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, make_perception, simulate
+    from hybrid_drive.sim.driver import DriverModel, DriverParams, sample_driver
+
+    sim = SimSettings()
+    vp = sim.vehicle
+    out = []
+    for k in range(runs):
+        for name in TRAIN_SCENARIOS:
+            noisy = rng.random() < settings.recovery_fraction
+            params = (sample_driver(rng) if rng.random() < settings.sampled_driver_fraction
+                      else DriverParams())
+            driver = DriverModel(vp.max_steer_rad, params)
+            recorder = _Recorder(driver, settings.recovery_sigma_rad if noisy else 0.0,
+                                 settings.recovery_time_s, sim.control_dt_s, rng)
+            perception = make_perception("noisy", vehicle=vp)
+            kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m)
+            simulate(BUILTIN_SCENARIOS[name], recorder, seed=seed_base + k, settings=sim,
+                     perception=perception, estimator=kf)
+            if recorder.x:
+                out.append((np.stack(recorder.x), np.array(recorder.y, dtype=np.float32)))
+            if progress is not None:
+                progress.update(1)
+    return out
+
+
+def windows(runs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every 20-map window of every run (start padded with the first map) and its label."""
+    xs, ys = [], []
+    for x, y in runs:
+        padded = np.concatenate([np.repeat(x[:1], SEQUENCE_LENGTH - 1, axis=0), x])
+        idx = np.arange(len(x))[:, None] + np.arange(SEQUENCE_LENGTH)[None, :]
+        xs.append(padded[idx])
+        ys.append(y)
+    return torch.from_numpy(np.concatenate(xs)), torch.from_numpy(np.concatenate(ys))
+
+
+def train_policy(out: Path, settings: PolicyTrainSettings, resume: bool = False,
+                 progress: bool = True) -> dict:
+    """Collect the data, train, and write ``out`` (state dict), ``out.json`` (settings and
+    results) and the checkpoint ``out.ckpt`` (deleted at the end).
+
+    Returns
+    -------
+    dict
+        The content of ``out.json``.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out.with_suffix(out.suffix + ".ckpt")
+    torch.manual_seed(settings.seed)
+    rng = np.random.default_rng(settings.seed)
+    t0 = time.perf_counter()
+    n_runs = (settings.runs_per_scenario + settings.validation_runs_per_scenario) * len(
+        TRAIN_SCENARIOS)
+    with tqdm(total=n_runs, desc="driving data", unit="run", disable=not progress) as bar:
+        train_runs = drive_data(settings.runs_per_scenario, _SEED_OFFSET + settings.seed * 100,
+                                settings, rng, bar)
+        val_runs = drive_data(settings.validation_runs_per_scenario,
+                              _SEED_OFFSET + settings.seed * 100 + 50, settings, rng, bar)
+    x_train, y_train = windows(train_runs)
+    x_val, y_val = windows(val_runs)
+    flat = x_train[:, -1].numpy()
+    mean = flat.mean(axis=0)
+    std = np.maximum(flat.std(axis=0), 1e-3)
+    model = LSTMPolicy(mean, std)
+    optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    start, best, best_state, history, stale = 0, math.inf, None, [], 0
+    if resume and ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        model.load_state_dict(ckpt["model"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        start, best, stale = int(ckpt["epoch"]), float(ckpt["best"]), int(ckpt["stale"])
+        best_state, history = ckpt["best_state"], list(ckpt["history"])
+    scale = 0.05  # rad: the loss is in units of this steering angle
+    generator = torch.Generator().manual_seed(settings.seed)
+    if resume and ckpt_path.exists():
+        generator.set_state(ckpt["generator"])
+    for epoch in range(start, settings.epochs):
+        model.train()
+        order = torch.randperm(len(x_train), generator=generator)
+        total = 0.0
+        batches = range(0, len(order), settings.batch_size)
+        for i in tqdm(batches, desc=f"epoch {epoch + 1}", unit="batch", leave=False,
+                      disable=not progress):
+            b = order[i:i + settings.batch_size]
+            loss = torch.mean(((model(x_train[b]) - y_train[b]) / scale) ** 2)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(b)
+        model.eval()
+        with torch.inference_mode():
+            val = float(torch.mean(((model(x_val) - y_val) / scale) ** 2))
+        history.append({"epoch": epoch + 1, "train_loss": total / len(order), "val_loss": val})
+        if val < best - 1e-6:
+            best, stale = val, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            stale += 1
+        torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                    "epoch": epoch + 1, "best": best, "stale": stale, "best_state": best_state,
+                    "history": history, "generator": generator.get_state()}, ckpt_path)
+        if progress:
+            print(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f} "
+                  f"validation {val:.4f} (x {scale} rad)^2")
+        if stale >= settings.patience:
+            break
+    tmp = out.with_name(f".{out.name}.tmp")
+    torch.save(best_state, tmp)
+    os.replace(tmp, out)
+    report = {"settings": asdict(settings), "features": N_FEATURES,
+              "sequence_length": SEQUENCE_LENGTH, "train_windows": len(x_train),
+              "validation_windows": len(x_val), "best_validation_loss": best,
+              "loss_unit": f"({scale} rad)^2", "history": history,
+              "wall_time_s": time.perf_counter() - t0, "torch": torch.__version__}
+    meta = out.with_suffix(".json")
+    meta.write_text(json.dumps(report, indent=2) + "\n")
+    ckpt_path.unlink(missing_ok=True)
+    return report

@@ -1,0 +1,108 @@
+"""The LSTM policy: the paper's layer sizes, the loop's ring buffer equals the sequence mode,
+safe loading with clear errors, training that resumes, and the committed weights in the loop."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_drive.controllers import make_controller
+from hybrid_drive.models.lstm_policy import (DEFAULT_WEIGHTS, N_FEATURES, SEQUENCE_LENGTH,
+                                             LSTMController, LSTMPolicy, PolicyError, features,
+                                             load_policy)
+from hybrid_drive.sim import BUILTIN_SCENARIOS, VehicleParams, simulate
+from hybrid_drive.types import CognitiveMap, ControlObservation, Intention, LaneState
+
+
+def test_layers_are_the_papers_table():
+    policy = LSTMPolicy()
+    assert policy.dense_in.in_features == N_FEATURES == 21 and policy.dense_in.out_features == 16
+    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 64
+    assert policy.dense_out.in_features == 64 and policy.dense_out.out_features == 1
+    out = policy(torch.zeros(4, SEQUENCE_LENGTH, N_FEATURES))
+    assert out.shape == (4,)
+
+
+def _cmap(d_o=-0.3, intention=Intention.STAY):
+    return CognitiveMap(1.75 + d_o, -1.75 + d_o, math.nan, math.nan, -5.25, -1.75, 0.01, 0.0,
+                        math.inf, 0.0, 60.0, intention, 11.0, 0.02, 0.01, d_o)
+
+
+def _obs(cmap):
+    return ControlObservation(0.0, cmap, LaneState(-cmap.d_o, cmap.heading, 3.5, 0.0), 11.0,
+                              0.0, 0.05)
+
+
+def test_features_encode_missing_lanes_and_clear_lanes():
+    c = features(_cmap())
+    assert c.shape == (21,) and np.isfinite(c).all()
+    assert c[2] == 0 and c[3] == 0 and c[-2] == 0 and c[-1] == 1  # no left lane, a right one
+    assert c[7] == 100.0 and c[8] == 0.0  # clear (clipped) and blocked
+
+
+def test_ring_buffer_gives_the_sequence_mode_output():
+    torch.manual_seed(0)
+    policy = LSTMPolicy().eval()
+    ctrl = LSTMController(policy, VehicleParams())
+    maps = [_cmap(d_o=-0.3 + 0.02 * i) for i in range(30)]
+    outputs = [ctrl.step(_obs(m)).steer for m in maps]
+    window = torch.from_numpy(np.stack([features(m) for m in maps[-SEQUENCE_LENGTH:]]))[None]
+    with torch.inference_mode():
+        assert outputs[-1] == pytest.approx(float(policy(window)[0]), abs=1e-6)
+
+
+def test_nan_input_is_flagged_not_fed():
+    ctrl = LSTMController(LSTMPolicy().eval(), VehicleParams())
+    bad = _cmap(d_o=math.nan)
+    first = ctrl.step(_obs(bad))
+    assert first.diagnostics["status"] == 1 and first.steer == 0.0
+    ctrl.step(_obs(_cmap()))
+    again = ctrl.step(_obs(bad))
+    assert again.diagnostics["status"] == 1 and math.isfinite(again.steer)
+
+
+def test_loading_errors(tmp_path):
+    with pytest.raises(PolicyError, match="not found"):
+        load_policy(tmp_path / "none.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(DEFAULT_WEIGHTS.read_bytes()[:100])
+    with pytest.raises(PolicyError, match="cannot be read"):
+        load_policy(truncated)
+    state = LSTMPolicy().state_dict()
+    del state["mean"]
+    torch.save(state, tmp_path / "nostats.pt")
+    with pytest.raises(PolicyError, match="normalisation"):
+        load_policy(tmp_path / "nostats.pt")
+    other = LSTMPolicy().state_dict()
+    other["dense_in.weight"] = torch.zeros(16, 30)
+    torch.save(other, tmp_path / "other.pt")
+    with pytest.raises(PolicyError, match="another network"):
+        load_policy(tmp_path / "other.pt")
+
+
+def test_training_writes_weights_and_resumes(tmp_path):
+    from hybrid_drive.models.train_policy import PolicyTrainSettings, train_policy
+
+    settings = PolicyTrainSettings(runs_per_scenario=1, validation_runs_per_scenario=1,
+                                   epochs=1, batch_size=512)
+    out = tmp_path / "p.pt"
+    report = train_policy(out, settings, progress=False)
+    assert out.exists() and out.with_suffix(".json").exists() and report["history"]
+    assert not out.with_suffix(".pt.ckpt").exists()
+    policy = load_policy(out)
+    assert isinstance(policy, LSTMPolicy)
+
+
+@pytest.mark.parametrize("name", ["paper-c", "nav-change-right"])
+def test_committed_weights_drive_clean(name):
+    from hybrid_drive.estimators import LaneKalmanFilter
+    from hybrid_drive.sim import make_perception
+
+    vp = VehicleParams()
+    perception = make_perception("noisy", vehicle=vp)
+    kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m)
+    result = simulate(BUILTIN_SCENARIOS[name], make_controller("lstm"), seed=0,
+                      perception=perception, estimator=kf)
+    assert result.completed and result.collisions == 0 and result.lane_departures == 0
+    assert all(math.isfinite(lc.complete_t) for lc in result.lane_changes)
