@@ -106,3 +106,29 @@ def test_committed_weights_drive_clean(name):
                       perception=perception, estimator=kf)
     assert result.completed and result.collisions == 0 and result.lane_departures == 0
     assert all(math.isfinite(lc.complete_t) for lc in result.lane_changes)
+
+
+def test_an_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    from hybrid_drive.models.train_policy import PolicyTrainSettings, train_policy
+
+    settings = PolicyTrainSettings(runs_per_scenario=1, validation_runs_per_scenario=1,
+                                   epochs=2, patience=5, batch_size=1024)
+    out = tmp_path / "p.pt"
+    ckpt = tmp_path / "p.pt.ckpt"
+    original = torch.optim.Adam.step
+
+    def interrupt_in_epoch_two(self, *args, **kwargs):
+        if ckpt.exists():  # epoch 1 is checkpointed: stop as a Ctrl-C would
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", interrupt_in_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(out, settings, progress=False)
+    first = torch.load(ckpt, weights_only=True)["history"]
+    assert len(first) == 1 and not out.exists()
+    monkeypatch.setattr(torch.optim.Adam, "step", original)
+    report = train_policy(out, settings, resume=True, progress=False)
+    assert [h["epoch"] for h in report["history"]] == [1, 2]
+    assert report["history"][0] == first[0]
+    assert out.exists() and not ckpt.exists()
