@@ -53,6 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from hybrid_drive._checks import require_positive
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.geometry import P_LB, P_LT, P_RB, P_RT, Percept, boundary_line
 
@@ -109,13 +110,10 @@ class LaneFilterSettings:
     curvature: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("pixel_sigma_px", "q_offset_m", "q_heading_rad", "q_width_m",
-                     "q_curvature_per_m", "gate", "initial_width_m", "max_offset_std_m",
-                     "max_heading_std_rad", "stale_s"):
-            value = getattr(self, name)
-            if (isinstance(value, bool) or not isinstance(value, (int, float))
-                    or not math.isfinite(value) or value <= 0):
-                raise ValueError(f"estimator {name} must be a positive number, got {value!r}")
+        require_positive(self, ("pixel_sigma_px", "q_offset_m", "q_heading_rad", "q_width_m",
+                                "q_curvature_per_m", "gate", "initial_width_m",
+                                "max_offset_std_m", "max_heading_std_rad", "stale_s"),
+                         "estimator ")
         if not 0 < self.max_rejected_fraction <= 1:
             raise ValueError(f"estimator max_rejected_fraction must be in (0, 1], "
                              f"got {self.max_rejected_fraction!r}")

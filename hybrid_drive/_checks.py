@@ -12,3 +12,12 @@ def require_positive(owner: object, names: tuple[str, ...], prefix: str = "") ->
         if (isinstance(value, bool) or not isinstance(value, (int, float))
                 or not math.isfinite(value) or value <= 0):
             raise ValueError(f"{prefix}{name} must be a positive number, got {value!r}")
+
+
+def require_non_negative(owner: object, names: tuple[str, ...], prefix: str = "") -> None:
+    """Raise ``ValueError`` unless every field ``names`` of ``owner`` is a finite number >= 0."""
+    for name in names:
+        value = getattr(owner, name)
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or value < 0):
+            raise ValueError(f"{prefix}{name} must be a number >= 0, got {value!r}")

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hybrid_drive._checks import require_positive
+
 from .lstm_policy import N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
 
 #: Scenarios the data come from (all built-ins).
@@ -87,10 +89,8 @@ class PolicyTrainSettings:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"train policy {name} must be in [0, 1], got {value!r}")
-        for name in ("recovery_sigma_rad", "recovery_time_s", "learning_rate"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"train policy {name} must be positive, got {value!r}")
+        require_positive(self, ("recovery_sigma_rad", "recovery_time_s", "learning_rate"),
+                         "train policy ")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"train policy seed must be an integer >= 0, got {self.seed!r}")
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from hybrid_drive._checks import require_non_negative, require_positive
 from hybrid_drive.sim.vehicle import VehicleParams
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
@@ -176,17 +177,6 @@ def clip_command(u: float, last_u: float, vehicle: VehicleParams, dt: float,
                vehicle.max_steer_rad)
 
 
-def require_settings(owner, positive: tuple[str, ...], non_negative: tuple[str, ...] = ()) -> None:
-    """``ValueError`` naming the field unless ``positive`` are > 0 and ``non_negative`` >= 0."""
-    for name in positive + non_negative:
-        value = getattr(owner, name)
-        ok = (not isinstance(value, bool) and isinstance(value, (int, float))
-              and math.isfinite(value) and (value > 0 if name in positive else value >= 0))
-        if not ok:
-            kind = "a positive number" if name in positive else "a number >= 0"
-            raise ValueError(f"{type(owner).__name__} {name} must be {kind}, got {value!r}")
-
-
 @dataclass(frozen=True)
 class MPCSettings:
     """What the two MPCs share (see :mod:`~hybrid_drive.planners.nmpc` for the problem).
@@ -219,9 +209,10 @@ class MPCSettings:
         if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
             raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
                              f"[2, 200], got {self.horizon_steps!r}")
-        require_settings(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset"),
-                         ("weight_heading", "weight_steer", "weight_rate"))
+        prefix = f"{type(self).__name__} "
+        require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
+                                "weight_offset"), prefix)
+        require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 
 class RecedingHorizon:

@@ -22,8 +22,10 @@ import numpy as np
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
-from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound,
-                      require_settings, speed_weight, tracking_state)
+from hybrid_drive._checks import require_non_negative, require_positive
+
+from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound, speed_weight,
+                      tracking_state)
 
 _SPEED_GRID_MPS = 0.25
 
@@ -53,9 +55,9 @@ class LQRSettings:
     max_offset_m: float = 0.5
 
     def __post_init__(self) -> None:
-        require_settings(self, ("weight_offset", "weight_steer", "reference_speed_mps",
-                                "max_lateral_accel_mps2", "max_offset_m"),
-                         ("weight_heading", "weight_delta"))
+        require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
+                                "max_lateral_accel_mps2", "max_offset_m"), "LQRSettings ")
+        require_non_negative(self, ("weight_heading", "weight_delta"), "LQRSettings ")
 
 
 def lateral_statespace(vehicle, speed: float, dt: float | None = None) -> control.StateSpace:

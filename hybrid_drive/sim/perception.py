@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .._checks import require_positive
+from .._checks import require_non_negative, require_positive
 from ..camera import CameraRig
 from ..geometry import LaneView, Percept
 from .labels import LabelSettings, exact_labels
@@ -141,10 +141,7 @@ class NoiseModel:
 
     def __post_init__(self) -> None:
         require_positive(self, ("outlier_px",), "noise ")
-        for name in ("line_sigma_px", "obstacle_sigma_px"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"noise {name} must be >= 0 px, got {value!r}")
+        require_non_negative(self, ("line_sigma_px", "obstacle_sigma_px"), "noise ")
         for name in ("dropout_probability", "miss_probability", "outlier_probability"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 1):
