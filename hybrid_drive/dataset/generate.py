@@ -181,7 +181,8 @@ def _plan(settings: GenerateSettings) -> list[tuple[str, str, int]]:
 def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
     from ..sim import SimSettings, simulate
     from ..sim.driver import DriverModel, sample_driver
-    from ..sim.labels import exact_labels, free_space_masks
+    from ..sim.labels import free_space_masks
+    from ..sim.perception import TruthPerception
     from ..sim.render import Renderer
     from ..sim.scenery import make_scenery
 
@@ -211,7 +212,8 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
             scenario = _drive(scene_class, rng, (wanted - got) * settings.frame_interval_s)
             driver = DriverModel(vp.max_steer_rad, sample_driver(rng))
             result = simulate(scenario, driver, seed=int(rng.integers(2**31)),
-                              settings=sim_settings, observer=observe)
+                              settings=sim_settings, perception=TruthPerception(rig),
+                              observer=observe)
             road = result.road
             renderer = Renderer(rig, make_scenery(road, scene_class, condition, rng,
                                                   traffic=False))
@@ -219,7 +221,7 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
             for record in records[:wanted - got]:
                 frame = len(rows)
                 images = renderer.render(record.scene, rng)
-                percept = exact_labels(record.scene, rig)
+                percept = record.percept  # the truth perception's exact labels of the tick
                 masks = free_space_masks(record.scene, rig)
                 row = _row(frame, sequence, scene_class, condition, record, percept, road, vp)
                 _write_frame(tmp, row, images, masks)

@@ -166,6 +166,8 @@ class TickRecord:
         The tick's steering command [rad] and speed command [m/s].
     cmap : CognitiveMap
         The cognitive map handed to the controller.
+    percept : Percept or None
+        The perception mode's raw output of the tick (None for the camera-less mode).
     """
 
     t: float
@@ -175,6 +177,7 @@ class TickRecord:
     steer_cmd: float
     speed_cmd: float
     cmap: CognitiveMap
+    percept: Percept | None = None
 
 
 #: Numeric log columns, in order, with units.
@@ -438,7 +441,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
                      offset_perceived, view.heading, held, lane_width, kappa) + est_row)
         if observer is not None:
             observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
-                                cmap))
+                                cmap, None if isinstance(seen, LaneView) else seen))
         sources.append(cmd.source or controller.name)
         diagnostics.append(cmd.diagnostics)
         if hit:
