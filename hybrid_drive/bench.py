@@ -60,6 +60,20 @@ def run_bench(repeats: int = 5) -> dict:
         One control tick of the ``lstm`` controller (features, ring buffer of 20 maps, the
         network at batch 1) [ms]; and, for comparison, one step of the same network carrying
         its hidden state instead (one map a tick) [ms].
+    matmul_gflops
+        A 2048 x 2048 float32 matrix multiply by torch, this machine's attainable rate
+        [GFLOP/s], measured in the same run as the perception figures.
+    perception_imgs_per_s, perception_imgs_per_s_onnx
+        Images per second through the committed perception network at batch 32 (inference,
+        channels-last), by PyTorch and by ONNX Runtime (the ``hybrid-drive export`` graph).
+    perception_frame_ms, perception_frame_ms_onnx
+        One tick's three views, uint8 images to X, by each [ms] (median).
+    perception_efficiency, perception_efficiency_onnx
+        Achieved FLOP/s at batch 32 (``perception_gflop_per_image`` x images/s) over
+        ``matmul_gflops``.
+    sim_realtime_factor_cnn
+        ``sim_realtime_factor`` with ``--perception cnn`` (rendering and the network every
+        tick), one run.
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -103,6 +117,10 @@ def run_bench(repeats: int = 5) -> dict:
     lstm = _lstm_step_ms(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
+    cnn = _perception_cnn(repeats)
+    if cnn["perception_imgs_per_s"] is not None:
+        result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
+        cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -123,6 +141,7 @@ def run_bench(repeats: int = 5) -> dict:
         "render_fps": round(fps, 1),
         "render_fps_2proc": round(fps2, 1),
         "render_size": "320x240",
+        **cnn,
         "repeats": repeats,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "platform": platform.platform()},
@@ -236,6 +255,66 @@ def _mpc_solve_ms() -> dict:
                                          / out["nmpc_solve_ms_median"], 1)
     out["mpc_horizon"] = "20 x 0.1 s"
     return out
+
+
+def _median_s(fn, repeats: int, number: int = 1) -> float:
+    fn()
+    return _median_us(fn, number, repeats) * 1e-6
+
+
+def _perception_cnn(repeats: int) -> dict:
+    """Figures of the committed perception network (see :func:`run_bench`)."""
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from .models.perception_cnn import DEFAULT_WEIGHTS, load_perception, network_flops
+
+    keys = ("matmul_gflops", "perception_imgs_per_s", "perception_imgs_per_s_onnx",
+            "perception_frame_ms", "perception_frame_ms_onnx", "perception_efficiency",
+            "perception_efficiency_onnx", "perception_gflop_per_image")
+    if not DEFAULT_WEIGHTS.exists():
+        return dict.fromkeys(keys)
+    from .models.export import export_onnx, onnx_session
+
+    model = load_perception()
+    arch = model.arch
+    flops = network_flops(arch)
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (3, arch.height, arch.width, 3), dtype=np.uint8)
+    batch = 32
+    images = torch.rand(batch, 3, arch.height, arch.width).contiguous(
+        memory_format=torch.channels_last)
+    views = torch.arange(batch) % 3
+    a, b = torch.rand(2048, 2048), torch.rand(2048, 2048)
+    with torch.inference_mode():
+        matmul = 2 * 2048 ** 3 / _median_s(lambda: a @ b, repeats, 5) / 1e9
+        torch_batch = _median_s(lambda: model.net(images, views), repeats)
+    torch_frame = _median_s(lambda: model.outputs(frame), repeats, 10)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "perception.onnx"
+        export_onnx(model, path)
+        session = onnx_session(path, threads=torch.get_num_threads())
+        feed = {"images": images.contiguous().numpy(), "views": views.numpy()}
+        onnx_batch = _median_s(lambda: session.run(None, feed), repeats)
+        tick = {"views": np.arange(3)}
+
+        def onnx_tick():  # the same conversion from uint8 BGR as the PyTorch path
+            tick["images"] = np.ascontiguousarray(frame[..., ::-1].transpose(0, 3, 1, 2),
+                                                  dtype=np.float32) / 255.0
+            return session.run(None, tick)
+
+        onnx_frame = _median_s(onnx_tick, repeats, 10)
+    rate, rate_onnx = batch / torch_batch, batch / onnx_batch
+    return {"matmul_gflops": round(matmul, 1),
+            "perception_gflop_per_image": round(flops / 1e9, 4),
+            "perception_imgs_per_s": round(rate, 1),
+            "perception_imgs_per_s_onnx": round(rate_onnx, 1),
+            "perception_frame_ms": round(1e3 * torch_frame, 2),
+            "perception_frame_ms_onnx": round(1e3 * onnx_frame, 2),
+            "perception_efficiency": round(rate * flops / (matmul * 1e9), 3),
+            "perception_efficiency_onnx": round(rate_onnx * flops / (matmul * 1e9), 3)}
 
 
 def _lstm_step_ms(repeats: int) -> dict:

@@ -37,11 +37,11 @@ def _summary(metrics: dict, out_dir: Path | None) -> str:
 def _make_estimator(name: str | None, perception, vehicle):
     """The lane-state filter by name; the default is ``kf`` for noisy perception."""
     if name is None:
-        name = "kf" if perception.name == "noisy" else "none"
+        name = "kf" if perception.name in ("noisy", "cnn") else "none"
     if name == "none":
         return None
     if perception.name == "state":
-        raise InputError("--estimator kf needs camera perception (truth or noisy); "
+        raise InputError("--estimator kf needs camera perception (truth, noisy or cnn); "
                          "--perception state has no labels to filter")
     from .estimators import LaneKalmanFilter
 
@@ -49,8 +49,13 @@ def _make_estimator(name: str | None, perception, vehicle):
 
 
 def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
-             perception_name: str = "truth", estimator_name: str | None = None):
-    """Load, simulate and (optionally) write one run; returns its metrics."""
+             perception_name: str = "truth", estimator_name: str | None = None,
+             perception_options: dict | None = None):
+    """Load, simulate and (optionally) write one run; returns its metrics.
+
+    ``perception_options`` go to :func:`~hybrid_drive.sim.perception.make_perception`
+    (``cnn``: weights, scene class, condition)."""
+    options = perception_options or {}
     from .analysis.metrics import run_metrics
     from .controllers import ControllerContext, UnknownControllerError, make_controller
     from .outputs import write_run
@@ -62,8 +67,8 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         settings = SimSettings()
         controller = make_controller(controller_name, ControllerContext(
             vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
-        perception = make_perception(perception_name, vehicle=settings.vehicle)
-    except (ScenarioError, UnknownControllerError, ValueError) as exc:  # PolicyError too
+        perception = make_perception(perception_name, vehicle=settings.vehicle, **options)
+    except (ScenarioError, UnknownControllerError, ValueError) as exc:  # Policy/PerceptionError
         raise InputError(str(exc)) from None
     estimator = _make_estimator(estimator_name, perception, settings.vehicle)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
@@ -78,7 +83,7 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
         reference = simulate(scenario, make_controller("driver", ControllerContext(
             vehicle=settings.vehicle, control_dt_s=settings.control_dt_s)), seed=seed,
             settings=settings, perception=make_perception(perception_name,
-                                                          vehicle=settings.vehicle),
+                                                          vehicle=settings.vehicle, **options),
             estimator=_make_estimator(estimator_name, perception, settings.vehicle))
         metrics.update(driver_similarity(result.log, reference.log))
     metrics["perception"] = perception.name
@@ -103,9 +108,21 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
+def _cnn_options(args) -> dict:
+    """``make_perception`` options of ``--perception cnn`` from the command line."""
+    if args.perception != "cnn":
+        for flag, value in (("--weights", args.weights), ("--scene-class", args.scene_class),
+                            ("--condition", args.condition)):
+            if value is not None:
+                raise InputError(f"{flag} applies to --perception cnn only")
+        return {}
+    return {k: v for k, v in (("weights", args.weights), ("scene_class", args.scene_class),
+                              ("condition", args.condition)) if v is not None}
+
+
 def _cmd_simulate(args) -> int:
     metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception,
-                       args.estimator)
+                       args.estimator, _cnn_options(args))
     print(_summary(metrics, args.out))
     return 0
 
@@ -114,24 +131,33 @@ def _cmd_demo(args) -> int:
     out = args.out
     print("hybrid-drive demo: the human-like driver model through the paper's scenario (a)")
     print("(two lanes, 40 km/h, stopped cars appear ahead at random moments) and a navigation-")
-    print("commanded lane change; outputs: metrics.json, log.parquet, trajectory.png")
-    for scenario in ("paper-a", "nav-change-left"):
-        metrics = _run_one(scenario, "driver", args.seed, out / scenario)
+    print("commanded lane change; outputs: metrics.json, log.parquet, trajectory.png.")
+    print("paper-a runs on the perception CNN (three rendered cameras read by the committed")
+    print("network, then the lane-state filter); the lane change on exact labels.")
+    model = _load_perception(None)
+    for scenario, perception in (("paper-a", "cnn"), ("nav-change-left", "truth")):
+        metrics = _run_one(scenario, "driver", args.seed, out / scenario, perception)
         print(_summary(metrics, out / scenario))
     cameras = out / "paper-a" / "cameras.png"
-    _demo_cameras(args.seed, cameras)
+    _demo_cameras(args.seed, cameras, model)
     print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes and at {cameras} "
-          f"for what the three cameras saw as the first car came up (labels drawn)")
+          f"for what the three cameras saw as the first car came up (true labels red / green "
+          f"/ magenta, the network's reading yellow)")
     return 0
 
 
-def _demo_cameras(seed: int, out: Path) -> None:
-    """The three camera views of paper-a at the tick the first obstacle is 50 m ahead or less."""
+def _demo_cameras(seed: int, out: Path, model) -> None:
+    """The three camera views of paper-a at the tick the first obstacle is 50 m ahead or less,
+    with the exact labels and the perception network's reading of the same images."""
+    import cv2
     import numpy as np
 
+    from .analysis.perception_eval import draw_prediction
     from .controllers import make_controller
-    from .dataset.show import show_scene
+    from .models.perception_cnn import outputs_to_percepts
     from .sim import BUILTIN_SCENARIOS, simulate
+    from .sim.labels import exact_labels
+    from .sim.render import Renderer
     from .sim.scenery import make_scenery
 
     seen = []
@@ -142,14 +168,25 @@ def _demo_cameras(seed: int, out: Path) -> None:
 
     result = simulate(BUILTIN_SCENARIOS["paper-a"], make_controller("driver"), seed=seed,
                       observer=observe)
-    if seen:
-        record = seen[0]
-        scenery = make_scenery(result.road, "highway", "clear", np.random.default_rng(seed),
-                               traffic=False)
-        from .camera import CameraRig
+    if not seen:
+        return
+    record = seen[0]
+    from .camera import CameraRig
 
-        show_scene(record.scene, CameraRig(), scenery, out,
-                   f"paper-a t = {record.t:.1f} s, O_C = {record.cmap.o_c:.1f} m")
+    rig = CameraRig()
+    scenery = make_scenery(result.road, "highway", "clear", np.random.default_rng(seed),
+                           traffic=False)
+    images = Renderer(rig, scenery).render(record.scene, np.random.default_rng(0))
+    truth = exact_labels(record.scene, rig)
+    pred = outputs_to_percepts(model.outputs(images), model.arch)[0]
+    sheet = np.hstack([draw_prediction(images[v], truth, pred, v) for v in range(3)])
+    cv2.putText(sheet, f"paper-a t = {record.t:.1f} s, O_C = {record.cmap.o_c:.1f} m", (8, 16),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp.png")
+    if not cv2.imwrite(str(tmp), sheet):
+        raise OSError(f"cannot write {out}")
+    tmp.replace(out)
 
 
 def _cmd_bench(args) -> int:
@@ -245,6 +282,77 @@ def _cmd_train_policy(args) -> int:
     return 0
 
 
+def _cmd_train_perception(args) -> int:
+    from .dataset import DatasetError
+    from .models.train_perception import PerceptionTrainSettings, train_perception
+
+    try:
+        settings = PerceptionTrainSettings(epochs=args.epochs, max_minutes=args.max_minutes,
+                                           shared=not args.per_view, seed=args.seed)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if args.out.suffix != ".pt":
+        raise InputError(f"--out {args.out} must end in .pt")
+    try:
+        report = train_perception(args.data, args.out, settings, resume=args.resume,
+                                  progress=not args.quiet)
+    except DatasetError as exc:
+        raise InputError(str(exc)) from None
+    last = report["history"][-1]
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {report['train_images']} "
+          f"training images, {len(report['history'])} epochs ({report['stopped']}), "
+          f"validation: lane points {last['lane_point_error_px_median']:.2f} px, obstacle "
+          f"distance {100 * last['obstacle_rel_error_median']:.1f} % (medians), "
+          f"{report['wall_time_s'] / 60:.1f} min")
+    return 0
+
+
+def _load_perception(weights: Path | None, rig=None):
+    from .models.perception_cnn import PerceptionError, load_perception
+
+    try:
+        return load_perception(weights, rig)
+    except PerceptionError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _cmd_evaluate_perception(args) -> int:
+    from .analysis.perception_eval import evaluate_perception, markdown_tables, write_report
+    from .dataset import DatasetError
+    from .models.perception_cnn import PerceptionError
+
+    recording = _open_dataset(args.data)
+    model = _load_perception(args.weights, recording.rig)
+    if args.out.exists() and not args.out.is_dir():
+        raise InputError(f"--out {args.out} exists and is not a folder")
+    try:
+        report, samples = evaluate_perception(recording, model, progress=not args.quiet)
+    except (DatasetError, PerceptionError) as exc:
+        raise InputError(str(exc)) from None
+    report["weights"] = str(args.weights or "committed")
+    report["data"] = str(args.data)
+    write_report(report, args.out, samples)
+    print(markdown_tables(report))
+    print(f"wrote {args.out}/perception.json, perception.md, obstacle_errors.png and "
+          f"{len(samples)} sample sheets in samples/")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from .models.export import ExportError, export_onnx
+
+    if args.out.suffix != ".onnx":
+        raise InputError(f"--out {args.out} must end in .onnx")
+    model = _load_perception(args.weights)
+    try:
+        diff = export_onnx(model, args.out)
+    except ExportError as exc:
+        raise InputError(str(exc)) from None
+    print(f"wrote {args.out}: ONNX Runtime matches PyTorch within {diff:.2e} "
+          f"(largest absolute difference of the outputs)")
+    return 0
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -280,19 +388,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="one closed-loop run")
     p.add_argument("--scenario", required=True, help="built-in name or a .toml / .json file")
     p.add_argument("--controller", required=True, help="registered controller name")
-    p.add_argument("--perception", choices=["state", "truth", "noisy"], default="truth",
+    p.add_argument("--perception", choices=["state", "truth", "noisy", "cnn"], default="truth",
                    help="perception mode: truth (default; exact labels of the scene through the "
-                        "paper's geometry), noisy (the same with a seeded error model) or state "
-                        "(no cameras: the map from the car's state, fastest)")
+                        "paper's geometry), noisy (the same with a seeded error model), cnn "
+                        "(the three cameras rendered and read by the perception network) or "
+                        "state (no cameras: the map from the car's state, fastest)")
     p.add_argument("--estimator", choices=["none", "kf"], default=None,
                    help="lane-state filter between perception and control (default: kf with "
-                        "noisy perception, none otherwise)")
+                        "noisy or cnn perception, none otherwise)")
+    from .sim.scenery import CONDITIONS, SCENE_CLASSES
+
+    p.add_argument("--weights", type=Path, default=None,
+                   help="perception weights for --perception cnn (default: the committed ones)")
+    p.add_argument("--scene-class", choices=SCENE_CLASSES, default=None,
+                   help="scenery the cameras see with --perception cnn (default highway)")
+    p.add_argument("--condition", choices=CONDITIONS, default=None,
+                   help="weather / light with --perception cnn (default clear)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
     p.set_defaults(func=_cmd_simulate)
-
-    from .sim.scenery import CONDITIONS, SCENE_CLASSES
 
     p = sub.add_parser("dataset", help="make, check and look at RVD-like data sets")
     dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=_Parser)
@@ -336,6 +451,38 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tp.add_argument("--quiet", action="store_true", help="no progress bars")
     tp.set_defaults(func=_cmd_train_policy)
+    tc = tsub.add_parser("perception", help="the perception CNN from an RVD-like data set")
+    tc.add_argument("--data", type=Path, required=True, help="data-set folder")
+    tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
+    tc.add_argument("--epochs", type=_positive_int, default=4, help="most epochs (default 4)")
+    tc.add_argument("--max-minutes", type=float, default=27.0,
+                    help="wall-clock budget of the training loop (default 27)")
+    tc.add_argument("--per-view", action="store_true",
+                    help="one network per camera instead of one shared network")
+    tc.add_argument("--seed", type=_non_negative_int, default=0)
+    tc.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
+    tc.add_argument("--quiet", action="store_true", help="no progress bars")
+    tc.set_defaults(func=_cmd_train_perception)
+
+    p = sub.add_parser("evaluate", help="evaluate a learned model")
+    esub = p.add_subparsers(dest="evaluate_command", required=True, parser_class=_Parser)
+    ep = esub.add_parser("perception", help="the paper's free-space, lane-boundary and "
+                                            "obstacle tables on a data set")
+    ep.add_argument("--data", type=Path, required=True, help="labelled data-set folder")
+    ep.add_argument("--weights", type=Path, default=None,
+                    help="perception weights (default: the committed ones)")
+    ep.add_argument("--out", type=Path, default=Path("perception-eval"),
+                    help="folder for perception.json, perception.md, obstacle_errors.png and "
+                         "samples/ (default ./perception-eval)")
+    ep.add_argument("--quiet", action="store_true", help="no progress bar")
+    ep.set_defaults(func=_cmd_evaluate_perception)
+
+    p = sub.add_parser("export", help="export the perception network to ONNX (checked against "
+                                      "PyTorch with ONNX Runtime)")
+    p.add_argument("--weights", type=Path, default=None,
+                   help="perception weights (default: the committed ones)")
+    p.add_argument("--out", type=Path, required=True, help="ONNX file to write (.onnx)")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("bench", help="performance figures as JSON")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON to this file")

@@ -195,12 +195,13 @@ class NoisyPerception:
         return self.noise.apply(exact_labels(scene, self.rig, self.labels), self.rig, self._rng)
 
 
-#: Perception modes built in here; ``cnn`` comes with the perception network.
-PERCEPTION_MODES = ("state", "truth", "noisy")
+#: Perception modes; ``cnn`` (rendered cameras through the network) is
+#: :class:`~hybrid_drive.models.cnn_perception.CNNPerception`.
+PERCEPTION_MODES = ("state", "truth", "noisy", "cnn")
 
 
 def make_perception(name: str, rig: CameraRig | None = None,
-                    vehicle: VehicleParams | None = None) -> Perception:
+                    vehicle: VehicleParams | None = None, **options) -> Perception:
     """Build a perception mode by name; ``ValueError`` for an unknown name.
 
     Parameters
@@ -210,8 +211,14 @@ def make_perception(name: str, rig: CameraRig | None = None,
     rig : CameraRig, optional
     vehicle : VehicleParams, optional
         The car (its bumpers, for the ``state`` mode).
+    **options
+        For ``cnn``: ``weights``, ``scene_class``, ``condition`` (imports torch).
     """
     rig = rig or CameraRig()
+    if name == "cnn":
+        from ..models.cnn_perception import CNNPerception
+
+        return CNNPerception(rig, **options)
     if name == "state":
         return StatePerception(vehicle or VehicleParams(), rig)
     if name == "truth":

@@ -1,0 +1,77 @@
+"""``hybrid-drive export``: the perception network as ONNX, checked with ONNX Runtime.
+
+The exported graph is the inference network (batch norms folded into the convolutions): inputs
+``images`` float32 (N, 3, H, W) RGB in [0, 1] and ``views`` int64 (N,) (0 left, 1 middle,
+2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
+dynamic batch size. After writing, the file is run by ONNX Runtime on random images of every
+view and its outputs must match PyTorch's within ``tolerance``.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hybrid_drive.camera import VIEWS
+
+from .perception_cnn import PerceptionModel
+
+OPSET = 17
+
+
+class ExportError(ValueError):
+    """The export failed or ONNX Runtime disagrees with PyTorch."""
+
+
+def onnx_session(path: Path, threads: int | None = None):
+    """An ONNX Runtime CPU session of an exported file."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    if threads is not None:
+        options.intra_op_num_threads = threads
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
+                batch: int = 6, seed: int = 0) -> float:
+    """Write ``out`` and check it; returns the largest absolute output difference.
+
+    Raises
+    ------
+    ExportError
+        The difference exceeds ``tolerance`` (nothing is left at ``out`` then).
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    arch = model.arch
+    net = model.net.eval()
+    rng = np.random.default_rng(seed)
+    images = torch.from_numpy(rng.random((batch, 3, arch.height, arch.width), np.float32))
+    views = torch.arange(batch, dtype=torch.long) % len(VIEWS)
+    tmp = out.with_name(f".{out.stem}.tmp.onnx")
+    try:
+        # The TorchScript exporter (dynamo=False) needs no onnxscript and handles this plain
+        # feed-forward graph exactly; torch 2.13 marks it deprecated.
+        with torch.inference_mode(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.onnx.export(net, (images, views), str(tmp), input_names=["images", "views"],
+                              output_names=["outputs"], opset_version=OPSET, dynamo=False,
+                              dynamic_axes={"images": {0: "batch"}, "views": {0: "batch"},
+                                            "outputs": {0: "batch"}})
+            want = net(images, views).numpy()
+        got = onnx_session(tmp).run(None, {"images": images.numpy(),
+                                           "views": views.numpy()})[0]
+        diff = float(np.max(np.abs(got - want)))
+        if not diff <= tolerance:
+            raise ExportError(f"ONNX Runtime's outputs differ from PyTorch's by {diff:.3g} "
+                              f"(more than {tolerance:g}); {out} not written")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return diff

@@ -1,0 +1,386 @@
+"""The perception CNN (paper sec. III-A, Table "Parameters of the five convolutional layers").
+
+Each camera image (320 x 240, RGB) goes through five convolutional layers with ReLU and no
+pooling — 24, 36, 48 channels with 5 x 5 kernels and stride 2, then 64 and 128 channels with
+3 x 3 kernels and stride 1 — and fully connected layers of 500, 100, 20 and 5 outputs, the
+regressed X = [p_lt, p_lb, p_rt, p_rb, p_o] of eq. 1 in pixels.
+
+Documented choices where the paper is silent or contradicts itself:
+
+- **Kernels of layers 4-5: 3 x 3.** The text says 3 x 3 (as in Bojarski et al., whose
+  configuration the paper says it follows), the table says 5 x 5. Only 3 x 3 without padding
+  gives the paper's feature-map width of 33: 320 -> 158 -> 77 -> 37 -> 35 -> 33 and
+  240 -> 118 -> 57 -> 27 -> 25 -> 23 (the paper writes 25 x 33 x 128; with 5 x 5 it would be
+  19 x 29).
+- **The first fully connected layer is factored.** Flattening 23 x 33 x 128 into 500 outputs
+  takes 48.6 M weights (194 MB), not "a few MB". The layer is written as a learned 1 x 1
+  projection of the 128 channels to ``bottleneck`` (4) channels at every position followed by
+  the dense 500-output layer over 23 x 33 x 4: a rank-structured version of the same affine map
+  from the whole feature map (W = W_2 (I (x) W_1)), 1.5 M weights. It keeps every position (no
+  pooling), which a point regressor needs.
+- **Batch normalisation while training** (not in the paper): after each convolution, so that
+  the network trains to the accuracy targets within 30 minutes on two CPU cores; for inference
+  it is folded into the convolutions (:func:`fold_batch_norm`), leaving exactly the five
+  convolutions with ReLU of the table.
+- **Presence.** X alone cannot say "this camera sees no lane" (the left camera in the leftmost
+  lane) or "no obstacle"; a second head of the 20-unit layer gives two logits, lane present and
+  obstacle present. With the obstacle absent p_o is set to the horizon row (eq. 6 -> infinity).
+- **Output scaling.** The network regresses the lane points as (p - W/2) / W and the obstacle
+  row as log(p_o - horizon) (so the squared error of that output is the squared relative error
+  of the eq. 6 distance); ``forward`` turns both back into pixels.
+- **One network per view or one shared network.** ``shared=True`` gives one network whose
+  first fully connected layer also takes the one-hot view; ``shared=False`` the paper's
+  "multiple CNNs", one per camera. README quotes the comparison.
+
+Weights are a ``torch.save`` of the state dict (loaded with ``weights_only=True``: loading runs
+no code from the file) with a JSON file beside them holding the architecture and the camera rig
+they were trained for.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from hybrid_drive.camera import VIEWS, CameraRig
+from hybrid_drive.geometry import Percept
+
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "perception_cnn.pt"
+#: Conv layers (channels, kernel, stride): Table "Parameters of the five convolutional layers".
+CONV_LAYERS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (128, 3, 1))
+#: Fully connected layers after the convolutions (sec. V-A-2: "500, 100, 20, 5").
+DENSE_LAYERS = (500, 100, 20)
+N_OUTPUTS = 5
+#: Smallest height of an obstacle's contact row above the horizon the output can express [px].
+MIN_OBSTACLE_ROWS = 0.25
+
+
+class PerceptionError(ValueError):
+    """Missing, unreadable or mismatched perception weights, or images of the wrong kind."""
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """What a weights file holds (saved in its JSON).
+
+    Attributes
+    ----------
+    shared : bool
+        One network for the three views with a one-hot view input (True) or one per view.
+    bottleneck : int
+        Channels of the 1 x 1 projection before the first fully connected layer.
+    width, height : int
+        Image size [px].
+    horizon_rows : tuple of float
+        Each view's horizon row [px] (from the rig; the origin of the p_o output).
+    batch_norm : bool
+        Batch normalisation after each convolution while training (folded into the
+        convolution's weights for inference, so the deployed network is the paper's).
+    """
+
+    shared: bool = True
+    bottleneck: int = 4
+    width: int = 320
+    height: int = 240
+    horizon_rows: tuple = (119.5, 119.5, 119.5)
+    batch_norm: bool = True
+
+    @classmethod
+    def for_rig(cls, rig: CameraRig, shared: bool = True, bottleneck: int = 4,
+                batch_norm: bool = True) -> "Architecture":
+        """The architecture for a camera rig's image size and horizons."""
+        width, height = rig.image_size
+        return cls(shared, bottleneck, width, height,
+                   tuple(float(c.horizon_row) for c in rig.cameras), batch_norm)
+
+
+def feature_map_size(width: int, height: int) -> tuple[int, int]:
+    """(height, width) of the last convolution's output for an image [px]."""
+    for _, k, s in CONV_LAYERS:
+        width, height = (width - k) // s + 1, (height - k) // s + 1
+    return height, width
+
+
+def network_flops(arch: Architecture) -> float:
+    """Floating-point operations of one image through the inference network (2 per
+    multiply-add of the convolutions and fully connected layers; biases and ReLU left out)."""
+    flops, channels, width, height = 0.0, 3, arch.width, arch.height
+    for out, k, s in CONV_LAYERS:
+        width, height = (width - k) // s + 1, (height - k) // s + 1
+        flops += 2.0 * width * height * out * channels * k * k
+        channels = out
+    flops += 2.0 * width * height * arch.bottleneck * channels
+    size = arch.bottleneck * width * height + (len(VIEWS) if arch.shared else 0)
+    for out in DENSE_LAYERS + (N_OUTPUTS + 2,):
+        flops += 2.0 * size * out
+        size = out
+    return flops
+
+
+class PerceptionCNN(nn.Module):
+    """One regressor: image -> 5 normalised outputs and 2 presence logits.
+
+    Parameters
+    ----------
+    arch : Architecture
+    view_inputs : int
+        Extra inputs of the first fully connected layer (3 for the shared network's one-hot
+        view, 0 for a per-view network).
+    """
+
+    def __init__(self, arch: Architecture, view_inputs: int = 0) -> None:
+        super().__init__()
+        layers, channels = [], 3
+        for out, k, s in CONV_LAYERS:
+            layers.append(nn.Conv2d(channels, out, k, s, bias=not arch.batch_norm))
+            if arch.batch_norm:
+                layers.append(nn.BatchNorm2d(out))
+            layers.append(nn.ReLU(inplace=True))
+            channels = out
+        layers += [nn.Conv2d(channels, arch.bottleneck, 1), nn.ReLU(inplace=True), nn.Flatten()]
+        self.features = nn.Sequential(*layers)
+        fh, fw = feature_map_size(arch.width, arch.height)
+        if fh < 1 or fw < 1:
+            raise PerceptionError(f"images of {arch.width} x {arch.height} px are too small "
+                                  f"for five convolutions")
+        self.view_inputs = view_inputs
+        dense, size = [], arch.bottleneck * fh * fw + view_inputs
+        for out in DENSE_LAYERS:
+            dense += [nn.Linear(size, out), nn.ReLU(inplace=True)]
+            size = out
+        self.dense = nn.Sequential(*dense)
+        self.points = nn.Linear(size, N_OUTPUTS)
+        self.presence = nn.Linear(size, 2)
+
+    def forward(self, images: torch.Tensor, onehot: torch.Tensor | None = None) -> torch.Tensor:
+        z = self.features(images)
+        if self.view_inputs:
+            z = torch.cat([z, onehot], dim=1)
+        h = self.dense(z)
+        return torch.cat([self.points(h), self.presence(h)], dim=1)
+
+
+class PerceptionNet(nn.Module):
+    """The perception of the three cameras: images -> X in pixels and presence logits.
+
+    Parameters
+    ----------
+    arch : Architecture
+
+    Notes
+    -----
+    ``forward(images, views)`` takes float32 images (N, 3, H, W), RGB in [0, 1], and the view
+    index (0 left, 1 middle, 2 right) of each; it returns (N, 7): X [px] and the logits of
+    lane present and obstacle present. ``raw`` gives the normalised outputs training uses.
+    """
+
+    def __init__(self, arch: Architecture) -> None:
+        super().__init__()
+        self.arch = arch
+        if arch.shared:
+            self.nets = nn.ModuleList([PerceptionCNN(arch, view_inputs=len(VIEWS))])
+        else:
+            self.nets = nn.ModuleList([PerceptionCNN(arch) for _ in VIEWS])
+        self.register_buffer("horizon", torch.tensor(arch.horizon_rows, dtype=torch.float32))
+
+    def raw(self, images: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs (N, 7) (see the module notes)."""
+        x = (images - 0.5) * 4.0
+        if self.arch.shared:
+            onehot = nn.functional.one_hot(views, len(VIEWS)).to(x.dtype)
+            return self.nets[0](x, onehot)
+        out = x.new_empty((x.shape[0], N_OUTPUTS + 2))
+        for v, net in enumerate(self.nets):
+            sel = views == v
+            if bool(sel.any()):
+                out[sel] = net(x[sel])
+        return out
+
+    def decode(self, raw: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs -> X [px] and the two logits."""
+        w = float(self.arch.width)
+        lanes = raw[:, :4] * w + 0.5 * w
+        p_o = self.horizon[views] + torch.exp(raw[:, 4:5].clamp(max=8.0)).squeeze(1)
+        return torch.cat([lanes, p_o[:, None], raw[:, 5:]], dim=1)
+
+    def forward(self, images: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.raw(images, views), views)
+
+
+def encode_targets(x: torch.Tensor, views: torch.Tensor, arch: Architecture) -> torch.Tensor:
+    """X [px] (N, 5) -> the normalised regression targets of :meth:`PerceptionNet.raw`."""
+    w = float(arch.width)
+    horizon = torch.tensor(arch.horizon_rows, dtype=x.dtype)[views]
+    lanes = (x[:, :4] - 0.5 * w) / w
+    rows = torch.clamp(x[:, 4] - horizon, min=MIN_OBSTACLE_ROWS)
+    return torch.cat([lanes, torch.log(rows)[:, None]], dim=1)
+
+
+def images_to_tensor(images: np.ndarray, arch: Architecture) -> torch.Tensor:
+    """BGR uint8 images (N, H, W, 3) as the network's input (N, 3, H, W), channels-last.
+
+    Raises
+    ------
+    PerceptionError
+        Not uint8, or not (N, height, width, 3) of the network's image size.
+    """
+    images = np.asarray(images)
+    if images.dtype != np.uint8:
+        raise PerceptionError(f"images must be uint8 (8-bit BGR), got {images.dtype}")
+    want = (arch.height, arch.width, 3)
+    if images.ndim != 4 or images.shape[1:] != want:
+        raise PerceptionError(f"images must be (N, {want[0]}, {want[1]}, 3) BGR, got "
+                              f"{images.shape}")
+    t = torch.from_numpy(np.ascontiguousarray(images[..., ::-1])).permute(0, 3, 1, 2)
+    return t.float().div_(255.0).contiguous(memory_format=torch.channels_last)
+
+
+def outputs_to_percepts(out: np.ndarray, arch: Architecture) -> list[Percept]:
+    """Network outputs (3 k, 7), three views per frame -> k percepts.
+
+    A view whose lane logit is negative reports no lane (NaN labels); one whose obstacle logit
+    is negative reports p_o at the horizon (no obstacle).
+    """
+    out = np.asarray(out, dtype=float).reshape(-1, len(VIEWS), N_OUTPUTS + 2)
+    percepts = []
+    for frame in out:
+        lane = frame[:, 5] > 0.0
+        obstacle = (frame[:, 6] > 0.0) & lane
+        x = frame[:, :N_OUTPUTS].copy()
+        x[:, 4] = np.where(obstacle, x[:, 4], np.asarray(arch.horizon_rows))
+        x[~lane] = math.nan
+        percepts.append(Percept(x, lane, obstacle))
+    return percepts
+
+
+def fold_batch_norm(net: PerceptionNet) -> PerceptionNet:
+    """A copy of ``net`` (eval mode) with every batch norm folded into its convolution."""
+    import copy
+
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    net = copy.deepcopy(net).eval()
+    for cnn in net.nets:
+        layers = list(cnn.features)
+        fused = []
+        for layer in layers:
+            if isinstance(layer, nn.BatchNorm2d):
+                fused[-1] = fuse_conv_bn_eval(fused[-1], layer)
+            else:
+                fused.append(layer)
+        cnn.features = nn.Sequential(*fused)
+    return net
+
+
+class PerceptionModel:
+    """A loaded network, ready to turn the three camera images of a tick into a percept.
+
+    Parameters
+    ----------
+    net : PerceptionNet
+    """
+
+    def __init__(self, net: PerceptionNet) -> None:
+        self.net = fold_batch_norm(net).to(memory_format=torch.channels_last)
+        self.arch = net.arch
+        self._views = torch.arange(len(VIEWS))
+
+    def outputs(self, images: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
+        """Raw outputs (N, 7) for BGR uint8 images (N, H, W, 3); views default to
+        left, middle, right repeated."""
+        x = images_to_tensor(images, self.arch)
+        v = (torch.as_tensor(np.asarray(views), dtype=torch.long) if views is not None
+             else self._views.repeat(math.ceil(len(x) / len(VIEWS)))[:len(x)])
+        with torch.inference_mode():
+            return self.net(x, v).numpy()
+
+    def perceive_images(self, images: np.ndarray) -> Percept:
+        """The percept of one tick's three images (3, H, W, 3), left, middle, right."""
+        if np.asarray(images).shape[:1] != (len(VIEWS),):
+            raise PerceptionError(f"a tick has {len(VIEWS)} images (left, middle, right), got "
+                                  f"{np.asarray(images).shape}")
+        return outputs_to_percepts(self.outputs(images), self.arch)[0]
+
+
+def weights_meta_path(path: Path) -> Path:
+    """The JSON file beside a weights file."""
+    return Path(path).with_suffix(".json")
+
+
+def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> None:
+    """Write the state dict (float16, halving the file) and its JSON, each through a
+    temporary name."""
+    import os
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.half() if v.is_floating_point() and k != "horizon" else v)
+             for k, v in net.state_dict().items()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    meta = {"architecture": asdict(net.arch), **(extra or {})}
+    mtmp = path.with_name(f".{path.stem}.json.tmp")
+    mtmp.write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(mtmp, weights_meta_path(path))
+
+
+def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> PerceptionModel:
+    """Load perception weights (``weights_only=True``: no code from the file runs).
+
+    Parameters
+    ----------
+    path : Path, optional
+        Weights file; its JSON (architecture) must lie beside it. Default: the committed ones.
+    rig : CameraRig, optional
+        When given, the weights must have been trained for its image size and horizons.
+
+    Raises
+    ------
+    PerceptionError
+        Missing, truncated or unreadable files, weights of another network, or another rig.
+    """
+    path = Path(path or DEFAULT_WEIGHTS)
+    hint = f"(train them with 'hybrid-drive train perception --data DIR --out {path}')"
+    meta_path = weights_meta_path(path)
+    if not path.is_file():
+        raise PerceptionError(f"perception weights {path} not found {hint}")
+    if not meta_path.is_file():
+        raise PerceptionError(f"perception weights {path} lack their {meta_path.name} "
+                              f"(architecture) {hint}")
+    try:
+        arch_dict = json.loads(meta_path.read_text())["architecture"]
+        arch_dict["horizon_rows"] = tuple(arch_dict["horizon_rows"])
+        arch = Architecture(**arch_dict)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise PerceptionError(f"{meta_path} is not a perception-weights description: "
+                              f"{exc}") from None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a truncated or corrupt file
+        raise PerceptionError(f"perception weights {path} cannot be read: "
+                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                              ) from None
+    try:
+        net = PerceptionNet(arch)
+        if not isinstance(state, dict):
+            raise RuntimeError("not a state dict")
+        net.load_state_dict({k: v.float() for k, v in state.items()})
+    except (RuntimeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "mismatch"
+        raise PerceptionError(f"perception weights {path} do not fit their architecture: "
+                              f"{first}") from None
+    if rig is not None:
+        want = Architecture.for_rig(rig, arch.shared, arch.bottleneck)
+        if (want.width, want.height) != (arch.width, arch.height) or not np.allclose(
+                want.horizon_rows, arch.horizon_rows, atol=0.5):
+            raise PerceptionError(f"perception weights {path} were trained for "
+                                  f"{arch.width} x {arch.height} px images with horizons "
+                                  f"{arch.horizon_rows}, not this camera rig")
+    return PerceptionModel(net)

@@ -1,0 +1,323 @@
+"""``hybrid-drive train perception``: the perception CNN trained on an RVD-like data set.
+
+Data: every image of the data set (three per frame) with its exact X and presence flags; the
+frames of a share of the drives (``validation_fraction``, whole sequences, so that no
+validation frame has a near-copy in training) are held out for validation. All images are
+decoded once into memory (uint8).
+
+Augmentation (sec. V-A-1 and photometric), drawn per image from the loop's seeded generator:
+
+- viewpoint transformation (:func:`~hybrid_drive.augment.viewpoint_transform`): with
+  probability ``viewpoint_p`` the camera is moved sideways by up to ``viewpoint_lateral_m`` and
+  yawed by up to ``viewpoint_yaw_rad``; image and labels go through the ground homography
+  (on top of the recovery views the data set already holds);
+- photometric: brightness gain, contrast about the mean, per-channel gain and Gaussian noise.
+
+Loss: Huber loss of the lane points in units of ``lane_scale_px`` where the lane is seen, Huber
+loss of log(p_o - horizon) in units of ``obstacle_scale`` (a relative distance error) where an
+obstacle is, and binary cross-entropy of the two presence logits. Adam with a cosine learning
+rate over the epochs; :func:`~hybrid_drive.models.fitting.fit` does validation, early stopping,
+the time budget and the checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from hybrid_drive._checks import require_non_negative, require_positive
+from hybrid_drive.camera import VIEWS
+
+from .fitting import fit
+from .perception_cnn import (Architecture, PerceptionNet, encode_targets, images_to_tensor,
+                             save_weights)
+
+
+@dataclass(frozen=True)
+class PerceptionTrainSettings:
+    """Settings of :func:`train_perception` (saved beside the weights).
+
+    Attributes
+    ----------
+    epochs, batch_size, patience : int
+    learning_rate : float
+        Peak Adam learning rate (cosine decay to 5 % over ``epochs``).
+    max_minutes : float
+        Wall-clock budget of the training loop [min] (data loading not included).
+    validation_fraction : float
+        Share of the drives (sequences) held out.
+    shared : bool
+        One network with a view input, or one per view.
+    bottleneck : int
+        Channels of the projection before the first fully connected layer.
+    viewpoint_p : float
+        Probability of a viewpoint transformation per image.
+    viewpoint_lateral_m, viewpoint_yaw_rad : float
+        Largest sideways shift [m] and yaw [rad] of that transformation.
+    brightness, contrast, colour : float
+        Largest relative change of each.
+    noise_grey : float
+        Largest standard deviation of the added noise [grey levels].
+    lane_scale_px, obstacle_scale : float
+        Error units of the loss: pixels of a lane point, relative obstacle distance.
+    seed : int
+    """
+
+    epochs: int = 8
+    batch_size: int = 32
+    patience: int = 3
+    learning_rate: float = 1e-3
+    max_minutes: float = 27.0
+    validation_fraction: float = 0.08
+    shared: bool = True
+    bottleneck: int = 4
+    viewpoint_p: float = 0.3
+    viewpoint_lateral_m: float = 0.4
+    viewpoint_yaw_rad: float = 0.05
+    brightness: float = 0.3
+    contrast: float = 0.3
+    colour: float = 0.1
+    noise_grey: float = 6.0
+    lane_scale_px: float = 2.0
+    obstacle_scale: float = 0.03
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "patience", "bottleneck"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        require_positive(self, ("learning_rate", "max_minutes", "lane_scale_px",
+                                "obstacle_scale"), "")
+        require_non_negative(self, ("viewpoint_lateral_m", "viewpoint_yaw_rad", "brightness",
+                                    "contrast", "colour", "noise_grey"), "")
+        for name in ("validation_fraction", "viewpoint_p"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value < 1.0):
+                raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+
+
+@dataclass
+class ImageSet:
+    """Decoded images and labels of a data set, one item per (frame, view).
+
+    Attributes
+    ----------
+    images : numpy.ndarray
+        (n, H, W, 3) uint8 BGR.
+    x : numpy.ndarray
+        (n, 5) labels [px] (NaN where the lane is not seen).
+    lane, obstacle : numpy.ndarray
+        (n,) bool.
+    views : numpy.ndarray
+        (n,) view index.
+    frames : numpy.ndarray
+        (n,) frame index in the data set.
+    """
+
+    images: np.ndarray
+    x: np.ndarray
+    lane: np.ndarray
+    obstacle: np.ndarray
+    views: np.ndarray
+    frames: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def subset(self, idx: np.ndarray) -> "ImageSet":
+        """The items ``idx``."""
+        return ImageSet(*(getattr(self, f)[idx] for f in
+                          ("images", "x", "lane", "obstacle", "views", "frames")))
+
+
+def load_images(recording, frames: np.ndarray | None = None, progress: bool = True) -> ImageSet:
+    """Decode the images of ``frames`` (default: all) of an opened data set into memory."""
+    from tqdm import tqdm
+
+    frames = np.arange(len(recording)) if frames is None else np.asarray(frames)
+    width, height = recording.rig.image_size
+    n = len(frames) * len(VIEWS)
+    images = np.empty((n, height, width, 3), np.uint8)
+    x = np.empty((n, 5))
+    lane = np.empty(n, bool)
+    obstacle = np.empty(n, bool)
+    for k, f in enumerate(tqdm(frames.tolist(), desc="loading images", unit="frame",
+                               disable=not progress)):
+        images[3 * k:3 * k + 3] = recording.images(f)
+        xf, lf, of = recording.labels(f)
+        x[3 * k:3 * k + 3], lane[3 * k:3 * k + 3], obstacle[3 * k:3 * k + 3] = xf, lf, of
+    views = np.tile(np.arange(len(VIEWS)), len(frames))
+    return ImageSet(images, x, lane, obstacle, views, np.repeat(frames, len(VIEWS)))
+
+
+def augment_batch(batch: ImageSet, rig, settings: PerceptionTrainSettings,
+                  rng: np.random.Generator) -> tuple[torch.Tensor, np.ndarray]:
+    """Augmented images as the network's input and their labels (see the module notes)."""
+    from hybrid_drive.augment import displaced_camera, viewpoint_transform
+
+    images = batch.images.copy()
+    x = batch.x.copy()
+    for i in np.flatnonzero(rng.random(len(batch)) < settings.viewpoint_p):
+        camera = rig.cameras[int(batch.views[i])]
+        target = displaced_camera(camera, rng.uniform(-1, 1) * settings.viewpoint_lateral_m,
+                                  rng.uniform(-1, 1) * settings.viewpoint_yaw_rad)
+        images[i], xt, _ = viewpoint_transform(images[i], x[i], bool(batch.obstacle[i]),
+                                               camera, target)
+        if batch.lane[i]:
+            x[i] = xt
+    arch = Architecture(width=images.shape[2], height=images.shape[1])
+    t = images_to_tensor(images, arch)
+    n = len(batch)
+    gain = 1.0 + settings.brightness * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
+    colour = 1.0 + settings.colour * torch.from_numpy(rng.uniform(-1, 1, (n, 3, 1, 1)))
+    contrast = 1.0 + settings.contrast * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
+    mean = t.mean(dim=(1, 2, 3), keepdim=True)
+    t = (t - mean) * contrast.float() + mean
+    t = t * (gain * colour).float()
+    sigma = torch.from_numpy(rng.uniform(0, settings.noise_grey / 255.0, (n, 1, 1, 1))).float()
+    t = t + sigma * torch.randn(t.shape, generator=torch.Generator().manual_seed(
+        int(rng.integers(2**31))))
+    return t.clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last), x
+
+
+def perception_loss(raw: torch.Tensor, x: torch.Tensor, lane: torch.Tensor,
+                    obstacle: torch.Tensor, views: torch.Tensor, arch: Architecture,
+                    settings: PerceptionTrainSettings) -> torch.Tensor:
+    """The training loss of a batch (module notes); labels in pixels."""
+    target = encode_targets(torch.nan_to_num(x, nan=0.5 * arch.width), views, arch)
+    w = float(arch.width)
+    lane_f = lane.float()
+    lane_err = (raw[:, :4] - target[:, :4]) * (w / settings.lane_scale_px)
+    lane_loss = (F.huber_loss(lane_err, torch.zeros_like(lane_err), reduction="none").mean(1)
+                 * lane_f).sum() / lane_f.sum().clamp(min=1.0)
+    obs_f = (obstacle & lane).float()
+    obs_err = (raw[:, 4] - target[:, 4]) / settings.obstacle_scale
+    obs_loss = (F.huber_loss(obs_err, torch.zeros_like(obs_err), reduction="none")
+                * obs_f).sum() / obs_f.sum().clamp(min=1.0)
+    lane_bce = F.binary_cross_entropy_with_logits(raw[:, 5], lane_f)
+    obs_bce = (F.binary_cross_entropy_with_logits(raw[:, 6], obstacle.float(), reduction="none")
+               * lane_f).sum() / lane_f.sum().clamp(min=1.0)
+    return lane_loss + obs_loss + lane_bce + obs_bce
+
+
+def _split(recording, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices of training and validation, by whole drives (``sequence``)."""
+    table = recording.table
+    sequences = (np.asarray(table["sequence"]) if "sequence" in table
+                 else np.arange(len(recording)))
+    unique = np.unique(sequences)
+    rng = np.random.default_rng(seed)
+    n_val = int(round(fraction * len(unique)))
+    if fraction > 0 and len(unique) >= 2:
+        n_val = min(max(n_val, 1), len(unique) - 1)
+    held = set(rng.choice(unique, size=n_val, replace=False).tolist()) if n_val else set()
+    val = np.array([s in held for s in sequences])
+    return np.flatnonzero(~val), np.flatnonzero(val)
+
+
+def validation_summary(net: PerceptionNet, data: ImageSet, batch: int = 64) -> dict:
+    """Median lane-point error [px], median relative obstacle-distance error, presence
+    accuracy and loss-free figures of ``data`` (the model in eval mode)."""
+    outs = []
+    for i in range(0, len(data), batch):
+        sub = data.subset(np.arange(i, min(i + batch, len(data))))
+        outs.append(net(images_to_tensor(sub.images, net.arch),
+                        torch.from_numpy(sub.views).long()).numpy())
+    out = np.concatenate(outs) if outs else np.zeros((0, 7))
+    seen = data.lane
+    lane_err = np.abs(out[seen, :4] - data.x[seen, :4])
+    both = data.obstacle & data.lane
+    horizon = np.asarray(net.arch.horizon_rows)[data.views[both]]
+    rel = np.abs((data.x[both, 4] - horizon) / np.maximum(out[both, 4] - horizon, 1e-3) - 1.0)
+    return {"lane_point_error_px_median": float(np.median(lane_err)) if lane_err.size else 0.0,
+            "obstacle_rel_error_median": float(np.median(rel)) if rel.size else 0.0,
+            "lane_presence_accuracy": float(np.mean((out[:, 5] > 0) == data.lane)),
+            "obstacle_presence_accuracy": float(np.mean((out[seen, 6] > 0)
+                                                        == data.obstacle[seen]))
+            if seen.any() else 1.0}
+
+
+def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
+                     resume: bool = False, progress: bool = True) -> dict:
+    """Train on the data set ``data`` and write ``out`` (weights), ``out.json`` (architecture,
+    settings, history) and, while running, the checkpoint ``out.ckpt``.
+
+    Raises
+    ------
+    hybrid_drive.dataset.DatasetError
+        ``data`` is not a valid data set, has no labels or too few frames.
+    """
+    from hybrid_drive.dataset import DatasetError, open_dataset
+
+    t_start = time.perf_counter()
+    recording = open_dataset(Path(data))
+    if len(recording) < 2:
+        raise DatasetError(f"{data} has {len(recording)} frame(s); training needs at least 2")
+    if not recording.labelled:
+        raise DatasetError(f"{data} has no labels (p_lt ... p_o per view) to train on")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint = out.with_suffix(out.suffix + ".ckpt")
+    torch.manual_seed(settings.seed)
+    rig = recording.rig
+    arch = Architecture.for_rig(rig, settings.shared, settings.bottleneck)
+    train_frames, val_frames = _split(recording, settings.validation_fraction, settings.seed)
+    if not len(val_frames):
+        val_frames = train_frames[-1:]
+        train_frames = train_frames[:-1]
+    train = load_images(recording, train_frames, progress)
+    val = load_images(recording, val_frames, progress)
+    net = PerceptionNet(arch).to(memory_format=torch.channels_last)
+    optimiser = torch.optim.Adam(net.parameters(), lr=settings.learning_rate)
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+        optimiser, T_max=settings.epochs, eta_min=0.05 * settings.learning_rate)
+    val_images = images_to_tensor(val.images, arch)
+    val_views = torch.from_numpy(val.views).long()
+    val_x = torch.from_numpy(val.x).float()
+    val_lane, val_obs = torch.from_numpy(val.lane), torch.from_numpy(val.obstacle)
+
+    def train_step(indices: torch.Tensor, generator: torch.Generator) -> float:
+        rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=generator)))
+        batch = train.subset(indices.numpy())
+        images, x = augment_batch(batch, rig, settings, rng)
+        views = torch.from_numpy(batch.views).long()
+        raw = net.raw(images, views)
+        loss = perception_loss(raw, torch.from_numpy(x).float(), torch.from_numpy(batch.lane),
+                               torch.from_numpy(batch.obstacle), views, arch, settings)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return float(loss.detach())
+
+    def validate() -> dict:
+        losses = []
+        for i in range(0, len(val), 64):
+            sl = slice(i, i + 64)
+            raw = net.raw(val_images[sl], val_views[sl])
+            losses.append(float(perception_loss(raw, val_x[sl], val_lane[sl], val_obs[sl],
+                                                val_views[sl], arch, settings)) * len(raw))
+        return {"val_loss": sum(losses) / len(val), **validation_summary(net, val)}
+
+    result = fit(net, optimiser, train_step, len(train), validate, epochs=settings.epochs,
+                 batch_size=settings.batch_size, patience=settings.patience, seed=settings.seed,
+                 checkpoint=checkpoint, resume=resume, scheduler=scheduler,
+                 max_seconds=60.0 * settings.max_minutes, progress=progress, unit="batch")
+    net.load_state_dict(result.best_state)
+    report = {"settings": asdict(settings), "data": str(Path(data).resolve()),
+              "data_frames": len(recording), "train_images": len(train),
+              "validation_images": len(val), "best_validation_loss": result.best_loss,
+              "stopped": result.stopped, "history": result.history,
+              "wall_time_s": time.perf_counter() - t_start, "torch": torch.__version__,
+              "calibration": rig.to_dict()}
+    save_weights(net, out, report)
+    checkpoint.unlink(missing_ok=True)
+    return report

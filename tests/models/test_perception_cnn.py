@@ -1,0 +1,360 @@
+"""Perception CNN: the paper's layers, exact inference transforms (batch-norm folding, output
+coding, ONNX), safe loading with clear errors, training that resumes, the evaluation's
+criteria against closed-form answers, and the committed weights on unseen data and in the
+closed loop."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybrid_drive.analysis.perception_eval import (boundary_distance, evaluate_perception,
+                                                   free_space_mask, ground_row, line_mask,
+                                                   mask_scores)
+from hybrid_drive.camera import CameraRig
+from hybrid_drive.cli import main
+from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
+from hybrid_drive.models.perception_cnn import (CONV_LAYERS, DEFAULT_WEIGHTS, Architecture,
+                                                PerceptionError, PerceptionModel, PerceptionNet,
+                                                encode_targets, feature_map_size,
+                                                fold_batch_norm, load_perception,
+                                                network_flops, save_weights)
+
+
+def _random_net(seed: int = 0, shared: bool = True) -> PerceptionNet:
+    torch.manual_seed(seed)
+    net = PerceptionNet(Architecture(shared=shared))
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.1, 0.1)
+    return net.eval()
+
+
+@pytest.fixture(scope="module")
+def small_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("perception") / "rvd"
+    generate_dataset(out, GenerateSettings(frames=21, seed=4242), progress=False)
+    return out
+
+
+def test_layers_are_the_papers_table():
+    net = PerceptionNet(Architecture(batch_norm=False))
+    convs = [m for m in net.nets[0].features if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size[0], c.stride[0]) for c in convs[:5]] == list(
+        CONV_LAYERS)
+    assert [c.out_channels for c in convs[:5]] == [24, 36, 48, 64, 128]
+    assert not any(isinstance(m, (torch.nn.MaxPool2d, torch.nn.AvgPool2d))
+                   for m in net.modules())
+    dense = [m.out_features for m in net.nets[0].dense if isinstance(m, torch.nn.Linear)]
+    assert dense == [500, 100, 20] and net.nets[0].points.out_features == 5
+    assert feature_map_size(320, 240) == (23, 33)  # the paper's "25 x 33 x 128" (see docs)
+    size = sum(p.numel() for p in net.parameters())
+    assert size < 2_000_000  # a few MB, unlike the 48.6 M weights of a flat 97152 -> 500 layer
+
+
+def test_flop_count_matches_the_layers_run():
+    arch = Architecture()
+    net = fold_batch_norm(PerceptionNet(arch))
+    macs = []
+
+    def hook(module, inputs, output):
+        if isinstance(module, torch.nn.Conv2d):
+            macs.append(module.weight.numel() * output.shape[2] * output.shape[3])
+        elif isinstance(module, torch.nn.Linear):
+            macs.append(module.weight.numel())
+
+    for m in net.modules():
+        if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear)):
+            m.register_forward_hook(hook)
+    with torch.inference_mode():
+        net(torch.rand(1, 3, 240, 320), torch.tensor([1]))
+    assert network_flops(arch) == pytest.approx(2.0 * sum(macs), rel=1e-12)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_folded_batch_norm_gives_the_same_outputs(shared):
+    net = _random_net(1, shared)
+    images, views = torch.rand(6, 3, 240, 320), torch.tensor([0, 1, 2, 2, 1, 0])
+    with torch.inference_mode():
+        want = net(images, views)
+        got = fold_batch_norm(net)(images, views)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fold_batch_norm(net).modules())
+    assert torch.allclose(got, want, atol=1e-4, rtol=1e-4)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-800, 800), min_size=4, max_size=4), st.floats(120.0, 239.0),
+       st.integers(0, 2))
+def test_output_coding_round_trips(lanes, p_o, view):
+    arch = Architecture()
+    net = PerceptionNet(arch)
+    x = torch.tensor([lanes + [p_o]], dtype=torch.float64)
+    views = torch.tensor([view])
+    raw = torch.cat([encode_targets(x, views, arch), torch.zeros(1, 2, dtype=x.dtype)], dim=1)
+    back = net.decode(raw.float(), views)[0, :5].double()
+    assert torch.allclose(back, x[0], rtol=1e-5, atol=1e-3)
+
+
+def test_saved_weights_load_back_with_their_outputs(tmp_path):
+    net = _random_net(2)
+    path = tmp_path / "w.pt"
+    save_weights(net, path, {"note": "test"})
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["architecture"]["bottleneck"] == 4 and meta["note"] == "test"
+    model = load_perception(path, CameraRig())
+    images = np.random.default_rng(0).integers(0, 256, (3, 240, 320, 3), dtype=np.uint8)
+    want = PerceptionModel(net).outputs(images)
+    got = model.outputs(images)
+    # float16 storage: lane points within a pixel, logits within 0.05
+    assert np.allclose(got[:, :5], want[:, :5], atol=1.0)
+    assert np.allclose(got[:, 5:], want[:, 5:], atol=0.05)
+
+
+def _expect_error(fn, message):
+    with pytest.raises(PerceptionError) as info:
+        fn()
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_loading_errors(tmp_path):
+    path = tmp_path / "w.pt"
+    _expect_error(lambda: load_perception(path), "not found")
+    save_weights(_random_net(), path)
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 3])
+    _expect_error(lambda: load_perception(path), "cannot be read")
+    path.write_bytes(good)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["architecture"]["bottleneck"] = 8
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    _expect_error(lambda: load_perception(path), "do not fit their architecture")
+    path.with_suffix(".json").write_text("{not json")
+    _expect_error(lambda: load_perception(path), "not a perception-weights description")
+    path.with_suffix(".json").unlink()
+    _expect_error(lambda: load_perception(path), "lack their")
+    torch.save({"x": 1}, tmp_path / "evil.pt")  # a plain dict of the wrong shape
+    save_weights(_random_net(), tmp_path / "ok.pt")
+    (tmp_path / "evil.json").write_text((tmp_path / "ok.json").read_text())
+    _expect_error(lambda: load_perception(tmp_path / "evil.pt"), "do not fit")
+    data = CameraRig().to_dict()
+    for view in data.values():
+        view["intrinsics"].update(width=640, height=480, cx=319.5, cy=239.5)
+    other = CameraRig.from_dict(data)
+    _expect_error(lambda: load_perception(tmp_path / "ok.pt", other), "not this camera rig")
+
+
+def test_images_of_the_wrong_kind_are_refused(tmp_path):
+    model = PerceptionModel(_random_net())
+    _expect_error(lambda: model.outputs(np.zeros((3, 240, 320, 3), np.float32)), "uint8")
+    _expect_error(lambda: model.outputs(np.zeros((3, 120, 160, 3), np.uint8)), "(N, 240, 320")
+    _expect_error(lambda: model.perceive_images(np.zeros((2, 240, 320, 3), np.uint8)),
+                  "a tick has 3 images")
+
+
+def test_onnx_export_matches_pytorch(tmp_path):
+    from hybrid_drive.models.export import export_onnx, onnx_session
+
+    model = PerceptionModel(_random_net(3))
+    out = tmp_path / "p.onnx"
+    diff = export_onnx(model, out)
+    assert diff <= 1e-4 and out.exists()
+    images = np.random.default_rng(1).random((5, 3, 240, 320), dtype=np.float32)
+    views = np.array([2, 0, 1, 1, 2])
+    got = onnx_session(out).run(None, {"images": images, "views": views})[0]
+    with torch.inference_mode():
+        want = model.net(torch.from_numpy(images), torch.from_numpy(views)).numpy()
+    assert np.abs(got - want).max() <= 1e-4
+
+
+# --- the evaluation's criteria -------------------------------------------------------------
+
+def test_mask_scores_closed_form():
+    truth = np.zeros((4, 5), bool)
+    truth[:, :3] = True          # 12 pixels
+    pred = np.zeros((4, 5), bool)
+    pred[:, 1:4] = True          # 12 pixels, 8 of them true
+    p, r, f1 = mask_scores(pred, truth)
+    assert (p, r) == (8 / 12, 8 / 12) and f1 == pytest.approx(2 * 8 / (2 * 8 + 4 + 4))
+
+
+def test_line_mask_and_boundary_distance_closed_form():
+    # vertical lines at columns 100 and 200 from row 120 down: 101 columns x 120 rows
+    mask = line_mask(np.array([100.0, 100.0, 200.0, 200.0, 0.0]), 120.0, 240, 320)
+    assert mask.sum() == 101 * 120 and mask[120:, 100].all() and not mask[:120].any()
+    pred = np.array([90.0, 104.0, 200.0, 200.0, 0.0])
+    truth = np.array([100.0, 100.0, 200.0, 200.0, 0.0])
+    top = 120.0
+    left, right = boundary_distance(pred, truth, top, 240)
+    expected = max(abs(90 + 14 * top / 239 - 100), 4.0)
+    assert left == pytest.approx(expected) and right == 0.0
+
+
+def test_exact_labels_reach_the_masks_on_a_straight_road():
+    """The free space the exact X implies is the true mask on a straight road (F1 ~ 1)."""
+    from hybrid_drive.sim import BUILTIN_SCENARIOS
+    from hybrid_drive.sim.labels import exact_labels, free_space_masks
+    from hybrid_drive.sim.road import Road
+    from hybrid_drive.sim.scene import Scene
+
+    road = Road(BUILTIN_SCENARIOS["lane-keep-straight"].road)
+    rig = CameraRig()
+    scene = Scene.at(road, 100.0, 0.5 * road.lane_width + 0.2)
+    percept = exact_labels(scene, rig)
+    masks = free_space_masks(scene, rig).astype(bool)
+    for v, camera in enumerate(rig.cameras):
+        if percept.lane[v]:
+            pm = free_space_mask(percept.x[v], True, bool(percept.obstacle[v]), camera)
+            assert mask_scores(pm, masks[v])[2] > 0.99
+    assert ground_row(rig.cameras[1], 20.0) == pytest.approx(
+        rig.cameras[1].intrinsics.cy + 162.8 * 1.8 / 20.0, abs=0.1)
+
+
+class _Oracle:
+    """A 'network' that answers every image with its exact labels (looked up by content)."""
+
+    def __init__(self, recording):
+        self.arch = Architecture.for_rig(recording.rig)
+        self.answers = {}
+        for f in range(len(recording)):
+            x, lane, obstacle = recording.labels(f)
+            for v, image in enumerate(recording.images(f)):
+                out = np.concatenate([np.nan_to_num(x[v], nan=0.0),
+                                      [10.0 if lane[v] else -10.0,
+                                       10.0 if obstacle[v] else -10.0]])
+                self.answers[image.tobytes()] = out
+
+    def outputs(self, images):
+        return np.stack([self.answers[im.tobytes()] for im in images])
+
+
+def test_evaluation_of_perfect_answers(small_data):
+    recording = open_dataset(small_data)
+    report, samples = evaluate_perception(recording, _Oracle(recording), progress=False)
+    overall = report["overall"]
+    assert overall["free_space_f1"] == pytest.approx(overall["free_space_f1_labels"])
+    assert overall["boundary_precision_5px"] == 1.0 and overall["boundary_recall_5px"] == 1.0
+    assert overall["obstacle_accuracy"] == 1.0
+    assert overall["obstacles_measured"] == 0 or overall["obstacle_rel_error_median"] == 0.0
+    assert set(report["by_scene_class"]) == {"highway", "moderate_urban", "heavy_urban"}
+    assert len(report["by_condition"]) == 7 and len(samples) == 9
+    assert samples[0][1].shape == (240, 960, 3)
+
+
+# --- training ----------------------------------------------------------------------------
+
+def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_path,
+                                                             monkeypatch):
+    from hybrid_drive.models.train_perception import PerceptionTrainSettings, train_perception
+
+    settings = PerceptionTrainSettings(epochs=2, patience=5, batch_size=32,
+                                       validation_fraction=0.2)
+    out = tmp_path / "p.pt"
+    ckpt = tmp_path / "p.pt.ckpt"
+    original = torch.optim.Adam.step
+
+    def interrupt_in_epoch_two(self, *args, **kwargs):
+        if ckpt.exists():
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", interrupt_in_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train_perception(small_data, out, settings, progress=False)
+    first = torch.load(ckpt, weights_only=True)["history"]
+    assert len(first) == 1 and not out.exists()
+    monkeypatch.setattr(torch.optim.Adam, "step", original)
+    report = train_perception(small_data, out, settings, resume=True, progress=False)
+    assert [h["epoch"] for h in report["history"]] == [1, 2]
+    assert report["history"][0] == first[0]
+    assert out.exists() and not ckpt.exists()
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["settings"]["epochs"] == 2 and meta["architecture"]["shared"] is True
+    load_perception(out, CameraRig())
+
+
+def test_training_refuses_bad_settings():
+    from hybrid_drive.models.train_perception import PerceptionTrainSettings
+
+    for bad in ({"epochs": 0}, {"learning_rate": -1.0}, {"viewpoint_p": 1.5},
+                {"max_minutes": 0.0}):
+        with pytest.raises(ValueError):
+            PerceptionTrainSettings(**bad)
+
+
+# --- the command line --------------------------------------------------------------------
+
+def _one_line_error(capsys, argv, message):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_input_on_the_command_line(tmp_path, capsys, small_data):
+    (tmp_path / "empty").mkdir()
+    _one_line_error(capsys, ["train", "perception", "--data", str(tmp_path / "empty"), "--out",
+                             str(tmp_path / "w.pt")], "")
+    assert not (tmp_path / "w.pt").exists()
+    _one_line_error(capsys, ["train", "perception", "--data", str(small_data), "--out",
+                             str(tmp_path / "w.bin")], "must end in .pt")
+    _one_line_error(capsys, ["evaluate", "perception", "--data", str(small_data), "--weights",
+                             str(tmp_path / "none.pt")], "not found")
+    _one_line_error(capsys, ["export", "--weights", str(tmp_path / "none.pt"), "--out",
+                             str(tmp_path / "p.onnx")], "not found")
+    _one_line_error(capsys, ["export", "--out", str(tmp_path / "p.txt")], "must end in .onnx")
+    _one_line_error(capsys, ["simulate", "--scenario", "paper-a", "--controller", "driver",
+                             "--perception", "cnn", "--weights", str(tmp_path / "none.pt")],
+                    "not found")
+    _one_line_error(capsys, ["simulate", "--scenario", "paper-a", "--controller", "driver",
+                             "--condition", "night"], "applies to --perception cnn only")
+
+
+# --- the committed weights ---------------------------------------------------------------
+
+needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(),
+                                   reason="no committed perception weights")
+
+
+@needs_weights
+def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
+    """A freshly generated set (a seed the training never saw): loose versions of the targets
+    (21 frames only; the full evaluation in README is on 1050)."""
+    assert main(["evaluate", "perception", "--data", str(small_data), "--out",
+                 str(tmp_path / "ev"), "--quiet"]) == 0
+    report = json.loads((tmp_path / "ev" / "perception.json").read_text())
+    overall = report["overall"]
+    assert overall["free_space_f1"] > 0.93
+    assert overall["boundary_precision_10px"] > 0.9
+    assert overall["obstacle_accuracy"] > 0.85
+    assert (tmp_path / "ev" / "perception.md").read_text().count("| highway |") == 3
+    assert (tmp_path / "ev" / "obstacle_errors.png").stat().st_size > 1000
+    assert "Free space" in capsys.readouterr().out
+
+
+@needs_weights
+@pytest.mark.parametrize("name", ["lane-keep-straight", "nav-change-left"])
+def test_committed_weights_drive_the_driver_clean(name):
+    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.estimators import LaneKalmanFilter
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, make_perception, simulate
+    from hybrid_drive.sim.vehicle import VehicleParams
+
+    vp = VehicleParams()
+    perception = make_perception("cnn", vehicle=vp)
+    kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m)
+    result = simulate(BUILTIN_SCENARIOS[name], make_controller("driver"), seed=0,
+                      perception=perception, estimator=kf)
+    assert result.completed and result.collisions == 0 and result.lane_departures == 0
+    assert all(math.isfinite(lc.complete_t) for lc in result.lane_changes)
+    offset = np.abs(np.asarray(result.log["offset_true"]) - np.asarray(result.log[
+        "offset_perceived"]))
+    assert np.nanmedian(offset) < 0.15  # the network's lateral offset vs the truth [m]
