@@ -43,9 +43,15 @@ def _make_estimator(name: str | None, perception, vehicle):
     if perception.name == "state":
         raise InputError("--estimator kf needs camera perception (truth, noisy or cnn); "
                          "--perception state has no labels to filter")
-    from .estimators import LaneKalmanFilter
+    from .estimators import LaneFilterSettings, LaneKalmanFilter
 
-    return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m)
+    settings = LaneFilterSettings()
+    if perception.name == "cnn":  # the network's own measured pixel error as R
+        from .models.perception_cnn import validation_pixel_sigma
+
+        settings = LaneFilterSettings(pixel_sigma_px=validation_pixel_sigma(perception.model))
+    return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m,
+                            settings)
 
 
 def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
@@ -132,17 +138,16 @@ def _cmd_demo(args) -> int:
     print("hybrid-drive demo: the human-like driver model through the paper's scenario (a)")
     print("(two lanes, 40 km/h, stopped cars appear ahead at random moments) and a navigation-")
     print("commanded lane change; outputs: metrics.json, log.parquet, trajectory.png.")
-    print("paper-a runs on the perception CNN (three rendered cameras read by the committed")
-    print("network, then the lane-state filter); the lane change on exact labels.")
     model = _load_perception(None)
-    for scenario, perception in (("paper-a", "cnn"), ("nav-change-left", "truth")):
-        metrics = _run_one(scenario, "driver", args.seed, out / scenario, perception)
+    for scenario in ("paper-a", "nav-change-left"):
+        metrics = _run_one(scenario, "driver", args.seed, out / scenario)
         print(_summary(metrics, out / scenario))
     cameras = out / "paper-a" / "cameras.png"
     _demo_cameras(args.seed, cameras, model)
     print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes and at {cameras} "
-          f"for what the three cameras saw as the first car came up (true labels red / green "
-          f"/ magenta, the network's reading yellow)")
+          f"for what the three cameras saw as the first car came up: the exact labels (red / "
+          f"green / magenta) and the committed perception CNN's reading of the same images "
+          f"(yellow); 'hybrid-drive simulate --perception cnn' drives on the network")
     return 0
 
 
@@ -454,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     tc = tsub.add_parser("perception", help="the perception CNN from an RVD-like data set")
     tc.add_argument("--data", type=Path, required=True, help="data-set folder")
     tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    tc.add_argument("--epochs", type=_positive_int, default=4, help="most epochs (default 4)")
+    tc.add_argument("--epochs", type=_positive_int, default=6, help="most epochs (default 6)")
     tc.add_argument("--max-minutes", type=float, default=27.0,
                     help="wall-clock budget of the training loop (default 27)")
     tc.add_argument("--per-view", action="store_true",

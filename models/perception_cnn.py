@@ -22,6 +22,12 @@ Documented choices where the paper is silent or contradicts itself:
   the network trains to the accuracy targets within 30 minutes on two CPU cores; for inference
   it is folded into the convolutions (:func:`fold_batch_norm`), leaving exactly the five
   convolutions with ReLU of the table.
+- **Activation of the fully connected layers: ELU.** The paper names ReLU for the
+  convolutions only; with ReLU the narrow 100- and 20-unit layers lost units while training
+  and the regression stalled.
+- **Anchors.** The network regresses each view's outputs about that view's mean over the
+  training set (a buffer set once before training, ``anchor``), so that training starts from
+  the mean lane of each camera rather than from the image centre.
 - **Presence.** X alone cannot say "this camera sees no lane" (the left camera in the leftmost
   lane) or "no obstacle"; a second head of the 20-unit layer gives two logits, lane present and
   obstacle present. With the obstacle absent p_o is set to the horizon row (eq. 6 -> infinity).
@@ -143,7 +149,8 @@ class PerceptionCNN(nn.Module):
                 layers.append(nn.BatchNorm2d(out))
             layers.append(nn.ReLU(inplace=True))
             channels = out
-        layers += [nn.Conv2d(channels, arch.bottleneck, 1), nn.ReLU(inplace=True), nn.Flatten()]
+        # linear (no ReLU): with the dense layer after it, one factored affine map
+        layers += [nn.Conv2d(channels, arch.bottleneck, 1), nn.Flatten()]
         self.features = nn.Sequential(*layers)
         fh, fw = feature_map_size(arch.width, arch.height)
         if fh < 1 or fw < 1:
@@ -152,7 +159,7 @@ class PerceptionCNN(nn.Module):
         self.view_inputs = view_inputs
         dense, size = [], arch.bottleneck * fh * fw + view_inputs
         for out in DENSE_LAYERS:
-            dense += [nn.Linear(size, out), nn.ReLU(inplace=True)]
+            dense += [nn.Linear(size, out), nn.ELU(inplace=True)]
             size = out
         self.dense = nn.Sequential(*dense)
         self.points = nn.Linear(size, N_OUTPUTS)
@@ -188,19 +195,39 @@ class PerceptionNet(nn.Module):
         else:
             self.nets = nn.ModuleList([PerceptionCNN(arch) for _ in VIEWS])
         self.register_buffer("horizon", torch.tensor(arch.horizon_rows, dtype=torch.float32))
+        self.register_buffer("anchor", torch.zeros(len(VIEWS), N_OUTPUTS + 2))
 
     def raw(self, images: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """Normalised outputs (N, 7) (see the module notes)."""
         x = (images - 0.5) * 4.0
         if self.arch.shared:
             onehot = nn.functional.one_hot(views, len(VIEWS)).to(x.dtype)
-            return self.nets[0](x, onehot)
+            return self.nets[0](x, onehot) + self.anchor[views]
         out = x.new_empty((x.shape[0], N_OUTPUTS + 2))
         for v, net in enumerate(self.nets):
             sel = views == v
             if bool(sel.any()):
                 out[sel] = net(x[sel])
-        return out
+        return out + self.anchor[views]
+
+    def set_anchor(self, x: torch.Tensor, lane: torch.Tensor, obstacle: torch.Tensor,
+                   views: torch.Tensor) -> None:
+        """Set each view's anchor to the mean normalised target of training labels X [px]
+        (where seen) and to the log-odds of its lane and obstacle presence."""
+        target = encode_targets(torch.nan_to_num(x, nan=0.0), views, self.arch)
+        anchor = torch.zeros_like(self.anchor)
+        for v in range(len(VIEWS)):
+            sel = views == v
+            seen, obs = sel & lane, sel & lane & obstacle
+            if bool(seen.any()):
+                anchor[v, :4] = target[seen, :4].mean(0)
+            if bool(obs.any()):
+                anchor[v, 4] = target[obs, 4].mean()
+            p_lane = (seen.sum() + 1.0) / (sel.sum() + 2.0)
+            p_obs = (obs.sum() + 1.0) / (seen.sum() + 2.0)
+            anchor[v, 5] = torch.log(p_lane / (1 - p_lane))
+            anchor[v, 6] = torch.log(p_obs / (1 - p_obs))
+        self.anchor.copy_(anchor)
 
     def decode(self, raw: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """Normalised outputs -> X [px] and the two logits."""
@@ -284,10 +311,13 @@ class PerceptionModel:
     Parameters
     ----------
     net : PerceptionNet
+    meta : dict, optional
+        The JSON beside the weights (training settings and validation figures).
     """
 
-    def __init__(self, net: PerceptionNet) -> None:
+    def __init__(self, net: PerceptionNet, meta: dict | None = None) -> None:
         self.net = fold_batch_norm(net).to(memory_format=torch.channels_last)
+        self.meta = meta or {}
         self.arch = net.arch
         self._views = torch.arange(len(VIEWS))
 
@@ -320,7 +350,7 @@ def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> N
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if v.is_floating_point() and k != "horizon" else v)
+    state = {k: (v.half() if v.is_floating_point() and k not in ("horizon", "anchor") else v)
              for k, v in net.state_dict().items()}
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(state, tmp)
@@ -355,7 +385,8 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> P
         raise PerceptionError(f"perception weights {path} lack their {meta_path.name} "
                               f"(architecture) {hint}")
     try:
-        arch_dict = json.loads(meta_path.read_text())["architecture"]
+        meta = json.loads(meta_path.read_text())
+        arch_dict = meta["architecture"]
         arch_dict["horizon_rows"] = tuple(arch_dict["horizon_rows"])
         arch = Architecture(**arch_dict)
     except (ValueError, KeyError, TypeError) as exc:
@@ -383,4 +414,14 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> P
             raise PerceptionError(f"perception weights {path} were trained for "
                                   f"{arch.width} x {arch.height} px images with horizons "
                                   f"{arch.horizon_rows}, not this camera rig")
-    return PerceptionModel(net)
+    return PerceptionModel(net, meta)
+
+
+def validation_pixel_sigma(model: PerceptionModel, default: float = 3.0) -> float:
+    """Robust standard deviation of the lane points' error on the training run's validation
+    set [px] (1.4826 x the median absolute error of the best epoch), for the lane filter's
+    measurement noise; ``default`` when the weights do not record it."""
+    history = model.meta.get("history") or []
+    best = min(history, key=lambda h: h.get("val_loss", math.inf), default=None)
+    value = (best or {}).get("lane_point_error_px_median")
+    return 1.4826 * float(value) if value and math.isfinite(value) else default

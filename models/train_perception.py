@@ -39,6 +39,11 @@ from .perception_cnn import (Architecture, PerceptionNet, encode_targets, images
                              save_weights)
 
 
+#: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
+#: regression terms at the start; unweighted, the presence heads stayed at the prior).
+PRESENCE_WEIGHT = 50.0
+
+
 @dataclass(frozen=True)
 class PerceptionTrainSettings:
     """Settings of :func:`train_perception` (saved beside the weights).
@@ -69,8 +74,8 @@ class PerceptionTrainSettings:
     seed : int
     """
 
-    epochs: int = 8
-    batch_size: int = 32
+    epochs: int = 6
+    batch_size: int = 16
     patience: int = 3
     learning_rate: float = 1e-3
     max_minutes: float = 27.0
@@ -206,7 +211,7 @@ def perception_loss(raw: torch.Tensor, x: torch.Tensor, lane: torch.Tensor,
     lane_bce = F.binary_cross_entropy_with_logits(raw[:, 5], lane_f)
     obs_bce = (F.binary_cross_entropy_with_logits(raw[:, 6], obstacle.float(), reduction="none")
                * lane_f).sum() / lane_f.sum().clamp(min=1.0)
-    return lane_loss + obs_loss + lane_bce + obs_bce
+    return lane_loss + obs_loss + PRESENCE_WEIGHT * (lane_bce + obs_bce)
 
 
 def _split(recording, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -277,6 +282,8 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
     train = load_images(recording, train_frames, progress)
     val = load_images(recording, val_frames, progress)
     net = PerceptionNet(arch).to(memory_format=torch.channels_last)
+    net.set_anchor(torch.from_numpy(train.x).float(), torch.from_numpy(train.lane),
+                   torch.from_numpy(train.obstacle), torch.from_numpy(train.views).long())
     optimiser = torch.optim.Adam(net.parameters(), lr=settings.learning_rate)
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
         optimiser, T_max=settings.epochs, eta_min=0.05 * settings.learning_rate)
@@ -313,7 +320,7 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
                  max_seconds=60.0 * settings.max_minutes, progress=progress, unit="batch")
     net.load_state_dict(result.best_state)
     report = {"settings": asdict(settings), "data": str(Path(data).resolve()),
-              "data_frames": len(recording), "train_images": len(train),
+              "data_settings": recording.meta.get("settings"), "data_frames": len(recording), "train_images": len(train),
               "validation_images": len(val), "best_validation_loss": result.best_loss,
               "stopped": result.stopped, "history": result.history,
               "wall_time_s": time.perf_counter() - t_start, "torch": torch.__version__,

@@ -31,6 +31,7 @@ import torch
 
 from hybrid_drive._checks import require_positive
 
+from .fitting import fit
 from .lstm_policy import N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
 
 #: Scenarios the data come from (all built-ins).
@@ -195,47 +196,22 @@ def train_policy(out: Path, settings: PolicyTrainSettings, resume: bool = False,
     std = np.maximum(flat.std(axis=0), 1e-3)
     model = LSTMPolicy(mean, std)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
-    start, best, best_state, history, stale = 0, math.inf, None, [], 0
-    if resume and ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        model.load_state_dict(ckpt["model"])
-        optimiser.load_state_dict(ckpt["optimiser"])
-        start, best, stale = int(ckpt["epoch"]), float(ckpt["best"]), int(ckpt["stale"])
-        best_state, history = ckpt["best_state"], list(ckpt["history"])
     scale = 0.05  # rad: the loss is in units of this steering angle
-    generator = torch.Generator().manual_seed(settings.seed)
-    if resume and ckpt_path.exists():
-        generator.set_state(ckpt["generator"])
-    for epoch in range(start, settings.epochs):
-        model.train()
-        order = torch.randperm(len(x_train), generator=generator)
-        total = 0.0
-        batches = range(0, len(order), settings.batch_size)
-        for i in tqdm(batches, desc=f"epoch {epoch + 1}", unit="batch", leave=False,
-                      disable=not progress):
-            b = order[i:i + settings.batch_size]
-            loss = torch.mean(((model(x_train[b]) - y_train[b]) / scale) ** 2)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += float(loss.detach()) * len(b)
-        model.eval()
-        with torch.inference_mode():
-            val = float(torch.mean(((model(x_val) - y_val) / scale) ** 2))
-        history.append({"epoch": epoch + 1, "train_loss": total / len(order), "val_loss": val})
-        if val < best - 1e-6:
-            best, stale = val, 0
-            best_state = {k: v.clone() for k, v in model.state_dict().items()}
-        else:
-            stale += 1
-        torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
-                    "epoch": epoch + 1, "best": best, "stale": stale, "best_state": best_state,
-                    "history": history, "generator": generator.get_state()}, ckpt_path)
-        if progress:
-            print(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f} "
-                  f"validation {val:.4f} (x {scale} rad)^2")
-        if stale >= settings.patience:
-            break
+
+    def train_step(batch: torch.Tensor, generator: torch.Generator) -> float:
+        loss = torch.mean(((model(x_train[batch]) - y_train[batch]) / scale) ** 2)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return float(loss.detach())
+
+    def validate() -> dict:
+        return {"val_loss": float(torch.mean(((model(x_val) - y_val) / scale) ** 2))}
+
+    result = fit(model, optimiser, train_step, len(x_train), validate, epochs=settings.epochs,
+                 batch_size=settings.batch_size, patience=settings.patience, seed=settings.seed,
+                 checkpoint=ckpt_path, resume=resume, progress=progress)
+    best_state, best, history = result.best_state, result.best_loss, result.history
     tmp = out.with_name(f".{out.name}.tmp")
     torch.save(best_state, tmp)
     os.replace(tmp, out)
