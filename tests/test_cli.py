@@ -123,8 +123,8 @@ def test_simulate_with_noisy_perception_writes_the_perceived_map(tmp_path, capsy
 
 def test_simulate_rejects_an_unknown_perception_mode(capsys):
     assert main(["simulate", "--scenario", "paper-a", "--controller", "driver",
-                 "--perception", "cnn"]) == 2
-    assert "invalid choice: 'cnn'" in capsys.readouterr().err
+                 "--perception", "lidar"]) == 2
+    assert "invalid choice: 'lidar'" in capsys.readouterr().err
 
 
 def test_simulate_with_the_kalman_filter_reports_raw_and_estimate_errors(tmp_path):
