@@ -14,9 +14,9 @@ Documented choices where the paper is silent or contradicts itself:
   19 x 29).
 - **The first fully connected layer is factored.** Flattening 23 x 33 x 128 into 500 outputs
   takes 48.6 M weights (194 MB), not "a few MB". The layer is written as a learned 1 x 1
-  projection of the 128 channels to ``bottleneck`` (4) channels at every position followed by
+  projection of the 128 channels to ``bottleneck`` (8) channels at every position followed by
   the dense 500-output layer over 23 x 33 x 4: a rank-structured version of the same affine map
-  from the whole feature map (W = W_2 (I (x) W_1)), 1.5 M weights. It keeps every position (no
+  from the whole feature map (W = W_2 (I (x) W_1)), 3.0 M weights. It keeps every position (no
   pooling), which a point regressor needs.
 - **Batch normalisation while training** (not in the paper): after each convolution, so that
   the network trains to the accuracy targets within 30 minutes on two CPU cores; for inference
@@ -91,14 +91,14 @@ class Architecture:
     """
 
     shared: bool = True
-    bottleneck: int = 4
+    bottleneck: int = 8
     width: int = 320
     height: int = 240
     horizon_rows: tuple = (119.5, 119.5, 119.5)
     batch_norm: bool = True
 
     @classmethod
-    def for_rig(cls, rig: CameraRig, shared: bool = True, bottleneck: int = 4,
+    def for_rig(cls, rig: CameraRig, shared: bool = True, bottleneck: int = 8,
                 batch_norm: bool = True) -> "Architecture":
         """The architecture for a camera rig's image size and horizons."""
         width, height = rig.image_size

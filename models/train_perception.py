@@ -81,7 +81,7 @@ class PerceptionTrainSettings:
     max_minutes: float = 27.0
     validation_fraction: float = 0.08
     shared: bool = True
-    bottleneck: int = 4
+    bottleneck: int = 8
     viewpoint_p: float = 0.3
     viewpoint_lateral_m: float = 0.4
     viewpoint_yaw_rad: float = 0.05

@@ -58,7 +58,7 @@ def test_layers_are_the_papers_table():
     assert dense == [500, 100, 20] and net.nets[0].points.out_features == 5
     assert feature_map_size(320, 240) == (23, 33)  # the paper's "25 x 33 x 128" (see docs)
     size = sum(p.numel() for p in net.parameters())
-    assert size < 2_000_000  # a few MB, unlike the 48.6 M weights of a flat 97152 -> 500 layer
+    assert size < 3_500_000  # a few MB, unlike the 48.6 M weights of a flat 97152 -> 500 layer
 
 
 def test_flop_count_matches_the_layers_run():
@@ -109,7 +109,7 @@ def test_saved_weights_load_back_with_their_outputs(tmp_path):
     path = tmp_path / "w.pt"
     save_weights(net, path, {"note": "test"})
     meta = json.loads(path.with_suffix(".json").read_text())
-    assert meta["architecture"]["bottleneck"] == 4 and meta["note"] == "test"
+    assert meta["architecture"]["bottleneck"] == 8 and meta["note"] == "test"
     model = load_perception(path, CameraRig())
     images = np.random.default_rng(0).integers(0, 256, (3, 240, 320, 3), dtype=np.uint8)
     want = PerceptionModel(net).outputs(images)
@@ -135,7 +135,7 @@ def test_loading_errors(tmp_path):
     _expect_error(lambda: load_perception(path), "cannot be read")
     path.write_bytes(good)
     meta = json.loads(path.with_suffix(".json").read_text())
-    meta["architecture"]["bottleneck"] = 8
+    meta["architecture"]["bottleneck"] = 4
     path.with_suffix(".json").write_text(json.dumps(meta))
     _expect_error(lambda: load_perception(path), "do not fit their architecture")
     path.with_suffix(".json").write_text("{not json")
@@ -327,8 +327,8 @@ needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(),
 @needs_weights
 def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     """A freshly generated set (a seed the training never saw), 21 frames: the committed
-    weights' held-out figures (README, 1050 frames: free-space F1 0.88, boundary precision at
-    10 px 0.33, obstacle accuracy 0.65) with a margin, so that broken or swapped weights fail.
+    weights' held-out figures (README, 1050 frames: free-space F1 0.89, boundary precision at
+    10 px 0.42, obstacle accuracy 0.65) with a margin, so that broken or swapped weights fail.
     They are below the issue's targets; see README "Perception CNN"."""
     assert main(["evaluate", "perception", "--data", str(small_data), "--out",
                  str(tmp_path / "ev"), "--quiet"]) == 0
