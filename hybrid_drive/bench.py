@@ -82,6 +82,7 @@ def run_bench(repeats: int = 5) -> dict:
 
     from .sim.perception import make_perception
 
+    threads = _torch_threads()  # before the LSTM controller sets torch to one thread
     scenario = BUILTIN_SCENARIOS["paper-a"]
     controller = make_controller("driver")
     state = make_perception("state")
@@ -117,7 +118,7 @@ def run_bench(repeats: int = 5) -> dict:
     lstm = _lstm_step_ms(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
-    cnn = _perception_cnn(repeats)
+    cnn = _perception_cnn(repeats, threads)
     if cnn["perception_imgs_per_s"] is not None:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
@@ -262,18 +263,28 @@ def _median_s(fn, repeats: int, number: int = 1) -> float:
     return _median_us(fn, number, repeats) * 1e-6
 
 
-def _perception_cnn(repeats: int) -> dict:
-    """Figures of the committed perception network (see :func:`run_bench`)."""
+def _torch_threads() -> int:
+    """torch's intra-op thread count as it starts (the LSTM controller sets it to 1)."""
+    import torch
+
+    return torch.get_num_threads()
+
+
+def _perception_cnn(repeats: int, threads: int) -> dict:
+    """Figures of the committed perception network (see :func:`run_bench`) with ``threads``
+    torch threads (and as many for ONNX Runtime)."""
     import tempfile
     from pathlib import Path
 
     import torch
 
+    torch.set_num_threads(threads)
+
     from .models.perception_cnn import DEFAULT_WEIGHTS, load_perception, network_flops
 
     keys = ("matmul_gflops", "perception_imgs_per_s", "perception_imgs_per_s_onnx",
             "perception_frame_ms", "perception_frame_ms_onnx", "perception_efficiency",
-            "perception_efficiency_onnx", "perception_gflop_per_image")
+            "perception_efficiency_onnx", "perception_gflop_per_image", "perception_threads")
     if not DEFAULT_WEIGHTS.exists():
         return dict.fromkeys(keys)
     from .models.export import export_onnx, onnx_session
@@ -307,7 +318,7 @@ def _perception_cnn(repeats: int) -> dict:
 
         onnx_frame = _median_s(onnx_tick, repeats, 10)
     rate, rate_onnx = batch / torch_batch, batch / onnx_batch
-    return {"matmul_gflops": round(matmul, 1),
+    return {"matmul_gflops": round(matmul, 1), "perception_threads": threads,
             "perception_gflop_per_image": round(flops / 1e9, 4),
             "perception_imgs_per_s": round(rate, 1),
             "perception_imgs_per_s_onnx": round(rate_onnx, 1),

@@ -353,8 +353,8 @@ def _cmd_export(args) -> int:
         diff = export_onnx(model, args.out)
     except ExportError as exc:
         raise InputError(str(exc)) from None
-    print(f"wrote {args.out}: ONNX Runtime matches PyTorch within {diff:.2e} "
-          f"(largest absolute difference of the outputs)")
+    print(f"wrote {args.out}: ONNX Runtime matches PyTorch within {diff:.2e} (largest "
+          f"difference of the outputs, relative to their magnitude above 1)")
     return 0
 
 

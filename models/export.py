@@ -4,7 +4,8 @@ The exported graph is the inference network (batch norms folded into the convolu
 ``images`` float32 (N, 3, H, W) RGB in [0, 1] and ``views`` int64 (N,) (0 left, 1 middle,
 2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
 dynamic batch size. After writing, the file is run by ONNX Runtime on random images of every
-view and its outputs must match PyTorch's within ``tolerance``.
+view and its outputs must match PyTorch's within ``tolerance`` (relative to the output's
+magnitude above 1, absolute below: :func:`output_difference`).
 """
 
 from __future__ import annotations
@@ -38,9 +39,17 @@ def onnx_session(path: Path, threads: int | None = None):
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
+def output_difference(got: np.ndarray, want: np.ndarray) -> float:
+    """Largest difference of two output arrays, relative to the output's magnitude where that is
+    above 1 (the outputs are pixels, up to a few hundred, where float32 itself resolves only
+    about 3e-5) and absolute below."""
+    return float(np.max(np.abs(got - want) / np.maximum(1.0, np.abs(want))))
+
+
 def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
                 batch: int = 6, seed: int = 0) -> float:
-    """Write ``out`` and check it; returns the largest absolute output difference.
+    """Write ``out`` and check it; returns the largest output difference
+    (:func:`output_difference`).
 
     Raises
     ------
@@ -67,7 +76,7 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
             want = net(images, views).numpy()
         got = onnx_session(tmp).run(None, {"images": images.numpy(),
                                            "views": views.numpy()})[0]
-        diff = float(np.max(np.abs(got - want)))
+        diff = output_difference(got, want)
         if not diff <= tolerance:
             raise ExportError(f"ONNX Runtime's outputs differ from PyTorch's by {diff:.3g} "
                               f"(more than {tolerance:g}); {out} not written")

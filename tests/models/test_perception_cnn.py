@@ -173,7 +173,7 @@ def test_onnx_export_matches_pytorch(tmp_path):
     got = onnx_session(out).run(None, {"images": images, "views": views})[0]
     with torch.inference_mode():
         want = model.net(torch.from_numpy(images), torch.from_numpy(views)).numpy()
-    assert np.abs(got - want).max() <= 1e-4
+    assert (np.abs(got - want) / np.maximum(1.0, np.abs(want))).max() <= 1e-4
 
 
 # --- the evaluation's criteria -------------------------------------------------------------
@@ -367,7 +367,7 @@ def test_cnn_mode_reads_the_rendered_cameras():
 def test_closed_loop_on_cnn_perception():
     """The driver on the network's perception (rendered every tick) through the lane filter:
     the loop runs and the perceived offset follows the truth to the network's accuracy (the
-    committed weights: 0.6 m RMS on lane-keep-straight, README)."""
+    committed weights: 0.06 m RMS on lane-keep-straight, README)."""
     import dataclasses
 
     from hybrid_drive.controllers import make_controller
@@ -388,4 +388,4 @@ def test_closed_loop_on_cnn_perception():
     assert result.collisions == 0 and len(result.log["t"]) == 121  # 0 to 6 s at 20 Hz
     error = np.asarray(result.log["offset_perceived"]) - np.asarray(result.log["offset_true"])
     assert np.isfinite(error).mean() > 0.9
-    assert np.nanmedian(np.abs(error)) < 1.0
+    assert np.nanmedian(np.abs(error)) < 0.3
