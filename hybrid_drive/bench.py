@@ -82,7 +82,7 @@ def run_bench(repeats: int = 5) -> dict:
 
     from .sim.perception import make_perception
 
-    threads = _torch_threads()  # before the LSTM controller sets torch to one thread
+    threads = _torch_threads()  # the perception figures use torch's starting thread count
     scenario = BUILTIN_SCENARIOS["paper-a"]
     controller = make_controller("driver")
     state = make_perception("state")
@@ -264,7 +264,7 @@ def _median_s(fn, repeats: int, number: int = 1) -> float:
 
 
 def _torch_threads() -> int:
-    """torch's intra-op thread count as it starts (the LSTM controller sets it to 1)."""
+    """torch's intra-op thread count as the bench starts."""
     import torch
 
     return torch.get_num_threads()

@@ -135,8 +135,9 @@ class LSTMController:
     -----
     A map with NaN in it (no reading) is not fed to the network: the last valid map is
     repeated and the command is flagged ``status`` 1; before the buffer has one valid map the
-    current steering angle is held, flagged the same way. Building the controller sets torch
-    to one thread for the process (at batch 1 more threads cost more than they give).
+    current steering angle is held, flagged the same way. The network runs on one torch thread
+    (at batch 1 more threads cost more than they give); the process's thread count is set back
+    after each step (0.25 us a switch), so a perception network beside it keeps its threads.
     """
 
     name = "lstm"
@@ -144,7 +145,6 @@ class LSTMController:
     def __init__(self, policy: LSTMPolicy, vehicle) -> None:
         self.policy = policy
         self.vehicle = vehicle
-        torch.set_num_threads(1)  # batch 1: threads cost more than they give
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -166,6 +166,11 @@ class LSTMController:
         while len(self._buffer) < SEQUENCE_LENGTH:  # start: pad with the first map
             self._buffer.appendleft(self._buffer[0])
         x = torch.from_numpy(np.stack(self._buffer))[None]
-        u = float(self.policy(x)[0])
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            u = float(self.policy(x)[0])
+        finally:
+            torch.set_num_threads(threads)
         lim = self.vehicle.max_steer_rad
         return SteeringCommand(min(max(u, -lim), lim), self.name, {"status": status})
