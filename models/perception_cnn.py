@@ -15,11 +15,11 @@ Documented choices where the paper is silent or contradicts itself:
 - **The first fully connected layer is factored.** Flattening 23 x 33 x 128 into 500 outputs
   takes 48.6 M weights (194 MB), not "a few MB". The layer is written as a learned 1 x 1
   projection of the 128 channels to ``bottleneck`` (8) channels at every position followed by
-  the dense 500-output layer over 23 x 33 x 4: a rank-structured version of the same affine map
+  the dense 500-output layer over 23 x 33 x 8: a rank-structured version of the same affine map
   from the whole feature map (W = W_2 (I (x) W_1)), 3.0 M weights. It keeps every position (no
   pooling), which a point regressor needs.
 - **Batch normalisation while training** (not in the paper): after each convolution, so that
-  the network trains to the accuracy targets within 30 minutes on two CPU cores; for inference
+  the network learns faster within its 30-minute budget on two CPU cores; for inference
   it is folded into the convolutions (:func:`fold_batch_norm`), leaving exactly the five
   convolutions with ReLU of the table.
 - **Activation of the fully connected layers: ELU.** The paper names ReLU for the
