@@ -21,3 +21,13 @@ def require_non_negative(owner: object, names: tuple[str, ...], prefix: str = ""
         if (isinstance(value, bool) or not isinstance(value, (int, float))
                 or not math.isfinite(value) or value < 0):
             raise ValueError(f"{prefix}{name} must be a number >= 0, got {value!r}")
+
+
+def require_int_at_least(owner: object, names: tuple[str, ...], minimum: int,
+                         prefix: str = "") -> None:
+    """Raise ``ValueError`` unless every field ``names`` of ``owner`` is an integer (not a
+    bool) >= ``minimum``."""
+    for name in names:
+        value = getattr(owner, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise ValueError(f"{prefix}{name} must be an integer >= {minimum}, got {value!r}")

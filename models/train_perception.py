@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from hybrid_drive._checks import require_non_negative, require_positive
+from hybrid_drive._checks import require_int_at_least, require_non_negative, require_positive
 from hybrid_drive.camera import VIEWS
 
 from .fitting import fit
@@ -94,12 +94,8 @@ class PerceptionTrainSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "patience", "bottleneck"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        require_int_at_least(self, ("epochs", "batch_size", "patience", "bottleneck"), 1)
+        require_int_at_least(self, ("seed",), 0)
         require_positive(self, ("learning_rate", "max_minutes", "lane_scale_px",
                                 "obstacle_scale"), "")
         require_non_negative(self, ("viewpoint_lateral_m", "viewpoint_yaw_rad", "brightness",

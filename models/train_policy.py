@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hybrid_drive._checks import require_positive
+from hybrid_drive._checks import require_int_at_least, require_positive
 
 from .fitting import fit
 from .lstm_policy import N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
@@ -79,21 +79,15 @@ class PolicyTrainSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("runs_per_scenario", "epochs", "patience", "batch_size"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"train policy {name} must be an integer >= 1, got {value!r}")
-        if not (isinstance(self.validation_runs_per_scenario, int)
-                and self.validation_runs_per_scenario >= 1):
-            raise ValueError("train policy validation_runs_per_scenario must be >= 1")
+        require_int_at_least(self, ("runs_per_scenario", "validation_runs_per_scenario",
+                                    "epochs", "patience", "batch_size"), 1, "train policy ")
         for name in ("recovery_fraction", "sampled_driver_fraction"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"train policy {name} must be in [0, 1], got {value!r}")
         require_positive(self, ("recovery_sigma_rad", "recovery_time_s", "learning_rate"),
                          "train policy ")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"train policy seed must be an integer >= 0, got {self.seed!r}")
+        require_int_at_least(self, ("seed",), 0, "train policy ")
 
 
 class _Recorder:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from hybrid_drive._checks import require_int_at_least
+
 from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
 
 SOLVERS = ("sqp", "ipopt")
@@ -52,9 +54,7 @@ class NMPCSettings(MPCSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not (isinstance(self.max_sqp_iter, int) and self.max_sqp_iter >= 1):
-            raise ValueError(f"NMPCSettings max_sqp_iter must be an integer >= 1, "
-                             f"got {self.max_sqp_iter!r}")
+        require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
 

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from .. import __version__
-from .._checks import require_positive
+from .._checks import require_int_at_least, require_positive
 from ..augment import (displaced_camera, nearest_camera, transform_labels, viewpoint_homography,
                        viewpoint_transform)
 from ..camera import VIEWS, CameraRig
@@ -77,8 +77,7 @@ class GenerateSettings:
 
         if not (isinstance(self.frames, int) and 1 <= self.frames <= 10_000_000):
             raise ValueError(f"frames must be an integer >= 1, got {self.frames!r}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        require_int_at_least(self, ("seed",), 0)
         for name, allowed in (("scene_classes", SCENE_CLASSES), ("conditions", CONDITIONS)):
             values = getattr(self, name)
             if not values:
