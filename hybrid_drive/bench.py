@@ -82,7 +82,6 @@ def run_bench(repeats: int = 5) -> dict:
 
     from .sim.perception import make_perception
 
-    threads = _torch_threads()  # the perception figures use torch's starting thread count
     scenario = BUILTIN_SCENARIOS["paper-a"]
     controller = make_controller("driver")
     state = make_perception("state")
@@ -118,7 +117,7 @@ def run_bench(repeats: int = 5) -> dict:
     lstm = _lstm_step_ms(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
-    cnn = _perception_cnn(repeats, threads)
+    cnn = _perception_cnn(repeats)
     if cnn["perception_imgs_per_s"] is not None:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
@@ -263,22 +262,15 @@ def _median_s(fn, repeats: int, number: int = 1) -> float:
     return _median_us(fn, number, repeats) * 1e-6
 
 
-def _torch_threads() -> int:
-    """torch's intra-op thread count as the bench starts."""
-    import torch
-
-    return torch.get_num_threads()
-
-
-def _perception_cnn(repeats: int, threads: int) -> dict:
-    """Figures of the committed perception network (see :func:`run_bench`) with ``threads``
-    torch threads (and as many for ONNX Runtime)."""
+def _perception_cnn(repeats: int) -> dict:
+    """Figures of the committed perception network (see :func:`run_bench`) with torch's thread
+    count (and as many for ONNX Runtime)."""
     import tempfile
     from pathlib import Path
 
     import torch
 
-    torch.set_num_threads(threads)
+    threads = torch.get_num_threads()
 
     from .models.perception_cnn import DEFAULT_WEIGHTS, load_perception, network_flops
 
@@ -306,7 +298,7 @@ def _perception_cnn(repeats: int, threads: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "perception.onnx"
         export_onnx(model, path)
-        session = onnx_session(path, threads=torch.get_num_threads())
+        session = onnx_session(path, threads=threads)
         feed = {"images": images.contiguous().numpy(), "views": views.numpy()}
         onnx_batch = _median_s(lambda: session.run(None, feed), repeats)
         tick = {"views": np.arange(3)}

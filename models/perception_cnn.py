@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -346,8 +347,6 @@ def weights_meta_path(path: Path) -> Path:
 def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> None:
     """Write the state dict (float16, halving the file) and its JSON, each through a
     temporary name."""
-    import os
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: (v.half() if v.is_floating_point() and k not in ("horizon", "anchor") else v)

@@ -160,7 +160,7 @@ def load_images(recording, frames: np.ndarray | None = None, progress: bool = Tr
     return ImageSet(images, x, lane, obstacle, views, np.repeat(frames, len(VIEWS)))
 
 
-def augment_batch(batch: ImageSet, rig, settings: PerceptionTrainSettings,
+def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: PerceptionTrainSettings,
                   rng: np.random.Generator) -> tuple[torch.Tensor, np.ndarray]:
     """Augmented images as the network's input and their labels (see the module notes)."""
     from hybrid_drive.augment import displaced_camera, viewpoint_transform
@@ -175,7 +175,6 @@ def augment_batch(batch: ImageSet, rig, settings: PerceptionTrainSettings,
                                                camera, target)
         if batch.lane[i]:
             x[i] = xt
-    arch = Architecture(width=images.shape[2], height=images.shape[1])
     t = images_to_tensor(images, arch)
     n = len(batch)
     gain = 1.0 + settings.brightness * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
@@ -225,19 +224,13 @@ def _split(recording, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarra
     return np.flatnonzero(~val), np.flatnonzero(val)
 
 
-def validation_summary(net: PerceptionNet, data: ImageSet, batch: int = 64) -> dict:
-    """Median lane-point error [px], median relative obstacle-distance error, presence
-    accuracy and loss-free figures of ``data`` (the model in eval mode)."""
-    outs = []
-    for i in range(0, len(data), batch):
-        sub = data.subset(np.arange(i, min(i + batch, len(data))))
-        outs.append(net(images_to_tensor(sub.images, net.arch),
-                        torch.from_numpy(sub.views).long()).numpy())
-    out = np.concatenate(outs) if outs else np.zeros((0, 7))
+def validation_summary(out: np.ndarray, data: ImageSet, arch: Architecture) -> dict:
+    """Median lane-point error [px], median relative obstacle-distance error and presence
+    accuracies of the network's outputs ``out`` (N, 7) [px, logits] for ``data``."""
     seen = data.lane
     lane_err = np.abs(out[seen, :4] - data.x[seen, :4])
     both = data.obstacle & data.lane
-    horizon = np.asarray(net.arch.horizon_rows)[data.views[both]]
+    horizon = np.asarray(arch.horizon_rows)[data.views[both]]
     rel = np.abs((data.x[both, 4] - horizon) / np.maximum(out[both, 4] - horizon, 1e-3) - 1.0)
     return {"lane_point_error_px_median": float(np.median(lane_err)) if lane_err.size else 0.0,
             "obstacle_rel_error_median": float(np.median(rel)) if rel.size else 0.0,
@@ -291,7 +284,7 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
     def train_step(indices: torch.Tensor, generator: torch.Generator) -> float:
         rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=generator)))
         batch = train.subset(indices.numpy())
-        images, x = augment_batch(batch, rig, settings, rng)
+        images, x = augment_batch(batch, rig, arch, settings, rng)
         views = torch.from_numpy(batch.views).long()
         raw = net.raw(images, views)
         loss = perception_loss(raw, torch.from_numpy(x).float(), torch.from_numpy(batch.lane),
@@ -302,13 +295,15 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
         return float(loss.detach())
 
     def validate() -> dict:
-        losses = []
+        losses, outs = [], []
         for i in range(0, len(val), 64):
             sl = slice(i, i + 64)
             raw = net.raw(val_images[sl], val_views[sl])
             losses.append(float(perception_loss(raw, val_x[sl], val_lane[sl], val_obs[sl],
                                                 val_views[sl], arch, settings)) * len(raw))
-        return {"val_loss": sum(losses) / len(val), **validation_summary(net, val)}
+            outs.append(net.decode(raw, val_views[sl]).numpy())
+        return {"val_loss": sum(losses) / len(val),
+                **validation_summary(np.concatenate(outs), val, arch)}
 
     result = fit(net, optimiser, train_step, len(train), validate, epochs=settings.epochs,
                  batch_size=settings.batch_size, patience=settings.patience, seed=settings.seed,

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import VIEWS, Camera
-from ..geometry import obstacle_depth
+from ..geometry import Percept, obstacle_depth
 
 #: Default thresholds of the lane-boundary criterion [px].
 BOUNDARY_THRESHOLDS_PX = (5.0, 10.0)
@@ -156,13 +156,14 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
     from tqdm import tqdm
 
     from ..dataset import DatasetError
+    from ..dataset.format import MASK_COLUMNS
     from ..models.perception_cnn import outputs_to_percepts
 
     if len(recording) == 0:
         raise DatasetError(f"{recording.root} has no frames to evaluate")
     if not recording.labelled:
         raise DatasetError(f"{recording.root} has no labels to evaluate against")
-    if recording.masks(0) is None:
+    if MASK_COLUMNS[0] not in recording.table:
         raise DatasetError(f"{recording.root} has no free-space masks to evaluate against")
     rig = recording.rig
     cams = rig.cameras
@@ -187,7 +188,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
         x, lane, obstacle = recording.labels(f)
         masks = recording.masks(f).astype(bool)
         if f in chosen:
-            sheet = np.hstack([draw_prediction(images[v], _Truth(x, lane, obstacle), pred, v)
+            sheet = np.hstack([draw_prediction(images[v], Percept(x, lane, obstacle), pred, v)
                                for v in range(len(VIEWS))])
             samples.append((f"{classes[f]}_{f:06d}", sheet))
         keys = [("overall", "all")]
@@ -247,13 +248,6 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
         report[f"by_{col}"] = rows
     report["errors"] = {k: [float(e) for e in v] for k, v in errors_by_class.items()}
     return report, samples
-
-
-class _Truth:
-    """Labels of a frame in the shape of a percept (for drawing)."""
-
-    def __init__(self, x: np.ndarray, lane: np.ndarray, obstacle: np.ndarray) -> None:
-        self.x, self.lane, self.obstacle = x, lane, obstacle
 
 
 def markdown_tables(report: dict) -> str:

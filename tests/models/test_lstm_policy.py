@@ -52,6 +52,19 @@ def test_ring_buffer_gives_the_sequence_mode_output():
         assert outputs[-1] == pytest.approx(float(policy(window)[0]), abs=1e-6)
 
 
+def test_the_controller_leaves_the_process_thread_count_alone():
+    """The network runs on one thread for its own step; a perception network beside it keeps
+    the process's threads."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        ctrl = LSTMController(LSTMPolicy().eval(), VehicleParams())
+        ctrl.step(_obs(_cmap(d_o=0.1)))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_nan_input_is_flagged_not_fed():
     ctrl = LSTMController(LSTMPolicy().eval(), VehicleParams())
     bad = _cmap(d_o=math.nan)
