@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     from .sim.vehicle import VehicleParams
 
 
-def _default_vehicle() -> VehicleParams:
+def default_vehicle() -> VehicleParams:
+    """The default car (VehicleParams()), imported late: sim imports this module."""
     from .sim.vehicle import VehicleParams  # here, not above: sim imports this module
 
     return VehicleParams()
@@ -51,7 +52,7 @@ class ControllerContext:
         Controller-specific options (e.g. fixed driver parameters).
     """
 
-    vehicle: VehicleParams = field(default_factory=_default_vehicle)
+    vehicle: VehicleParams = field(default_factory=default_vehicle)
     control_dt_s: float = 0.05
     options: dict = field(default_factory=dict)
 

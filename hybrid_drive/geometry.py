@@ -83,11 +83,15 @@ class Percept:
         (3,) bool: the view's lane exists (False: no such lane, its X is meaningless).
     obstacle : numpy.ndarray
         (3,) bool: an obstacle is in the view's lane.
+    age_s : float
+        Time between the capture of the images and this tick [s] (0: captured this tick; a
+        late delivery, as under an injected latency fault, is older).
     """
 
     x: np.ndarray
     lane: np.ndarray
     obstacle: np.ndarray
+    age_s: float = 0.0
 
 
 def level(camera: Camera, x: float, y: float) -> tuple[float, float]:

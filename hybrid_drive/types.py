@@ -12,6 +12,7 @@ and ``k``; boundary 0 is the right road edge.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -162,6 +163,9 @@ class ControlObservation:
         Current road-wheel steering angle [rad].
     dt : float
         Control period [s].
+    perception_age_s : float
+        Age of the oldest camera reading the map rests on [s]: 0 when every camera delivered
+        a new reading this tick; grows while a camera is held, frozen or late.
     """
 
     t: float
@@ -170,6 +174,7 @@ class ControlObservation:
     speed: float
     steer: float
     dt: float
+    perception_age_s: float = 0.0
 
 
 @dataclass(slots=True)
@@ -184,8 +189,12 @@ class SteeringCommand:
         Name of the controller whose command this is (the arbiter names the active one).
     diagnostics : dict
         Free-form scalar diagnostics (solve time [s], status, reason ...), logged per tick.
+    max_speed : float
+        Cap on the speed command [m/s] (the arbiter's minimal-risk manoeuvre brakes to a stop
+        with 0); infinite: no cap.
     """
 
     steer: float
     source: str = ""
     diagnostics: dict = field(default_factory=dict)
+    max_speed: float = math.inf

@@ -5,7 +5,9 @@ Each control tick (20 Hz by default):
 1. obstacles whose moment has come appear; the car is projected onto the road (Frenet);
 2. collisions (footprints overlap) and lane departures (a wheel off the road) are checked;
 3. the perception mode reports the paper's X for the three cameras (exact labels of the scene
-   for ``truth``, with errors for ``noisy``); a camera that delivers nothing is held at its last
+   for ``truth``, with errors for ``noisy``; ``cnn`` renders the images and the pipeline's
+   network reads them). Steps 3-4 are the car-side :class:`~hybrid_drive.pipeline.Pipeline`,
+   the same object a car would call: a camera that delivers nothing is held at its last
    reading for up to :attr:`SimSettings.hold_s`; the geometry of eq. 2-6 gives the basic
    cognitive map; with an estimator (:mod:`hybrid_drive.estimators`) its lane-state estimate,
    from the raw labels, replaces the perceived lane distances and heading. Algorithm 1 gives
@@ -28,11 +30,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..cognitive import CognitiveSettings, LaneChangePlanner, driving_intention, speed_command
+from ..cognitive import CognitiveSettings
 from ..controllers import SteeringController
-from ..geometry import LaneView, Percept, basic_cognitive_map
-from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
-                     ControlObservation, Intention, LaneState, NavCommand)
+from ..geometry import LaneView, Percept
+from ..pipeline import Pipeline
+from ..types import SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap, Intention, NavCommand
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
 from .obstacles import Obstacle
 from .perception import Perception, TruthPerception
@@ -188,7 +190,7 @@ LOG_COLUMNS = (
     ("d_o", "m"), ("lateral_error", "m"), ("speed_cmd", "m/s"), ("o_c", "m"), ("o_l", "m"),
     ("o_r", "m"), ("off_road", "-"), ("collision", "-"), ("offset_true", "m"),
     ("offset_perceived", "m"), ("heading_perceived", "rad"), ("cameras_held", "-"),
-    ("lane_width_true", "m"), ("curvature_true", "1/m"),
+    ("perception_age", "s"), ("pipeline_healthy", "-"), ("lane_width_true", "m"), ("curvature_true", "1/m"),
     ("est_offset", "m"), ("est_heading", "rad"), ("est_lane_width", "m"),
     ("est_curvature", "1/m"), ("est_offset_std", "m"), ("est_heading_std", "rad"),
     ("est_lane_width_std", "m"), ("est_curvature_std", "1/m"), ("est_healthy", "-"),
@@ -197,35 +199,8 @@ LOG_COLUMNS = (
 )
 _NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0)
 _INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held",
+                "pipeline_healthy",
                 "est_healthy", "kf_nis_dof", "kf_accepted", "kf_rejected", "kf_lane_shift"}
-
-
-class _Hold:
-    """Sample and hold of each camera's X while it delivers nothing (at most ``ticks`` ticks)."""
-
-    def __init__(self, ticks: int) -> None:
-        self.ticks = ticks
-        self._last: list = [None, None, None]
-        self._age = [0, 0, 0]
-
-    def __call__(self, percept: Percept) -> tuple[Percept, int]:
-        x, obstacle = percept.x, percept.obstacle
-        held = 0
-        for i in range(3):
-            if not percept.lane[i]:
-                self._last[i] = None
-            elif np.isnan(x[i]).all():
-                last = self._last[i]
-                if last is not None and self._age[i] < self.ticks:
-                    if held == 0:
-                        x, obstacle = x.copy(), obstacle.copy()
-                    x[i], obstacle[i] = last
-                    self._age[i] += 1
-                    held += 1
-            else:
-                self._last[i] = (x[i].copy(), bool(obstacle[i]))
-                self._age[i] = 0
-        return (Percept(x, percept.lane, obstacle) if held else percept), held
 
 
 class _Navigator:
@@ -248,27 +223,6 @@ class _Navigator:
                 if ev.command == want:
                     del self._pending[i]
                     return
-
-
-def _estimated_view(est, view: LaneView, lane: np.ndarray) -> LaneView:
-    """The geometric cognitive map from the filter's estimate (obstacles stay perceived).
-
-    The side lanes exist where perception says so; the filter's lane is perception's ego lane
-    except for the tick of a crossing, when the lane flags are taken one view over.
-    """
-    w, e_y = est.lane_width, est.offset
-    shift = est.perception_lane  # perception's ego lane relative to the filter's lane
-
-    def exists(rel: int) -> bool:
-        view_index = 1 - (rel - shift)  # views are left, middle, right: lane +1, 0, -1
-        return 0 <= view_index < 3 and bool(lane[view_index])
-
-    nan = math.nan
-    left, right = exists(1), exists(-1)
-    return LaneView(0.5 * w - e_y, -0.5 * w - e_y,
-                    1.5 * w - e_y if left else nan, 0.5 * w - e_y if left else nan,
-                    -0.5 * w - e_y if right else nan, -1.5 * w - e_y if right else nan,
-                    est.heading, view.o_c, view.o_l, view.o_r)
 
 
 def _wrap(angle: float) -> float:
@@ -311,12 +265,14 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     vp, cog = settings.vehicle, settings.cognitive
     seq = np.random.SeedSequence(seed)
     world_rng = np.random.default_rng(seq.spawn(1)[0])
-    controller.reset(int(seq.generate_state(1)[0]))
+    controller_seed = int(seq.generate_state(1)[0])
     perception = perception or TruthPerception()
     perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
-    if estimator is not None:
-        estimator.reset()
-    rig = perception.rig
+    renders = hasattr(perception, "render") and hasattr(perception, "model")
+    pipeline = Pipeline(controller, vp, perception.rig, cog, estimator,
+                        perception.model if renders else None, settings.control_dt_s,
+                        settings.hold_s)
+    pipeline.reset(controller_seed)
 
     road = Road(scenario.road)
     obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
@@ -328,13 +284,11 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     state[YAW] = float(road.heading_at(s0))
     state[SPEED] = scenario.desired_speed_mps
     vehicle = Vehicle(vp, scenario.vehicle_model, settings.physics_dt_s, state)
-    planner = LaneChangePlanner(cog.straddle_margin_m)
     nav = _Navigator(scenario.navigation)
 
     dt = settings.control_dt_s
     substeps = int(round(dt / settings.physics_dt_s))
     offset = vp.footprint_offset_m
-    front = 0.5 * vp.length_m + offset  # centre of gravity to the front bumper [m]
     road_width = road.lanes * road.lane_width
     lane_width = road.lane_width
     end_s = scenario.end_s
@@ -348,7 +302,6 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     was_off = False
     completed = False
     hint = -1
-    hold = _Hold(int(round(settings.hold_s / dt)))
     vehicles, n_revealed = (), 0
     any_moving = any(ob.spec.speed_mps > 0 for ob in obstacles)
     prev_lane = road.lane_of(d0)
@@ -372,52 +325,33 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         if revealed != n_revealed or any_moving:  # stopped obstacles stay where they appeared
             vehicles, n_revealed = obstacle_vehicles(obstacles, road), revealed
         scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint, vehicles)
-        seen = perception.perceive(scene)
-        est = None
-        if isinstance(seen, LaneView):
-            if estimator is not None:
-                raise ValueError(f"the {estimator.name} estimator needs camera labels; the "
-                                 f"{perception.name} perception gives none")
-            view, held = seen, 0
+        g_navi = nav.command(t, s)
+        reading = dict(speed=st[SPEED], yaw_rate=st[YAW_RATE], steer=st[STEER], nav=g_navi,
+                       curvature=kappa, desired_speed=scenario.desired_speed_mps)
+        if renders:
+            out = pipeline.step(t, images=perception.render(scene), **reading)
         else:
-            percept, held = hold(seen)
-            view = basic_cognitive_map(percept, rig, front)
-            if estimator is not None:  # the filter sees the raw labels, dropouts as NaN
-                est = estimator.step(seen, st[SPEED], st[YAW_RATE], st[STEER], dt)
-        mapview = view if est is None else _estimated_view(est, view, seen.lane)
+            seen = perception.perceive(scene)
+            if isinstance(seen, LaneView):
+                if estimator is not None:
+                    raise ValueError(f"the {estimator.name} estimator needs camera labels; the "
+                                     f"{perception.name} perception gives none")
+                out = pipeline.step(t, view=seen, **reading)
+            else:
+                out = pipeline.step(t, percept=seen, **reading)
+        plan, view, est, cmd = out.plan, out.view, out.estimate, out.command
         lane = road.lane_of(d)
         if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
             lane_changes[-1].crossed_t = t
         prev_lane = lane
-        g_navi = nav.command(t, s)
-        wanted = driving_intention(g_navi, view.o_c, view.o_l, view.o_r,
-                                   cog.safety_distance(st[SPEED]))
-        was_changing = planner.changing
-        plan = planner.step(wanted, mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
-                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right)
-        if planner.changing is not None and was_changing is None:
-            lane_changes.append(LaneChange(planner.changing, t))
+        if out.started_change is not None:
+            lane_changes.append(LaneChange(out.started_change, t))
         if plan.completed is not None:
             lane_changes[-1].complete_t = t
             nav.completed(plan.completed, t, s)
-        v_cmd = speed_command(view.o_c, plan.intention, scenario.desired_speed_mps, cog)
-
-        cmap = CognitiveMap(mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
-                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right,
-                            mapview.heading, kappa, view.o_c, view.o_l, view.o_r, plan.intention,
-                            st[SPEED], st[YAW_RATE], st[STEER], plan.d_o)
-        offset_perceived = -0.5 * (view.d_m_left + view.d_m_right)
         if est is None:
-            measured_width = view.d_m_left - view.d_m_right
-            lane_state = LaneState(
-                offset=offset_perceived, heading=view.heading,
-                lane_width=measured_width if math.isfinite(measured_width) else lane_width,
-                curvature=kappa)
             est_row = _NO_ESTIMATE
         else:
-            lane_state = LaneState(est.offset, est.heading, est.lane_width,
-                                   est.curvature if estimator.settings.curvature else kappa,
-                                   est.covariance, est.healthy)
             est_row = (est.offset, est.heading, est.lane_width, est.curvature,
                        math.sqrt(est.covariance[0, 0]), math.sqrt(est.covariance[1, 1]),
                        math.sqrt(est.covariance[2, 2]), math.sqrt(est.covariance[3, 3]),
@@ -428,21 +362,18 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         if math.isfinite(plan.d_o):
             target = min(max(road.lane_of(d + plan.d_o), 0), road.lanes - 1)
             lateral_error = d - road.lane_centre_d(target)
-        obs = ControlObservation(t, cmap, lane_state, st[SPEED], st[STEER], dt)
-        cmd = controller.step(obs)
-        steer_cmd = float(cmd.steer)
-        if not math.isfinite(steer_cmd):
-            steer_cmd = st[STEER]  # a broken command holds the wheel; the log shows the NaN
+        steer_cmd, v_cmd = out.steer, out.speed
         rows.append((t, st[X], st[Y], st[YAW], st[SPEED], st[STEER], float(cmd.steer),
                      st[YAW_RATE], vehicle.lat_accel, s, d, heading, lane, int(g_navi),
                      int(plan.intention), plan.d_o, lateral_error, v_cmd, view.o_c, view.o_l,
                      view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
                                                                               road.lanes - 1)),
-                     offset_perceived, view.heading, held, lane_width, kappa) + est_row)
+                     -0.5 * (view.d_m_left + view.d_m_right), view.heading, out.held,
+                     out.perception_age_s, int(out.healthy), lane_width, kappa) + est_row)
         if observer is not None:
             observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
-                                cmap, None if isinstance(seen, LaneView) else seen))
-        sources.append(cmd.source or controller.name)
+                                out.cmap, out.percept))
+        sources.append(out.source)
         diagnostics.append(cmd.diagnostics)
         if hit:
             break

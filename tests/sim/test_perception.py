@@ -11,7 +11,7 @@ from hybrid_drive.sim.perception import (NoiseModel, NoisyPerception, TruthPerce
                                          make_perception)
 from hybrid_drive.sim.road import Road, RoadSpec
 from hybrid_drive.sim.scene import Scene
-from hybrid_drive.sim.simulator import _Hold
+from hybrid_drive.pipeline import _Freshness
 
 
 def test_truth_perception_gives_the_true_offset_and_heading_in_the_loop():
@@ -60,17 +60,28 @@ def test_noise_model_statistics():
     assert np.mean(dropped) == pytest.approx(0.5, abs=0.05)
 
 
-def test_hold_keeps_a_dropped_camera_for_a_while_only():
-    hold = _Hold(ticks=2)
+def test_hold_keeps_a_dropped_camera_for_a_while_only_and_ages_it():
+    hold = _Freshness(ticks=2, dt=0.05)
     x = np.arange(15, dtype=float).reshape(3, 5)
     lane, obstacle = np.ones(3, bool), np.zeros(3, bool)
-    hold(Percept(x, lane, obstacle))
+    assert hold(Percept(x, lane, obstacle))[2] == 0.0
     gone = x.copy()
     gone[1] = np.nan
-    for expected_held in (1, 1, 0):
-        percept, held = hold(Percept(gone, lane, obstacle))
+    for expected_held, expected_age in ((1, 0.05), (1, 0.10), (0, 0.15)):
+        percept, held, age = hold(Percept(gone, lane, obstacle))
         assert held == expected_held
+        assert age == pytest.approx(expected_age)
     assert np.isnan(percept.x[1]).all()
+
+
+def test_a_frozen_frame_and_a_late_delivery_age_the_perception():
+    fresh = _Freshness(ticks=10, dt=0.05)
+    x = np.arange(15, dtype=float).reshape(3, 5)
+    lane, obstacle = np.ones(3, bool), np.zeros(3, bool)
+    ages = [fresh(Percept(x, lane, obstacle))[2] for _ in range(4)]  # the same X four times
+    assert ages == pytest.approx([0.0, 0.05, 0.10, 0.15])
+    assert fresh(Percept(x + 0.01, lane, obstacle))[2] == 0.0
+    assert fresh(Percept(x + 0.02, lane, obstacle, age_s=0.3))[2] == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize("kwargs, match", [

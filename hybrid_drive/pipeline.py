@@ -1,0 +1,302 @@
+"""The car-side entry point: one call per control tick from images (or labels) to commands.
+
+:class:`Pipeline` is what a car's control loop or a ROS node calls each tick with the three
+camera images, the vehicle's own readings and the navigation command; it returns the steering
+and speed commands with their diagnostics. The simulator calls the same object every tick
+(``--perception cnn`` with the rendered images, the other modes with their labels), so what
+the tests drive is what would run on the car.
+
+One tick (paper sec. III):
+
+1. the perception network regresses X for the three views (when images are given);
+2. a camera that delivers nothing is held at its last reading up to ``hold_s``; a camera
+   whose X repeats bit for bit (a frozen frame: a moving car never sees the same X twice) and
+   a late delivery count towards the perception age of :class:`TickOutput`;
+3. eq. 2-6 give the basic cognitive map; the lane filter (if any) replaces the lane distances
+   and heading by its estimate;
+4. Algorithm 1 gives D_i, Algorithm 2 gives D_o, traffic knowledge gives the speed command;
+5. the steering controller (any registered one, the ``arbiter`` included) steps on the
+   :class:`~hybrid_drive.types.ControlObservation`; its ``max_speed`` caps the speed command.
+
+Example
+-------
+>>> from hybrid_drive.controllers import make_controller
+>>> from hybrid_drive.pipeline import Pipeline
+>>> pipe = Pipeline(make_controller("arbiter"), perception_model="default")  # doctest: +SKIP
+>>> out = pipe.step(t, images=frames, speed=v, yaw_rate=r, steer=delta)      # doctest: +SKIP
+>>> out.steer, out.speed, out.source, out.reason, out.healthy                # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .camera import CameraRig
+from .cognitive import (CognitiveSettings, LaneChangePlanner, PlanStep, driving_intention,
+                        speed_command)
+from .controllers import SteeringController, default_vehicle
+from .geometry import LaneView, Percept, basic_cognitive_map
+from .types import (CognitiveMap, ControlObservation, Intention, LaneState, NavCommand,
+                    SteeringCommand)
+
+if TYPE_CHECKING:
+    from .sim.vehicle import VehicleParams
+
+
+@dataclass(slots=True)
+class TickOutput:
+    """What one :meth:`Pipeline.step` returns.
+
+    Attributes
+    ----------
+    steer : float
+        Steering command [rad] (the current angle when the controller's is not finite).
+    speed : float
+        Speed command [m/s].
+    source : str
+        Controller whose command is sent (the arbiter names the active one).
+    reason : str
+        Why that controller is active (the arbiter's reason; empty for a plain controller).
+    healthy : bool
+        Perception fresh and the estimate (if any) healthy.
+    command : SteeringCommand
+        The controller's full output (diagnostics included).
+    cmap : CognitiveMap
+        The cognitive map the controller saw.
+    view : LaneView
+        The perceived basic cognitive map (before the filter).
+    lane : LaneState
+        The lane state handed to the controller.
+    plan : PlanStep
+        Algorithm 2's output of the tick.
+    started_change : Intention or None
+        The lane change Algorithm 2 began this tick.
+    estimate : LaneEstimate or None
+        The filter's output (None without a filter or for a camera-less map).
+    percept : Percept or None
+        The raw perception output of the tick.
+    held : int
+        Cameras held at their last reading this tick.
+    perception_age_s : float
+        Age of the oldest camera reading in use [s].
+    """
+
+    steer: float
+    speed: float
+    source: str
+    reason: str
+    healthy: bool
+    command: SteeringCommand
+    cmap: CognitiveMap
+    view: LaneView
+    lane: LaneState
+    plan: PlanStep
+    started_change: Intention | None
+    estimate: object | None
+    percept: Percept | None
+    held: int
+    perception_age_s: float
+
+
+class _Freshness:
+    """Hold of each camera's X while it delivers nothing (at most ``ticks`` ticks) and the age
+    of each camera's reading (held, frozen or late)."""
+
+    def __init__(self, ticks: int, dt: float) -> None:
+        self.ticks, self.dt = ticks, dt
+        self._last: list = [None, None, None]
+        self._age = [0, 0, 0]
+        self._frozen = [0, 0, 0]
+        self._previous: np.ndarray | None = None
+
+    def __call__(self, percept: Percept) -> tuple[Percept, int, float]:
+        x, obstacle = percept.x, percept.obstacle
+        held = 0
+        previous, self._previous = self._previous, percept.x
+        for i in range(3):
+            if not percept.lane[i]:
+                self._last[i] = None
+                self._age[i] = self._frozen[i] = 0
+            elif np.isnan(x[i]).all():
+                last = self._last[i]
+                if last is not None and self._age[i] < self.ticks:
+                    if held == 0:
+                        x, obstacle = x.copy(), obstacle.copy()
+                    x[i], obstacle[i] = last
+                    held += 1
+                self._age[i] += 1
+            else:
+                same = previous is not None and np.array_equal(previous[i], x[i])
+                self._frozen[i] = self._frozen[i] + 1 if same else 0
+                self._last[i] = (x[i].copy(), bool(obstacle[i]))
+                self._age[i] = 0
+        age = percept.age_s + self.dt * max(max(a, f) for a, f in zip(self._age, self._frozen))
+        if held:
+            percept = Percept(x, percept.lane, obstacle, percept.age_s)
+        return percept, held, age
+
+
+def _estimated_view(est, view: LaneView, lane: np.ndarray) -> LaneView:
+    """The geometric cognitive map from the filter's estimate (obstacles stay perceived).
+
+    The side lanes exist where perception says so; the filter's lane is perception's ego lane
+    except for the tick of a crossing, when the lane flags are taken one view over.
+    """
+    w, e_y = est.lane_width, est.offset
+    shift = est.perception_lane  # perception's ego lane relative to the filter's lane
+
+    def exists(rel: int) -> bool:
+        view_index = 1 - (rel - shift)  # views are left, middle, right: lane +1, 0, -1
+        return 0 <= view_index < 3 and bool(lane[view_index])
+
+    nan = math.nan
+    left, right = exists(1), exists(-1)
+    return LaneView(0.5 * w - e_y, -0.5 * w - e_y,
+                    1.5 * w - e_y if left else nan, 0.5 * w - e_y if left else nan,
+                    -0.5 * w - e_y if right else nan, -1.5 * w - e_y if right else nan,
+                    est.heading, view.o_c, view.o_l, view.o_r)
+
+
+@dataclass
+class Pipeline:
+    """Images (or labels) and vehicle readings in, steering and speed commands out.
+
+    Parameters
+    ----------
+    controller : SteeringController
+        Any registered controller; the ``arbiter`` for a learned policy behind a fallback.
+    vehicle : VehicleParams, optional
+        The car (obstacle gaps are to its front bumper).
+    rig : CameraRig, optional
+        Calibration of the three cameras (default rig).
+    cognitive : CognitiveSettings, optional
+        Settings of Algorithms 1-2 and of the speed command.
+    estimator : LaneKalmanFilter, optional
+        Lane-state filter between perception and control.
+    perception_model : PerceptionModel or "default", optional
+        The perception network for :meth:`step` with ``images``; ``"default"`` loads the
+        committed weights.
+    control_dt_s : float
+        Control period [s].
+    hold_s : float
+        Longest time a camera that delivers nothing is held at its last reading [s].
+    max_perception_age_s : float
+        Perception older than this is not fresh (``healthy`` False) [s].
+    """
+
+    controller: SteeringController
+    vehicle: VehicleParams = field(default_factory=default_vehicle)
+    rig: CameraRig = field(default_factory=CameraRig)
+    cognitive: CognitiveSettings = field(default_factory=CognitiveSettings)
+    estimator: object | None = None
+    perception_model: object | None = None
+    control_dt_s: float = 0.05
+    hold_s: float = 0.5
+    max_perception_age_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        self.front_m = 0.5 * self.vehicle.length_m + self.vehicle.footprint_offset_m
+        if isinstance(self.perception_model, str):
+            if self.perception_model != "default":
+                raise ValueError(f"perception_model must be a PerceptionModel or 'default', "
+                                 f"got {self.perception_model!r}")
+            from .models.perception_cnn import load_perception
+
+            self.perception_model = load_perception(None, self.rig)
+        if not (math.isfinite(self.max_perception_age_s) and self.max_perception_age_s >= 0):
+            raise ValueError(f"max_perception_age_s must be >= 0 s, "
+                             f"got {self.max_perception_age_s!r}")
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget all state (planner, hold, filter, controller) before a new drive."""
+        self._planner = LaneChangePlanner(self.cognitive.straddle_margin_m)
+        self._width = math.nan  # last measured lane width, for ticks without a measurement
+        self._fresh = _Freshness(int(round(self.hold_s / self.control_dt_s)), self.control_dt_s)
+        if self.estimator is not None:
+            self.estimator.reset()
+        self.controller.reset(seed)
+
+    def step(self, t: float, *, speed: float, yaw_rate: float, steer: float,
+             images: np.ndarray | None = None, percept: Percept | None = None,
+             view: LaneView | None = None, nav: NavCommand = NavCommand.STAY,
+             curvature: float = 0.0, desired_speed: float = 40.0 / 3.6) -> TickOutput:
+        """One control tick.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        speed, yaw_rate, steer : float
+            The car's speed [m/s], yaw rate [rad/s] and road-wheel angle [rad].
+        images : numpy.ndarray, optional
+            (3, 240, 320, 3) BGR uint8: left, middle, right camera (needs a perception model).
+        percept : Percept, optional
+            The paper's X per view, instead of images (labels, or a perception of your own).
+        view : LaneView, optional
+            A basic cognitive map, instead of images or labels (no camera stage, no filter).
+        nav : NavCommand
+            G_navi from the navigation.
+        curvature : float
+            Road curvature from the navigation map [1/m] (eq. 2-6 give none).
+        desired_speed : float
+            Cruise speed [m/s].
+
+        Returns
+        -------
+        TickOutput
+        """
+        if sum(v is not None for v in (images, percept, view)) != 1:
+            raise ValueError("give exactly one of images, percept and view")
+        dt, cog = self.control_dt_s, self.cognitive
+        held, age, est = 0, 0.0, None
+        if images is not None:
+            if self.perception_model is None:
+                raise ValueError("step(images=...) needs a perception_model")
+            percept = self.perception_model.perceive_images(images)
+        if percept is not None:
+            used, held, age = self._fresh(percept)
+            view = basic_cognitive_map(used, self.rig, self.front_m)
+            if self.estimator is not None:  # the filter sees the raw labels, dropouts as NaN
+                est = self.estimator.step(percept, speed, yaw_rate, steer, dt)
+        elif self.estimator is not None:
+            raise ValueError(f"the {self.estimator.name} estimator needs camera labels; a "
+                             f"basic cognitive map gives none")
+        mapview = view if est is None else _estimated_view(est, view, percept.lane)
+        wanted = driving_intention(nav, view.o_c, view.o_l, view.o_r, cog.safety_distance(speed))
+        planner = self._planner
+        was_changing = planner.changing
+        plan = planner.step(wanted, mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
+                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right)
+        started = planner.changing if planner.changing is not None and was_changing is None \
+            else None
+        v_cmd = speed_command(view.o_c, plan.intention, desired_speed, cog)
+        cmap = CognitiveMap(mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
+                            mapview.d_l_right, mapview.d_r_left, mapview.d_r_right,
+                            mapview.heading, curvature, view.o_c, view.o_l, view.o_r,
+                            plan.intention, speed, yaw_rate, steer, plan.d_o)
+        if est is None:
+            width = view.d_m_left - view.d_m_right
+            if math.isfinite(width):
+                self._width = width
+            lane = LaneState(offset=-0.5 * (view.d_m_left + view.d_m_right),
+                             heading=view.heading, lane_width=self._width, curvature=curvature)
+        else:
+            lane = LaneState(est.offset, est.heading, est.lane_width,
+                             est.curvature if self.estimator.settings.curvature else curvature,
+                             est.covariance, est.healthy)
+        obs = ControlObservation(t, cmap, lane, speed, steer, dt, age)
+        cmd = self.controller.step(obs)
+        u = float(cmd.steer)
+        healthy = lane.healthy and age <= self.max_perception_age_s
+        return TickOutput(steer=u if math.isfinite(u) else steer,
+                          speed=max(0.0, min(v_cmd, cmd.max_speed)),
+                          source=cmd.source or self.controller.name,
+                          reason=str(cmd.diagnostics.get("reason", "")), healthy=healthy,
+                          command=cmd, cmap=cmap, view=view, lane=lane, plan=plan,
+                          started_change=started, estimate=est, percept=percept, held=held,
+                          perception_age_s=age)
