@@ -100,6 +100,7 @@ def make_controller(name: str, context: ControllerContext | None = None) -> Stee
 
 def _load_builtin() -> None:
     """Import the modules that register the built-in controllers (light imports only)."""
+    from . import arbiter  # noqa: F401  (registers arbiter, arbiter-learned-only, -mpc-only)
     from .models import registry as _models  # noqa: F401  (registers lstm)
     from .planners import registry  # noqa: F401  (registers nmpc, lmpc, lqr, deepdriving)
     from .sim import driver  # noqa: F401  (registers "driver")

@@ -9,9 +9,9 @@ the tests drive is what would run on the car.
 One tick (paper sec. III):
 
 1. the perception network regresses X for the three views (when images are given);
-2. a camera that delivers nothing is held at its last reading up to ``hold_s``; a camera
-   whose X repeats bit for bit (a frozen frame: a moving car never sees the same X twice) and
-   a late delivery count towards the perception age of :class:`TickOutput`;
+2. a camera that delivers nothing is held at its last reading up to ``hold_s``; a held camera,
+   a frozen frame (the same image bytes again) and a late delivery (``Percept.age_s``) count
+   towards the perception age of :class:`TickOutput`;
 3. eq. 2-6 give the basic cognitive map; the lane filter (if any) replaces the lane distances
    and heading by its estimate;
 4. Algorithm 1 gives D_i, Algorithm 2 gives D_o, traffic knowledge gives the speed command;
@@ -104,23 +104,30 @@ class TickOutput:
 
 class _Freshness:
     """Hold of each camera's X while it delivers nothing (at most ``ticks`` ticks) and the age
-    of each camera's reading (held, frozen or late)."""
+    of each camera's reading: held, frozen (the same image bytes again: with sensor noise no
+    two real frames are equal) or delivered late (:attr:`Percept.age_s`)."""
 
     def __init__(self, ticks: int, dt: float) -> None:
         self.ticks, self.dt = ticks, dt
         self._last: list = [None, None, None]
         self._age = [0, 0, 0]
         self._frozen = [0, 0, 0]
-        self._previous: np.ndarray | None = None
+        self._digests: list = [None, None, None]
+
+    def images(self, images) -> None:
+        """Note this tick's images (before :meth:`__call__`), to see frozen frames."""
+        for i in range(3):
+            digest = hash(np.ascontiguousarray(images[i]).tobytes())
+            self._frozen[i] = self._frozen[i] + 1 if digest == self._digests[i] else 0
+            self._digests[i] = digest
 
     def __call__(self, percept: Percept) -> tuple[Percept, int, float]:
         x, obstacle = percept.x, percept.obstacle
         held = 0
-        previous, self._previous = self._previous, percept.x
         for i in range(3):
             if not percept.lane[i]:
                 self._last[i] = None
-                self._age[i] = self._frozen[i] = 0
+                self._age[i] = 0
             elif np.isnan(x[i]).all():
                 last = self._last[i]
                 if last is not None and self._age[i] < self.ticks:
@@ -130,8 +137,6 @@ class _Freshness:
                     held += 1
                 self._age[i] += 1
             else:
-                same = previous is not None and np.array_equal(previous[i], x[i])
-                self._frozen[i] = self._frozen[i] + 1 if same else 0
                 self._last[i] = (x[i].copy(), bool(obstacle[i]))
                 self._age[i] = 0
         age = percept.age_s + self.dt * max(max(a, f) for a, f in zip(self._age, self._frozen))
@@ -221,6 +226,14 @@ class Pipeline:
             self.estimator.reset()
         self.controller.reset(seed)
 
+    def perceive(self, images: np.ndarray) -> Percept:
+        """The perception network's reading of one tick's three images (step 1 alone; a
+        frozen frame is noted here)."""
+        if self.perception_model is None:
+            raise ValueError("perceive needs a perception_model")
+        self._fresh.images(images)
+        return self.perception_model.perceive_images(images)
+
     def step(self, t: float, *, speed: float, yaw_rate: float, steer: float,
              images: np.ndarray | None = None, percept: Percept | None = None,
              view: LaneView | None = None, nav: NavCommand = NavCommand.STAY,
@@ -255,9 +268,7 @@ class Pipeline:
         dt, cog = self.control_dt_s, self.cognitive
         held, age, est = 0, 0.0, None
         if images is not None:
-            if self.perception_model is None:
-                raise ValueError("step(images=...) needs a perception_model")
-            percept = self.perception_model.perceive_images(images)
+            percept = self.perceive(images)
         if percept is not None:
             used, held, age = self._fresh(percept)
             view = basic_cognitive_map(used, self.rig, self.front_m)

@@ -142,6 +142,11 @@ class InFlight:
         if self.ticks:
             self._queue.append(u)
 
+    def replace_last(self, u: float) -> None:
+        """The command recorded last was not sent; ``u`` was."""
+        if self.ticks:
+            self._queue[-1] = u
+
 
 def tracking_state(obs: ControlObservation) -> tuple[np.ndarray, float, float]:
     """(x = [e_y, e_psi, delta], speed, curvature) from an observation: e_y = -D_o."""
@@ -265,6 +270,21 @@ class RecedingHorizon:
             return self._fallback(obs, "solver_failed", seconds)
         self._plan_u = u
         return self._send(float(u[0]), 0, seconds, states)
+
+    def sent_instead(self, u: float) -> None:
+        """``u``, not this tick's own command, went to the car (an arbiter chose another
+        controller's): the delay compensation and the rate limit go on from what was sent."""
+        if self._last_u is not None:
+            self._last_u = u
+            self.in_flight.replace_last(u)
+
+    def hold_plan(self, obs: ControlObservation, reason: str) -> SteeringCommand:
+        """The tick's command without a solve, as after a failed one (``status`` 1): the last
+        good plan's next command, else the curve's feed-forward."""
+        if self._last_u is None:
+            self.in_flight.reset(obs.steer)
+            self._last_u = obs.steer
+        return self._fallback(obs, reason, 0.0)
 
     def _send(self, u: float, status: int, seconds: float, states) -> SteeringCommand:
         u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)

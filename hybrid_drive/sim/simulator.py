@@ -33,6 +33,7 @@ import numpy as np
 from ..cognitive import CognitiveSettings
 from ..controllers import SteeringController
 from ..geometry import LaneView, Percept
+from ..faults import PERCEPTION_KINDS
 from ..pipeline import Pipeline
 from ..types import SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap, Intention, NavCommand
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
@@ -45,6 +46,7 @@ from .vehicle import Vehicle, VehicleParams
 
 if TYPE_CHECKING:  # filterpy loads only where the filter is used
     from ..estimators import LaneKalmanFilter
+    from ..faults import FaultPlan
 
 
 @dataclass(frozen=True)
@@ -190,7 +192,8 @@ LOG_COLUMNS = (
     ("d_o", "m"), ("lateral_error", "m"), ("speed_cmd", "m/s"), ("o_c", "m"), ("o_l", "m"),
     ("o_r", "m"), ("off_road", "-"), ("collision", "-"), ("offset_true", "m"),
     ("offset_perceived", "m"), ("heading_perceived", "rad"), ("cameras_held", "-"),
-    ("perception_age", "s"), ("pipeline_healthy", "-"), ("lane_width_true", "m"), ("curvature_true", "1/m"),
+    ("perception_age", "s"), ("pipeline_healthy", "-"), ("faults_active", "-"),
+    ("lane_width_true", "m"), ("curvature_true", "1/m"),
     ("est_offset", "m"), ("est_heading", "rad"), ("est_lane_width", "m"),
     ("est_curvature", "1/m"), ("est_offset_std", "m"), ("est_heading_std", "rad"),
     ("est_lane_width_std", "m"), ("est_curvature_std", "1/m"), ("est_healthy", "-"),
@@ -199,7 +202,7 @@ LOG_COLUMNS = (
 )
 _NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0)
 _INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held",
-                "pipeline_healthy",
+                "pipeline_healthy", "faults_active",
                 "est_healthy", "kf_nis_dof", "kf_accepted", "kf_rejected", "kf_lane_shift"}
 
 
@@ -233,7 +236,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
              settings: SimSettings | None = None,
              perception: Perception | None = None,
              observer: Callable[[TickRecord], None] | None = None,
-             estimator: LaneKalmanFilter | None = None) -> RunResult:
+             estimator: LaneKalmanFilter | None = None,
+             faults: FaultPlan | None = None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
@@ -255,6 +259,11 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         Lane-state filter between perception and the paper's algorithms and controllers; it
         reads the raw labels (dropouts as NaN, no hold) and its estimate replaces the
         perceived lane distances, heading and lane state (obstacle distances stay perceived).
+    faults : hybrid_drive.faults.FaultPlan, optional
+        Injected faults: perception faults act between perception and the pipeline, the
+        actuator lag on the simulated car (the controllers keep the nominal model); policy
+        and NMPC faults act in the arbiter that holds the same plan. Reset with a seed
+        derived from ``seed``.
 
     Returns
     -------
@@ -273,6 +282,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
                         perception.model if renders else None, settings.control_dt_s,
                         settings.hold_s)
     pipeline.reset(controller_seed)
+    if faults is not None:
+        faults.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
 
     road = Road(scenario.road)
     obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
@@ -283,7 +294,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     state[X], state[Y] = float(x0), float(y0)
     state[YAW] = float(road.heading_at(s0))
     state[SPEED] = scenario.desired_speed_mps
-    vehicle = Vehicle(vp, scenario.vehicle_model, settings.physics_dt_s, state)
+    real = faults.vehicle_params(vp) if faults is not None else vp
+    vehicle = Vehicle(real, scenario.vehicle_model, settings.physics_dt_s, state)
     nav = _Navigator(scenario.navigation)
 
     dt = settings.control_dt_s
@@ -328,16 +340,22 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         g_navi = nav.command(t, s)
         reading = dict(speed=st[SPEED], yaw_rate=st[YAW_RATE], steer=st[STEER], nav=g_navi,
                        curvature=kappa, desired_speed=scenario.desired_speed_mps)
-        if renders:
+        if renders and faults is None:
             out = pipeline.step(t, images=perception.render(scene), **reading)
         else:
-            seen = perception.perceive(scene)
+            seen = pipeline.perceive(perception.render(scene)) if renders \
+                else perception.perceive(scene)
             if isinstance(seen, LaneView):
                 if estimator is not None:
                     raise ValueError(f"the {estimator.name} estimator needs camera labels; the "
                                      f"{perception.name} perception gives none")
+                if faults is not None and any(k in PERCEPTION_KINDS for k in faults.kinds):
+                    raise ValueError(f"perception faults need camera labels; the "
+                                     f"{perception.name} perception gives none")
                 out = pipeline.step(t, view=seen, **reading)
             else:
+                if faults is not None:
+                    seen = faults.percept(t, seen, perception.rig)
                 out = pipeline.step(t, percept=seen, **reading)
         plan, view, est, cmd = out.plan, out.view, out.estimate, out.command
         lane = road.lane_of(d)
@@ -369,7 +387,9 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
                      view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
                                                                               road.lanes - 1)),
                      -0.5 * (view.d_m_left + view.d_m_right), view.heading, out.held,
-                     out.perception_age_s, int(out.healthy), lane_width, kappa) + est_row)
+                     out.perception_age_s, int(out.healthy),
+                     len(faults.active_kinds(t)) if faults is not None else 0, lane_width,
+                     kappa) + est_row)
         if observer is not None:
             observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
                                 out.cmap, out.percept))
@@ -425,6 +445,8 @@ def _columns(rows: list[tuple], sources: list[str], diagnostics: list[dict]) -> 
     keys = sorted({k for diag in diagnostics for k, v in diag.items() if isinstance(v, scalar)})
     for key in keys:
         log[f"diag_{key}"] = np.array([float(diag.get(key, math.nan)) for diag in diagnostics])
+    for key in sorted({k for diag in diagnostics for k, v in diag.items() if isinstance(v, str)}):
+        log[f"diag_{key}"] = np.array([diag.get(key, "") for diag in diagnostics], dtype=object)
     # sequences (an MPC's predicted path) become one list per tick (a Parquet list column)
     lists = sorted({k for diag in diagnostics for k, v in diag.items()
                     if isinstance(v, (list, tuple))})

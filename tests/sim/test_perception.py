@@ -78,10 +78,19 @@ def test_a_frozen_frame_and_a_late_delivery_age_the_perception():
     fresh = _Freshness(ticks=10, dt=0.05)
     x = np.arange(15, dtype=float).reshape(3, 5)
     lane, obstacle = np.ones(3, bool), np.zeros(3, bool)
-    ages = [fresh(Percept(x, lane, obstacle))[2] for _ in range(4)]  # the same X four times
+    images = np.random.default_rng(0).integers(0, 255, (3, 240, 320, 3), dtype=np.uint8)
+    ages = []
+    for _ in range(4):  # the same images four times
+        fresh.images(images)
+        ages.append(fresh(Percept(x, lane, obstacle))[2])
     assert ages == pytest.approx([0.0, 0.05, 0.10, 0.15])
-    assert fresh(Percept(x + 0.01, lane, obstacle))[2] == 0.0
-    assert fresh(Percept(x + 0.02, lane, obstacle, age_s=0.3))[2] == pytest.approx(0.3)
+    images[1, 0, 0, 0] ^= 1  # one bit of one camera: that camera is fresh again
+    fresh.images(images)
+    assert fresh(Percept(x, lane, obstacle))[2] == pytest.approx(0.2)  # the others are not
+    fresh.images(images + 1)
+    assert fresh(Percept(x, lane, obstacle))[2] == 0.0
+    fresh.images(images + 2)
+    assert fresh(Percept(x, lane, obstacle, age_s=0.3))[2] == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -1,0 +1,404 @@
+"""Runtime assurance (Simplex) between the learned LSTM policy and the NMPC.
+
+Every tick both controllers compute a command on the same cognitive map and the same D_o
+(side by side, both logged). The learned command passes only while the safety check below
+holds; otherwise the NMPC's command is sent; when the NMPC fails too, or perception has been
+unhealthy too long, a minimal-risk manoeuvre (hold the lane with the LQR law, brake to a stop)
+takes over.
+
+Safety check of a learned command u (in the target-lane frame of
+:mod:`hybrid_drive.planners.lateral`):
+
+1. health: the map and D_o finite, the lane estimate healthy, perception fresh
+   (:attr:`~hybrid_drive.types.ControlObservation.perception_age_s` within the limit);
+2. the command: finite, within the steering limit and the lateral-acceleration limit
+   (v^2 tan(u) / L);
+3. the predicted path: from the state at the end of the actuation delay, u is held for
+   ``commit_s`` (the time the arbiter needs to notice and hand over), then the NMPC plans its
+   recovery from the state that results (a second NMPC, the same problem and solver); the
+   whole path must keep the car's footprint inside the lane corridor (the ego lane, and the
+   target lane during a change), clear of the perceived obstacles (stopped, ``obstacle_half_
+   width_m`` either side of their lane's centre, from their gap on), within the steering,
+   steering-rate and lateral-acceleration limits, and the recovery solve must succeed. So the
+   check is Simplex's recoverability condition: after u, the safety controller can still keep
+   the car safe. The learned policy's own future commands are not predicted (they depend on
+   maps not yet seen).
+
+The NMPC "fails" when its solve fails (or a fault says so); perception that has been
+unhealthy for ``blind_s`` also triggers the minimal-risk manoeuvre, since neither controller
+sees the road then. Switching back to the learned policy needs ``return_ticks`` consecutive
+safe ticks (hysteresis); the switch to the NMPC is immediate. Hand-over without a steering
+jerk: the NMPC always plans from the command actually sent, within its rate limit
+(:meth:`~hybrid_drive.planners.lateral.RecedingHorizon.sent_instead`); a hand-back to the
+learned policy moves at ``handover_rate_radps`` until it meets the learned command.
+
+Modes: ``simplex`` (default), ``learned-only`` (the learned command always, the NMPC still
+computed and logged) and ``mpc-only``. No blend mode: a weighted mean of two commands is
+certified by neither check (a blend of a safe and an unsafe command can be unsafe, and the
+check would have to run on every weight), so it adds no assurance over ``simplex``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ._checks import require_int_at_least, require_non_negative, require_positive
+from .controllers import register
+from .types import ControlObservation, SteeringCommand
+
+MODES = ("simplex", "learned-only", "mpc-only")
+#: The arbiter's states, as logged in ``diag_arbiter_state``.
+LEARNED, MPC, MINIMAL_RISK = 0, 1, 2
+_STATE_NAMES = {LEARNED: "learned", MPC: "mpc", MINIMAL_RISK: "minimal_risk"}
+
+
+@dataclass(frozen=True)
+class ArbiterSettings:
+    """Settings of :class:`Arbiter`.
+
+    Attributes
+    ----------
+    mode : str
+        ``simplex``, ``learned-only`` or ``mpc-only``.
+    commit_s : float
+        How long the checked learned command is held before the NMPC's recovery [s].
+    corridor_margin_m : float
+        Least distance between the car's footprint and the corridor's edges [m].
+    obstacle_half_width_m : float
+        Half width of a perceived obstacle about its lane's centre [m] (the map has no
+        obstacle width).
+    obstacle_margin_m : float
+        Least longitudinal gap to a perceived obstacle the path may close to [m].
+    max_lateral_accel_mps2 : float
+        Lateral-acceleration limit of the path [m/s^2].
+    max_perception_age_s : float
+        Perception older than this is stale [s].
+    blind_s : float
+        Unhealthy perception for this long starts the minimal-risk manoeuvre [s].
+    return_ticks : int
+        Consecutive safe ticks before the learned policy is given the car back.
+    handover_rate_radps : float
+        Steering rate of a hand-back to the learned policy [rad/s].
+    """
+
+    mode: str = "simplex"
+    commit_s: float = 0.25
+    corridor_margin_m: float = 0.0
+    obstacle_half_width_m: float = 1.0
+    obstacle_margin_m: float = 2.0
+    max_lateral_accel_mps2: float = 4.0
+    max_perception_age_s: float = 0.25
+    blind_s: float = 1.0
+    return_ticks: int = 10
+    handover_rate_radps: float = 0.35
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"ArbiterSettings mode must be one of {', '.join(MODES)}, "
+                             f"got {self.mode!r}")
+        prefix = "ArbiterSettings "
+        require_positive(self, ("max_lateral_accel_mps2", "handover_rate_radps",
+                                "obstacle_half_width_m"), prefix)
+        require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
+                                    "max_perception_age_s", "blind_s"), prefix)
+        require_int_at_least(self, ("return_ticks",), 1, prefix)
+
+
+def _lanes(cmap):
+    """(right edge, left edge, obstacle gap) of the ego, left and right lane in the car's frame
+    (left positive) [m]; None where the lane is not seen."""
+    out = []
+    for lo, hi, gap in ((cmap.d_m_right, cmap.d_m_left, cmap.o_c),
+                        (cmap.d_l_right, cmap.d_l_left, cmap.o_l),
+                        (cmap.d_r_right, cmap.d_r_left, cmap.o_r)):
+        out.append((lo, hi, gap) if math.isfinite(lo) and math.isfinite(hi) else None)
+    return out
+
+
+def path_violation(y: np.ndarray, psi: np.ndarray, delta: np.ndarray, u: np.ndarray,
+                   travel: np.ndarray, step_s: np.ndarray, cmap, speed: float, vehicle,
+                   settings: ArbiterSettings) -> str:
+    """Why a predicted path is unsafe, or ``""`` when it is safe.
+
+    The corridor is the ego lane and the target lane (the lane of D_o), with a side lane the
+    car still straddles at the path's start (the last part of a change).
+
+    Parameters
+    ----------
+    y, psi, delta : numpy.ndarray
+        Lateral position of the centre of gravity in the car's current frame (left positive)
+        [m], heading to the lane [rad] and steering angle [rad] at each point of the path.
+    u : numpy.ndarray
+        Commands along the path [rad]; ``u[0]`` follows the last one sent.
+    travel : numpy.ndarray
+        Distance driven to each point [m].
+    step_s : numpy.ndarray
+        Time between consecutive commands [s] (``len(u)``, the first from the last sent).
+    cmap : CognitiveMap
+    speed : float
+        [m/s]
+    vehicle : VehicleParams
+    settings : ArbiterSettings
+
+    Returns
+    -------
+    str
+        ``corridor``, ``obstacle``, ``steer_limit``, ``rate_limit``, ``lateral_accel`` or "".
+    """
+    if np.any(np.abs(delta) > vehicle.max_steer_rad + 1e-6) or np.any(
+            np.abs(u[1:]) > vehicle.max_steer_rad + 1e-6):
+        return "steer_limit"
+    if np.any(np.abs(np.diff(u)) > vehicle.max_steer_rate_radps * step_s[1:] + 1e-4):
+        return "rate_limit"
+    lat = speed * speed * np.tan(delta) / vehicle.wheelbase_m
+    if np.any(np.abs(lat) > settings.max_lateral_accel_mps2):
+        return "lateral_accel"
+    lanes = _lanes(cmap)
+    ego = lanes[0]
+    target = next((ln for ln in lanes if ln is not None and ln[0] <= cmap.d_o <= ln[1]), ego)
+    front = vehicle.cg_to_front_m + 0.5 * (vehicle.length_m - vehicle.wheelbase_m)
+    extent = 0.5 * vehicle.width_m + front * np.abs(np.sin(psi))
+    # the corridor: the ego lane, the target lane, and a lane the car still straddles
+    lo, hi = min(ego[0], target[0]), max(ego[1], target[1])
+    for ln in lanes[1:]:
+        if ln is not None and y[0] - extent[0] < ln[1] and y[0] + extent[0] > ln[0]:
+            lo, hi = min(lo, ln[0]), max(hi, ln[1])
+    m = settings.corridor_margin_m
+    if np.any(y - extent < lo + m) or np.any(y + extent > hi - m):
+        return "corridor"
+    for ln in lanes:
+        if ln is None or not math.isfinite(ln[2]):
+            continue
+        centre = 0.5 * (ln[0] + ln[1])
+        near = travel > ln[2] - settings.obstacle_margin_m
+        overlap = (y + extent > centre - settings.obstacle_half_width_m) & (
+            y - extent < centre + settings.obstacle_half_width_m)
+        if np.any(near & overlap):
+            return "obstacle"
+    return ""
+
+
+class Arbiter:
+    """The Simplex arbiter, registered as ``arbiter`` (and ``arbiter-learned-only``,
+    ``arbiter-mpc-only`` for its other modes).
+
+    Parameters
+    ----------
+    learned : SteeringController
+        The learned policy (``lstm``).
+    mpc : NonlinearMPC
+        The safety controller.
+    recovery : NonlinearMPC
+        A second NMPC for the recovery plans of the check.
+    lane_hold : LQR
+        The minimal-risk manoeuvre's steering law (its gain; no state).
+    vehicle : VehicleParams
+    settings : ArbiterSettings, optional
+    faults : FaultPlan, optional
+        Injected policy and solver faults (:mod:`hybrid_drive.faults`).
+
+    Notes
+    -----
+    Diagnostics each tick: ``learned_steer``, ``mpc_steer`` (both commands), ``arbiter_state``
+    (0 learned, 1 NMPC, 2 minimal risk), ``reason`` (why: ``safe``, ``hysteresis``, a check
+    failure, ``mode``, ``mpc_failed``, ``blind``), ``learned_safe``, ``mpc_status``,
+    ``check_time_s``.
+    """
+
+    def __init__(self, learned, mpc, recovery, lane_hold, vehicle,
+                 settings: ArbiterSettings | None = None, faults=None) -> None:
+        self.learned, self.mpc, self.recovery, self.lane_hold = learned, mpc, recovery, lane_hold
+        self.vehicle = vehicle
+        self.settings = settings or ArbiterSettings()
+        self.faults = faults
+        self.name = "arbiter" if self.settings.mode == "simplex" else \
+            f"arbiter-{self.settings.mode}"
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the state: start on the NMPC, which hands over after ``return_ticks``."""
+        self.learned.reset(seed)
+        self.mpc.reset(seed)
+        self.recovery.reset(seed)
+        self._state = LEARNED if self.settings.mode == "learned-only" else MPC
+        self._safe_run = 0
+        self._unhealthy_s = 0.0
+        self._last_sent: float | None = None
+        self._handing_over = False
+
+    # --- the check ----------------------------------------------------------------------------
+    def _healthy(self, obs: ControlObservation) -> str:
+        c = obs.cmap
+        if not all(math.isfinite(v) for v in (c.d_o, c.d_m_left, c.d_m_right, obs.lane.heading,
+                                              obs.lane.curvature)):
+            return "no_map"
+        if not obs.lane.healthy:
+            return "estimator_unhealthy"
+        if obs.perception_age_s > self.settings.max_perception_age_s:
+            return "stale_perception"
+        return ""
+
+    def check(self, obs: ControlObservation, u: float, x_act: np.ndarray) -> str:
+        """Why sending ``u`` now is unsafe, or ``""`` (module docstring).
+
+        ``x_act`` is the error state [e_y, e_psi, delta] when ``u`` starts to act."""
+        s, vp = self.settings, self.vehicle
+        speed, kappa, dt = max(obs.speed, 0.0), obs.lane.curvature, obs.dt
+        model = self.mpc.model
+        n_commit = max(1, int(math.ceil(s.commit_s / dt - 1e-9)))
+        path = [x_act]
+        x = x_act
+        for _ in range(n_commit):
+            x = model.step(x, u, speed, kappa, dt)
+            path.append(x)
+        if self.faults is not None and self.faults.mpc_fails(obs.t):
+            return "unrecoverable"
+        u_rec, states, ok, _ = self.recovery.solve(x, speed, kappa, u)
+        if not ok or not np.isfinite(states).all():
+            return "unrecoverable"
+        h = self.recovery.settings.step_s
+        xs = np.vstack([np.array(path), states[1:]])
+        times = np.concatenate([np.arange(n_commit + 1) * dt,
+                                n_commit * dt + h * np.arange(1, len(states))])
+        # the first command follows the last one sent by a control period, so does the
+        # recovery's first (the NMPC's own constraint), then the NMPC's steps
+        commands = np.concatenate([[self._last_sent, u], u_rec])
+        steps = np.concatenate([[0.0, dt, dt], np.full(len(u_rec) - 1, h)])
+        y = xs[:, 0] + obs.cmap.d_o  # target frame to the car's frame
+        return path_violation(y, xs[:, 1], xs[:, 2], commands, speed * times, steps,
+                              obs.cmap, speed, vp, s)
+
+    # --- the tick -----------------------------------------------------------------------------
+    def step(self, obs: ControlObservation) -> SteeringCommand:
+        """Both commands, the check, and the command sent (class docstring)."""
+        import time
+
+        from .planners.lateral import clip_command, tracking_state
+
+        s, vp, dt = self.settings, self.vehicle, obs.dt
+        if self._last_sent is None:
+            self._last_sent = obs.steer
+        last = self._last_sent
+        x, speed, kappa = tracking_state(obs)
+        x_act = self.mpc.in_flight.predict(self.mpc.model, x, speed, kappa) \
+            if np.isfinite(x).all() and math.isfinite(kappa) else None
+
+        learned_cmd = self.learned.step(obs)
+        u_learned = float(learned_cmd.steer)
+        if self.faults is not None:
+            u_learned = self.faults.policy_command(obs.t, u_learned, vp.max_steer_rad)
+        mpc_failed = self.faults is not None and self.faults.mpc_fails(obs.t)
+        mpc_cmd = self.mpc.hold_plan(obs, "injected_failure") if mpc_failed \
+            else self.mpc.step(obs)
+        mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
+        mpc_failed = mpc_failed or (mpc_status != 0 and x_act is not None) \
+            or not math.isfinite(mpc_cmd.steer)
+
+        health = self._healthy(obs)
+        self._unhealthy_s = self._unhealthy_s + dt if health else 0.0
+        handing_over = self._state != LEARNED or self._handing_over
+        rate = s.handover_rate_radps if handing_over else vp.max_steer_rate_radps
+        candidate = math.nan
+        if math.isfinite(u_learned):
+            candidate = min(max(u_learned, last - rate * dt, -vp.max_steer_rad),
+                            last + rate * dt, vp.max_steer_rad)
+        t0 = time.perf_counter()
+        if s.mode == "mpc-only":
+            unsafe = "mode"
+        elif not math.isfinite(u_learned):
+            unsafe = "learned_nan"
+        elif health:
+            unsafe = health
+        elif x_act is None:
+            unsafe = "no_map"
+        else:
+            unsafe = self.check(obs, candidate, x_act)
+        check_s = time.perf_counter() - t0
+        self._safe_run = 0 if unsafe else self._safe_run + 1
+
+        blind = s.mode != "learned-only" and self._unhealthy_s >= s.blind_s
+        if s.mode == "learned-only":
+            state, reason = LEARNED, unsafe or "safe"
+        elif blind:
+            state, reason = MINIMAL_RISK, "blind"
+        elif not unsafe and (self._state == LEARNED or self._safe_run >= s.return_ticks
+                             or mpc_failed):
+            state, reason = LEARNED, "safe"
+        elif mpc_failed:
+            state, reason = MINIMAL_RISK, "mpc_failed"
+        else:
+            state, reason = MPC, unsafe or "hysteresis"
+
+        max_speed = math.inf
+        if state == LEARNED:
+            u = candidate if math.isfinite(candidate) else last
+            self._handing_over = handing_over and abs(u - u_learned) > 1e-9
+        elif state == MPC:
+            self._handing_over = False
+            u = clip_command(float(mpc_cmd.steer), last, vp, dt)
+        else:
+            self._handing_over = False
+            u = clip_command(self._lane_hold(obs, last), last, vp, dt)
+            max_speed = 0.0
+        self._state = state
+        self._last_sent = u
+        self.mpc.sent_instead(u)
+        diag = {"learned_steer": u_learned, "mpc_steer": float(mpc_cmd.steer),
+                "arbiter_state": state, "reason": reason, "learned_safe": int(not unsafe),
+                "mpc_status": mpc_status, "check_time_s": check_s,
+                "mpc_solve_time_s": float(mpc_cmd.diagnostics.get("solve_time_s", math.nan))}
+        source = {LEARNED: self.learned.name, MPC: self.mpc.name,
+                  MINIMAL_RISK: "minimal_risk"}[state]
+        return SteeringCommand(u, source, diag, max_speed)
+
+    def _lane_hold(self, obs: ControlObservation, last: float) -> float:
+        """The minimal-risk steering: the LQR law on the ego lane's centre (stateless, no
+        solver); the curve's feed-forward when the lane state is unknown."""
+        lane = obs.lane
+        kappa = lane.curvature if math.isfinite(lane.curvature) else 0.0
+        u_ff, psi_ff = self.mpc.model.feedforward(kappa)
+        if not (math.isfinite(lane.offset) and math.isfinite(lane.heading)):
+            return u_ff
+        k = self.lane_hold.gain(max(obs.speed, 0.5))[0]
+        x = np.array([lane.offset, lane.heading - psi_ff, obs.steer - u_ff])
+        return float(u_ff - k @ x)
+
+
+def state_name(state: int) -> str:
+    """``learned``, ``mpc`` or ``minimal_risk`` for a logged ``diag_arbiter_state``."""
+    return _STATE_NAMES[int(state)]
+
+
+def make_arbiter(context, mode: str = "simplex") -> Arbiter:
+    """The arbiter of ``mode`` for a :class:`~hybrid_drive.controllers.ControllerContext`;
+    options: ``arbiter_settings``, ``policy_weights``, ``nmpc_settings``, ``faults``."""
+    from .controllers import make_controller
+    from .planners.lqr import LQR
+    from .planners.nmpc import NMPCSettings, NonlinearMPC
+
+    opts = context.options
+    settings = replace(opts.get("arbiter_settings", ArbiterSettings()), mode=mode)
+    nmpc_settings = opts.get("nmpc_settings", NMPCSettings())
+    learned = make_controller("lstm", context)
+    mpc = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
+    recovery = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
+    return Arbiter(learned, mpc, recovery, LQR(context.vehicle, context.control_dt_s),
+                   context.vehicle, settings, opts.get("faults"))
+
+
+@register("arbiter")
+def _simplex(context):
+    return make_arbiter(context, "simplex")
+
+
+@register("arbiter-learned-only")
+def _learned_only(context):
+    return make_arbiter(context, "learned-only")
+
+
+@register("arbiter-mpc-only")
+def _mpc_only(context):
+    return make_arbiter(context, "mpc-only")
