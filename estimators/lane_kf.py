@@ -41,7 +41,9 @@ own e_y passes +-w/2, so the estimate of the car's position never jumps.
 
 Health: unhealthy while the offset or heading standard deviation exceeds its limit, while more
 than a share of recent lines is rejected, or when no line was accepted for longer than a stale
-time.
+time. The filter starts again from the measurements when no line was accepted for the stale
+time, or when a whole window of ticks rejected more than that share (an estimate locked out of
+its measurements, as after a fault fed it wrong ones).
 """
 
 from __future__ import annotations
@@ -266,8 +268,10 @@ class LaneKalmanFilter:
                              f"{x.shape} and {np.shape(percept.lane)}")
         lines, missing, invalid = self._lines(x, np.asarray(percept.lane, dtype=bool))
         kf = self.kf
-        if self._initialised and lines and self._since_accept_s > self.settings.stale_s:
-            self._initialised = False  # stale: start again from the measurements
+        if self._initialised and lines and (self._since_accept_s > self.settings.stale_s
+                                            or self._rejecting()):
+            self._initialised = False  # stale or locked out: start again from the measurements
+            self._window.clear()
             self.restarts += 1
         if not self._initialised and not lines:
             self._last_input = None
@@ -370,6 +374,15 @@ class LaneKalmanFilter:
         kf.x = T @ kf.x
         kf.P = T @ kf.P @ T.T
         return shift
+
+    def _rejecting(self) -> bool:
+        """A whole window of ticks with more lines rejected than the health limit allows: the
+        estimate is locked out of its measurements (after a fault fed it wrong ones)."""
+        window = self._window
+        if len(window) < window.maxlen:
+            return False
+        done, bad = sum(a for a, _ in window), sum(r for _, r in window)
+        return done + bad > 0 and bad / (done + bad) > self.settings.max_rejected_fraction
 
     def _estimate(self, accepted: int, shift: int, perception_lane: int, rejected: int,
                   missing: int, nis: float, dof: int) -> LaneEstimate:

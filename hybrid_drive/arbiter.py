@@ -25,8 +25,11 @@ Safety check of a learned command u (in the target-lane frame of
    maps not yet seen).
 
 The NMPC "fails" when its solve fails (or a fault says so); perception that has been
-unhealthy for ``blind_s`` also triggers the minimal-risk manoeuvre, since neither controller
-sees the road then. Switching back to the learned policy needs ``return_ticks`` consecutive
+unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
+can send Algorithm 2's target off the road), also trigger the minimal-risk manoeuvre: neither
+controller can be given the target then. Its steering is the NMPC on the ego lane's centre
+(the LQR law if the NMPC failed), within ``minimal_risk_steer_rad`` of the curve's
+feed-forward, and the speed command is capped at 0. Switching back to the learned policy needs ``return_ticks`` consecutive
 safe ticks (hysteresis); the switch to the NMPC is immediate. Hand-over without a steering
 jerk: the NMPC always plans from the command actually sent, within its rate limit
 (:meth:`~hybrid_drive.planners.lateral.RecedingHorizon.sent_instead`); a hand-back to the
@@ -82,6 +85,9 @@ class ArbiterSettings:
         Consecutive safe ticks before the learned policy is given the car back.
     handover_rate_radps : float
         Steering rate of a hand-back to the learned policy [rad/s].
+    minimal_risk_steer_rad : float
+        The minimal-risk manoeuvre steers at most this far from the curve's feed-forward
+        [rad]: it brakes, and a controller tuned for speed steers hard as the car slows.
     """
 
     mode: str = "simplex"
@@ -94,6 +100,7 @@ class ArbiterSettings:
     blind_s: float = 1.0
     return_ticks: int = 10
     handover_rate_radps: float = 0.35
+    minimal_risk_steer_rad: float = 0.1
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -101,7 +108,7 @@ class ArbiterSettings:
                              f"got {self.mode!r}")
         prefix = "ArbiterSettings "
         require_positive(self, ("max_lateral_accel_mps2", "handover_rate_radps",
-                                "obstacle_half_width_m"), prefix)
+                                "obstacle_half_width_m", "minimal_risk_steer_rad"), prefix)
         require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
                                     "max_perception_age_s", "blind_s"), prefix)
         require_int_at_least(self, ("return_ticks",), 1, prefix)
@@ -116,6 +123,11 @@ def _lanes(cmap):
                         (cmap.d_r_right, cmap.d_r_left, cmap.o_r)):
         out.append((lo, hi, gap) if math.isfinite(lo) and math.isfinite(hi) else None)
     return out
+
+
+def _target_in_a_lane(cmap) -> bool:
+    """D_o lies inside the ego lane or a side lane that perception sees."""
+    return any(ln is not None and ln[0] <= cmap.d_o <= ln[1] for ln in _lanes(cmap))
 
 
 def path_violation(y: np.ndarray, psi: np.ndarray, delta: np.ndarray, u: np.ndarray,
@@ -204,7 +216,7 @@ class Arbiter:
     -----
     Diagnostics each tick: ``learned_steer``, ``mpc_steer`` (both commands), ``arbiter_state``
     (0 learned, 1 NMPC, 2 minimal risk), ``reason`` (why: ``safe``, ``hysteresis``, a check
-    failure, ``mode``, ``mpc_failed``, ``blind``), ``learned_safe``, ``mpc_status``,
+    failure, ``mode``, ``mpc_failed``, ``blind``, ``bad_target``), ``learned_safe``, ``mpc_status``,
     ``check_time_s``.
     """
 
@@ -290,15 +302,22 @@ class Arbiter:
         u_learned = float(learned_cmd.steer)
         if self.faults is not None:
             u_learned = self.faults.policy_command(obs.t, u_learned, vp.max_steer_rad)
+        health = self._healthy(obs)
+        self._unhealthy_s = self._unhealthy_s + dt if health else 0.0
+        blind = s.mode != "learned-only" and self._unhealthy_s >= s.blind_s
+        # D_o must point into a lane that perception sees (a corrupted map can send it off
+        # the road); otherwise, and when blind, the NMPC holds the ego lane while the car brakes
+        bad_target = s.mode != "learned-only" and not health and not _target_in_a_lane(obs.cmap)
+        hold_lane = blind or bad_target
+        mpc_obs = replace(obs, cmap=replace(obs.cmap, d_o=-obs.lane.offset)) if hold_lane \
+            else obs
         mpc_failed = self.faults is not None and self.faults.mpc_fails(obs.t)
-        mpc_cmd = self.mpc.hold_plan(obs, "injected_failure") if mpc_failed \
-            else self.mpc.step(obs)
+        mpc_cmd = self.mpc.hold_plan(mpc_obs, "injected_failure") if mpc_failed \
+            else self.mpc.step(mpc_obs)
         mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
         mpc_failed = mpc_failed or (mpc_status != 0 and x_act is not None) \
             or not math.isfinite(mpc_cmd.steer)
 
-        health = self._healthy(obs)
-        self._unhealthy_s = self._unhealthy_s + dt if health else 0.0
         handing_over = self._state != LEARNED or self._handing_over
         rate = s.handover_rate_radps if handing_over else vp.max_steer_rate_radps
         candidate = math.nan
@@ -319,11 +338,10 @@ class Arbiter:
         check_s = time.perf_counter() - t0
         self._safe_run = 0 if unsafe else self._safe_run + 1
 
-        blind = s.mode != "learned-only" and self._unhealthy_s >= s.blind_s
         if s.mode == "learned-only":
             state, reason = LEARNED, unsafe or "safe"
-        elif blind:
-            state, reason = MINIMAL_RISK, "blind"
+        elif hold_lane:
+            state, reason = MINIMAL_RISK, "blind" if blind else "bad_target"
         elif not unsafe and (self._state == LEARNED or self._safe_run >= s.return_ticks
                              or mpc_failed):
             state, reason = LEARNED, "safe"
@@ -341,7 +359,11 @@ class Arbiter:
             u = clip_command(float(mpc_cmd.steer), last, vp, dt)
         else:
             self._handing_over = False
-            u = clip_command(self._lane_hold(obs, last), last, vp, dt)
+            hold = float(mpc_cmd.steer) if not mpc_failed else self._lane_hold(obs)
+            kappa = obs.lane.curvature if math.isfinite(obs.lane.curvature) else 0.0
+            u_ff = self.mpc.model.feedforward(kappa)[0]
+            band = s.minimal_risk_steer_rad
+            u = clip_command(hold, last, vp, dt, u_ff - band, u_ff + band)
             max_speed = 0.0
         self._state = state
         self._last_sent = u
@@ -354,16 +376,19 @@ class Arbiter:
                   MINIMAL_RISK: "minimal_risk"}[state]
         return SteeringCommand(u, source, diag, max_speed)
 
-    def _lane_hold(self, obs: ControlObservation, last: float) -> float:
-        """The minimal-risk steering: the LQR law on the ego lane's centre (stateless, no
-        solver); the curve's feed-forward when the lane state is unknown."""
+    def _lane_hold(self, obs: ControlObservation) -> float:
+        """The minimal-risk steering without the NMPC: the LQR law on the ego lane's centre
+        (stateless, no solver, the offset limited as the LQR controller limits it); the
+        curve's feed-forward when the lane state is unknown."""
         lane = obs.lane
         kappa = lane.curvature if math.isfinite(lane.curvature) else 0.0
         u_ff, psi_ff = self.mpc.model.feedforward(kappa)
         if not (math.isfinite(lane.offset) and math.isfinite(lane.heading)):
             return u_ff
+        limit = self.lane_hold.settings.max_offset_m
         k = self.lane_hold.gain(max(obs.speed, 0.5))[0]
-        x = np.array([lane.offset, lane.heading - psi_ff, obs.steer - u_ff])
+        x = np.array([min(max(lane.offset, -limit), limit), lane.heading - psi_ff,
+                      obs.steer - u_ff])
         return float(u_ff - k @ x)
 
 

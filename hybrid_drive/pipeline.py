@@ -9,9 +9,10 @@ the tests drive is what would run on the car.
 One tick (paper sec. III):
 
 1. the perception network regresses X for the three views (when images are given);
-2. a camera that delivers nothing is held at its last reading up to ``hold_s``; a held camera,
-   a frozen frame (the same image bytes again) and a late delivery (``Percept.age_s``) count
-   towards the perception age of :class:`TickOutput`;
+2. a stale reading (a frozen frame: the same image bytes again; or one delivered more than
+   ``max_reading_age_s`` after its capture) counts as no reading; a camera without a reading
+   is held at its last one up to ``hold_s``; the time since the oldest camera in use last
+   delivered a fresh reading is the perception age of :class:`TickOutput`;
 3. eq. 2-6 give the basic cognitive map; the lane filter (if any) replaces the lane distances
    and heading by its estimate;
 4. Algorithm 1 gives D_i, Algorithm 2 gives D_o, traffic knowledge gives the speed command;
@@ -103,25 +104,41 @@ class TickOutput:
 
 
 class _Freshness:
-    """Hold of each camera's X while it delivers nothing (at most ``ticks`` ticks) and the age
-    of each camera's reading: held, frozen (the same image bytes again: with sensor noise no
-    two real frames are equal) or delivered late (:attr:`Percept.age_s`)."""
+    """Stale readings out, dropped cameras held, and the age of what is used.
 
-    def __init__(self, ticks: int, dt: float) -> None:
-        self.ticks, self.dt = ticks, dt
+    A camera's reading is stale when its frame is frozen (the same image bytes again: with
+    sensor noise no two real frames are equal) or older than ``max_age_s``
+    (:attr:`Percept.age_s`, a late delivery); a stale reading counts as no reading. A camera
+    without a reading is held at its last one for at most ``ticks`` ticks. The age is the time
+    since the oldest camera in use last delivered a fresh reading.
+    """
+
+    def __init__(self, ticks: int, dt: float, max_age_s: float) -> None:
+        self.ticks, self.dt, self.max_age_s = ticks, dt, max_age_s
         self._last: list = [None, None, None]
         self._age = [0, 0, 0]
-        self._frozen = [0, 0, 0]
+        self._frozen = [False, False, False]
         self._digests: list = [None, None, None]
 
     def images(self, images) -> None:
-        """Note this tick's images (before :meth:`__call__`), to see frozen frames."""
+        """Note this tick's images (before :meth:`fresh`), to see frozen frames."""
         for i in range(3):
             digest = hash(np.ascontiguousarray(images[i]).tobytes())
-            self._frozen[i] = self._frozen[i] + 1 if digest == self._digests[i] else 0
+            self._frozen[i] = digest == self._digests[i]
             self._digests[i] = digest
 
+    def fresh(self, percept: Percept) -> Percept:
+        """``percept`` with the stale cameras' readings as NaN (no reading)."""
+        stale = [f or percept.age_s > self.max_age_s for f in self._frozen]
+        self._frozen = [False, False, False]
+        if not any(stale):
+            return percept
+        x = percept.x.copy()
+        x[np.array(stale)] = np.nan
+        return Percept(x, percept.lane, percept.obstacle, percept.age_s)
+
     def __call__(self, percept: Percept) -> tuple[Percept, int, float]:
+        """(the percept with held cameras filled in, cameras held, age [s])."""
         x, obstacle = percept.x, percept.obstacle
         held = 0
         for i in range(3):
@@ -139,7 +156,7 @@ class _Freshness:
             else:
                 self._last[i] = (x[i].copy(), bool(obstacle[i]))
                 self._age[i] = 0
-        age = percept.age_s + self.dt * max(max(a, f) for a, f in zip(self._age, self._frozen))
+        age = max(self.dt * max(self._age), percept.age_s if not np.isnan(x).all() else 0.0)
         if held:
             percept = Percept(x, percept.lane, obstacle, percept.age_s)
         return percept, held, age
@@ -189,6 +206,9 @@ class Pipeline:
         Control period [s].
     hold_s : float
         Longest time a camera that delivers nothing is held at its last reading [s].
+    max_reading_age_s : float
+        A reading delivered later than this after its capture is not used (as a frozen frame
+        is not) [s].
     max_perception_age_s : float
         Perception older than this is not fresh (``healthy`` False) [s].
     """
@@ -201,6 +221,7 @@ class Pipeline:
     perception_model: object | None = None
     control_dt_s: float = 0.05
     hold_s: float = 0.5
+    max_reading_age_s: float = 0.1
     max_perception_age_s: float = 0.25
 
     def __post_init__(self) -> None:
@@ -212,16 +233,18 @@ class Pipeline:
             from .models.perception_cnn import load_perception
 
             self.perception_model = load_perception(None, self.rig)
-        if not (math.isfinite(self.max_perception_age_s) and self.max_perception_age_s >= 0):
-            raise ValueError(f"max_perception_age_s must be >= 0 s, "
-                             f"got {self.max_perception_age_s!r}")
+        for name in ("max_reading_age_s", "max_perception_age_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0 s, got {value!r}")
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
         """Forget all state (planner, hold, filter, controller) before a new drive."""
         self._planner = LaneChangePlanner(self.cognitive.straddle_margin_m)
         self._width = math.nan  # last measured lane width, for ticks without a measurement
-        self._fresh = _Freshness(int(round(self.hold_s / self.control_dt_s)), self.control_dt_s)
+        self._fresh = _Freshness(int(round(self.hold_s / self.control_dt_s)), self.control_dt_s,
+                                 self.max_reading_age_s)
         if self.estimator is not None:
             self.estimator.reset()
         self.controller.reset(seed)
@@ -270,6 +293,7 @@ class Pipeline:
         if images is not None:
             percept = self.perceive(images)
         if percept is not None:
+            percept = self._fresh.fresh(percept)
             used, held, age = self._fresh(percept)
             view = basic_cognitive_map(used, self.rig, self.front_m)
             if self.estimator is not None:  # the filter sees the raw labels, dropouts as NaN

@@ -41,6 +41,8 @@ from hybrid_drive.types import ControlObservation, SteeringCommand
 
 #: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
 MIN_MODEL_SPEED_MPS = 0.5
+#: Speed below which the lateral weight stops growing [m/s] (see :func:`speed_weight`).
+MIN_SCHEDULE_SPEED_MPS = 5.0
 
 
 @dataclass(frozen=True)
@@ -160,9 +162,11 @@ def speed_weight(weight: float, speed: float, reference_speed: float) -> float:
     The steering-to-lateral-error gain of the car grows with v^2 (the error's second
     derivative is v^2 / L times the steering), so a fixed weight over-steers at speed and
     under-steers slowly; dividing by v^2 keeps the closed loop's lateral behaviour about the
-    same at every speed.
+    same at every speed. Below :data:`MIN_SCHEDULE_SPEED_MPS` the weight is held: at walking
+    pace it would otherwise ask for full lock to close a lane-wide error, and the car, speeding
+    up on that lock, overshoots (measured after the arbiter's minimal-risk stop).
     """
-    v = max(speed, MIN_MODEL_SPEED_MPS)
+    v = max(speed, MIN_SCHEDULE_SPEED_MPS)
     return weight * (reference_speed / v) ** 2
 
 

@@ -15,7 +15,10 @@ beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``.
 
 Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
 Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
-real-time iteration), warm-started from the shifted last solution and multipliers; ``ipopt``
+real-time iteration), warm-started from the shifted last solution and multipliers (the first solve, and the one after a
+failed solve, start cold from a rollout of the feed-forward, which meets the dynamics, and
+get up to :data:`COLD_ITERATIONS` times the iterations);
+``ipopt``
 is the reference (solved to convergence, also warm-started). A failed or non-finite solve
 falls back to the next command of the last good plan (or the feed-forward) and says so in the
 diagnostics (``status`` 0 = ok, 1 = fallback).
@@ -34,6 +37,8 @@ from hybrid_drive._checks import require_int_at_least
 from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
 
 SOLVERS = ("sqp", "ipopt")
+#: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
+COLD_ITERATIONS = 4
 
 
 @dataclass(frozen=True)
@@ -180,9 +185,21 @@ class NonlinearMPC(RecedingHorizon):
 
     # --- controller interface -----------------------------------------------------------------
     def _reset_solver(self) -> None:
-        self._w = np.zeros(self._nx)
+        self._w = None  # cold: the next solve starts from a rollout (see _rollout)
         self._lam_x = np.zeros(self._nx)
         self._lam_g = np.zeros(self._ng)
+
+    def _rollout(self, x0: np.ndarray, speed: float, curvature: float,
+                 u: float) -> np.ndarray:
+        """A cold start that meets the dynamics: ``u`` (the curve's feed-forward) held over
+        the horizon (a single real-time iteration from zeros can leave a large manoeuvre's
+        dynamics violated)."""
+        s = self.settings
+        N = s.horizon_steps
+        states = [np.asarray(x0, dtype=float)]
+        for _ in range(N):
+            states.append(self.model.step(states[-1], u, speed, curvature, s.step_s))
+        return np.concatenate([np.ravel(states), np.full(N, u)])
 
     def solve(self, x0: np.ndarray, speed: float, curvature: float,
               last_u: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
@@ -193,24 +210,39 @@ class NonlinearMPC(RecedingHorizon):
         p = np.array([*x0, speed, curvature, last_u,
                       speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref])
         lbx, ubx = self._box(speed, u_ref)
+        cold = self._w is None
+        if cold:
+            self._w = self._rollout(x0, speed, curvature, u_ref)
         w0 = np.clip(self._w, lbx, ubx)
         w0[:3] = x0
+        lam_x, lam_g = self._lam_x, self._lam_g
         nx, ng = self._nx, self._ng
-        t0 = time.perf_counter()
-        out = self._step(np.concatenate([w0, p, lbx, ubx, self._lam_x, self._lam_g]))
-        out = out.full().ravel()
-        seconds = time.perf_counter() - t0
-        w, g = out[:nx], out[nx:nx + ng]
-        lam_x, lam_g = out[nx + ng:2 * nx + ng], out[2 * nx + ng:]
-        # success judged on the result: finite, and the constraints met (IPOPT to 1e-6; the
-        # real-time iteration stops after max_sqp_iter by design and leaves the linearisation
-        # error of the dynamics, well below 1e-2, which a failed QP is not)
-        violation = np.max(np.maximum(self._lbg_np - g, g - self._ubg_np)) if g.size else 0.0
         tolerance = 1e-6 if s.solver == "ipopt" else 1e-2
-        ok = bool(np.isfinite(w).all()) and bool(np.isfinite(g).all()) and violation < tolerance
+        t0 = time.perf_counter()
+        # a cold start gets up to COLD_ITERATIONS calls (each max_sqp_iter iterations), each
+        # from the last; a warm one a single call (the real-time iteration)
+        for _ in range(COLD_ITERATIONS if cold else 1):
+            out = self._step(np.concatenate([w0, p, lbx, ubx, lam_x, lam_g])).full().ravel()
+            w, g = out[:nx], out[nx:nx + ng]
+            lam_x, lam_g = out[nx + ng:2 * nx + ng], out[2 * nx + ng:]
+            # success judged on the result: finite, and the constraints met (IPOPT to 1e-6;
+            # the real-time iteration stops after max_sqp_iter by design and leaves the
+            # linearisation error of the dynamics, well below 1e-2, which a failed QP is not)
+            violation = np.max(np.maximum(self._lbg_np - g, g - self._ubg_np)) if g.size \
+                else 0.0
+            ok = bool(np.isfinite(w).all()) and bool(np.isfinite(g).all()) \
+                and violation < tolerance
+            if ok or not (np.isfinite(w).all() and np.isfinite(lam_x).all()
+                          and np.isfinite(lam_g).all()):
+                break
+            w0 = np.clip(w, lbx, ubx)
+            w0[:3] = x0
+        seconds = time.perf_counter() - t0
         if ok:
             self._w = self._shift(w)
             self._lam_x, self._lam_g = lam_x, lam_g
+        else:  # a warm start that failed once fails again: the next solve starts cold
+            self._reset_solver()
         states = w[:3 * (N + 1)].reshape(N + 1, 3)
         return w[3 * (N + 1):], states, ok, seconds
 

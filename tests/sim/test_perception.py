@@ -61,7 +61,7 @@ def test_noise_model_statistics():
 
 
 def test_hold_keeps_a_dropped_camera_for_a_while_only_and_ages_it():
-    hold = _Freshness(ticks=2, dt=0.05)
+    hold = _Freshness(ticks=2, dt=0.05, max_age_s=0.1)
     x = np.arange(15, dtype=float).reshape(3, 5)
     lane, obstacle = np.ones(3, bool), np.zeros(3, bool)
     assert hold(Percept(x, lane, obstacle))[2] == 0.0
@@ -74,23 +74,20 @@ def test_hold_keeps_a_dropped_camera_for_a_while_only_and_ages_it():
     assert np.isnan(percept.x[1]).all()
 
 
-def test_a_frozen_frame_and_a_late_delivery_age_the_perception():
-    fresh = _Freshness(ticks=10, dt=0.05)
+def test_a_frozen_frame_or_a_late_reading_is_no_reading():
+    fresh = _Freshness(ticks=10, dt=0.05, max_age_s=0.1)
     x = np.arange(15, dtype=float).reshape(3, 5)
     lane, obstacle = np.ones(3, bool), np.zeros(3, bool)
     images = np.random.default_rng(0).integers(0, 255, (3, 240, 320, 3), dtype=np.uint8)
-    ages = []
-    for _ in range(4):  # the same images four times
-        fresh.images(images)
-        ages.append(fresh(Percept(x, lane, obstacle))[2])
-    assert ages == pytest.approx([0.0, 0.05, 0.10, 0.15])
-    images[1, 0, 0, 0] ^= 1  # one bit of one camera: that camera is fresh again
     fresh.images(images)
-    assert fresh(Percept(x, lane, obstacle))[2] == pytest.approx(0.2)  # the others are not
-    fresh.images(images + 1)
-    assert fresh(Percept(x, lane, obstacle))[2] == 0.0
-    fresh.images(images + 2)
-    assert fresh(Percept(x, lane, obstacle, age_s=0.3))[2] == pytest.approx(0.3)
+    assert np.array_equal(fresh.fresh(Percept(x, lane, obstacle)).x, x)
+    images[1, 0, 0, 0] ^= 1  # one bit of the middle camera changes, the others are frozen
+    fresh.images(images)
+    used = fresh.fresh(Percept(x, lane, obstacle)).x
+    assert np.isnan(used[[0, 2]]).all() and np.array_equal(used[1], x[1])
+    late = fresh.fresh(Percept(x, lane, obstacle, age_s=0.3))
+    assert np.isnan(late.x).all()
+    assert fresh.fresh(Percept(x, lane, obstacle, age_s=0.05)).x is x
 
 
 @pytest.mark.parametrize("kwargs, match", [
