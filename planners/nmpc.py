@@ -15,9 +15,9 @@ beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``.
 
 Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
 Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
-real-time iteration), warm-started from the shifted last solution and multipliers (the first solve, and the one after a
-failed solve, start cold from a rollout of the feed-forward, which meets the dynamics, and
-get up to :data:`COLD_ITERATIONS` times the iterations);
+real-time iteration), warm-started from the shifted last solution and multipliers (the first solve starts cold from a rollout
+of the feed-forward, which meets the dynamics, with up to :data:`COLD_ITERATIONS` times the
+iterations; a warm solve that fails is repeated so at once);
 ``ipopt``
 is the reference (solved to convergence, also warm-started). A failed or non-finite solve
 falls back to the next command of the last good plan (or the feed-forward) and says so in the
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hybrid_drive._checks import require_int_at_least
+from hybrid_drive._checks import require_int_at_least, require_positive
 
 from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
 
@@ -52,14 +52,25 @@ class NMPCSettings(MPCSettings):
         ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
     max_sqp_iter : int
         SQP iterations per tick for ``sqp``.
+    max_lateral_accel_mps2 : float
+        As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
+        automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
+    max_heading_rad : float
+        Bound on the planned heading to the lane about the curve's e_psi_ref [rad] (the
+        approach angle of a lane change); widened to the current heading when that is larger.
+        Without it a change begun slowly (behind a blocked lane) builds a heading that the
+        lateral-acceleration limit cannot take back once the car has sped up.
     """
 
     solver: str = "sqp"
     max_sqp_iter: int = 1
+    max_lateral_accel_mps2: float = 0.8
+    max_heading_rad: float = 0.12
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
+        require_positive(self, ("max_heading_rad",), "NMPCSettings ")
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
 
@@ -155,17 +166,20 @@ class NonlinearMPC(RecedingHorizon):
                 "ipopt.warm_start_init_point": "yes", "error_on_fail": False})
         return solver, G.shape[0]
 
-    def _box(self, speed: float, u_ref: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the decision vector: steering angle, and the command within the
-        lateral-acceleration band about the curve's feed-forward."""
+    def _box(self, speed: float, u_ref: float, psi_ref: float,
+             psi0: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the decision vector: heading about psi_ref (at least the current one),
+        steering angle, and the command within the lateral-acceleration band about the
+        curve's feed-forward."""
         s, vp = self.settings, self.vehicle
         N = s.horizon_steps
         lat = lateral_steer_bound(s.max_lateral_accel_mps2, speed, vp.wheelbase_m)
         lo = max(-vp.max_steer_rad, u_ref - lat)
         hi = min(vp.max_steer_rad, u_ref + lat)
-        lbx = np.concatenate([np.tile([-np.inf, -np.inf, -vp.max_steer_rad], N + 1),
+        head = max(s.max_heading_rad, abs(psi0 - psi_ref) + 1e-3)
+        lbx = np.concatenate([np.tile([-np.inf, psi_ref - head, -vp.max_steer_rad], N + 1),
                               np.full(N, lo)])
-        ubx = np.concatenate([np.tile([np.inf, np.inf, vp.max_steer_rad], N + 1),
+        ubx = np.concatenate([np.tile([np.inf, psi_ref + head, vp.max_steer_rad], N + 1),
                               np.full(N, hi)])
         return lbx, ubx
 
@@ -209,7 +223,7 @@ class NonlinearMPC(RecedingHorizon):
         u_ref, psi_ref = self.model.feedforward(curvature)
         p = np.array([*x0, speed, curvature, last_u,
                       speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref])
-        lbx, ubx = self._box(speed, u_ref)
+        lbx, ubx = self._box(speed, u_ref, psi_ref, float(x0[1]))
         cold = self._w is None
         if cold:
             self._w = self._rollout(x0, speed, curvature, u_ref)
@@ -241,8 +255,11 @@ class NonlinearMPC(RecedingHorizon):
         if ok:
             self._w = self._shift(w)
             self._lam_x, self._lam_g = lam_x, lam_g
-        else:  # a warm start that failed once fails again: the next solve starts cold
+        else:  # a warm start that failed fails again: start cold, at once if it was warm
             self._reset_solver()
+            if not cold:
+                u, states, ok, more = self.solve(x0, speed, curvature, last_u)
+                return u, states, ok, seconds + more
         states = w[:3 * (N + 1)].reshape(N + 1, 3)
         return w[3 * (N + 1):], states, ok, seconds
 

@@ -135,6 +135,9 @@ class RunResult:
     road : Road
     settings : SimSettings
         The resolved settings of the run.
+    fine_log : dict of numpy.ndarray
+        ``t`` [s] and ``lat_accel`` [m/s^2] at the physics rate (100 Hz by default), the
+        first sample at the first tick.
     """
 
     scenario: Scenario
@@ -150,6 +153,7 @@ class RunResult:
     wall_time_s: float
     road: Road
     settings: SimSettings
+    fine_log: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -318,6 +322,7 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     any_moving = any(ob.spec.speed_mps > 0 for ob in obstacles)
     prev_lane = road.lane_of(d0)
     st = vehicle.state
+    fine = [vehicle.lat_accel]
     for tick in range(n_ticks):
         t = tick * dt
         s, d, road_heading, hint = road.to_frenet(st[X], st[Y], hint)
@@ -401,14 +406,16 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
             completed = True
             break
         if tick + 1 < n_ticks:
-            vehicle.advance(steer_cmd, v_cmd, substeps)
+            vehicle.advance(steer_cmd, v_cmd, substeps, fine)
 
     log = _columns(rows, sources, diagnostics)
     return RunResult(scenario=scenario, seed=seed, controller=controller.name, log=log,
                      obstacles=obstacles, lane_changes=lane_changes, collisions=collisions,
                      lane_departures=departures, completed=completed,
                      sim_time_s=float(log["t"][-1]) if rows else 0.0,
-                     wall_time_s=time.perf_counter() - wall0, road=road, settings=settings)
+                     wall_time_s=time.perf_counter() - wall0, road=road, settings=settings,
+                     fine_log={"t": np.arange(len(fine)) * settings.physics_dt_s,
+                               "lat_accel": np.array(fine)})
 
 
 def _collides(st: list, offset: float, vp: VehicleParams, road: Road, obstacles: list,

@@ -145,7 +145,8 @@ class Vehicle:
         self._lag = (1.0 - math.exp(-dt / params.steer_time_constant_s)
                      if params.steer_time_constant_s > 0 else 1.0)
 
-    def advance(self, steer_cmd: float, speed_cmd: float, steps: int) -> None:
+    def advance(self, steer_cmd: float, speed_cmd: float, steps: int,
+                lat_accel_trace: list | None = None) -> None:
         """Integrate ``steps`` physics steps under constant commands.
 
         Parameters
@@ -156,6 +157,9 @@ class Vehicle:
             Commanded speed [m/s].
         steps : int
             Number of physics steps.
+        lat_accel_trace : list, optional
+            Gets the lateral acceleration after each physics step [m/s^2] (the physics-rate
+            signal that UN R79's lane-change test measures at 100 Hz or more).
         """
         p, dt = self.params, self.dt
         lim, rate = p.max_steer_rad, p.max_steer_rate_radps * dt
@@ -182,6 +186,8 @@ class Vehicle:
                 self._kinematic_step(st, delta, v_mid, dt)
             st[SPEED] = v_new
             st[STEER] = delta
+            if lat_accel_trace is not None:
+                lat_accel_trace.append(self.lat_accel)
 
     def _kinematic_step(self, st: list, delta: float, v: float, dt: float) -> None:
         p = self.params
