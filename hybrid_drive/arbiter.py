@@ -76,7 +76,8 @@ class ArbiterSettings:
     obstacle_margin_m : float
         Least longitudinal gap to a perceived obstacle the path may close to [m].
     max_lateral_accel_mps2 : float
-        Lateral-acceleration limit of the path [m/s^2].
+        Lateral-acceleration limit of the path [m/s^2]: a safety limit within the tyres' grip
+        on a dry road (about 0.6 g), not the comfort limit of the NMPC's own plans.
     max_perception_age_s : float
         Perception older than this is stale [s].
     blind_s : float
@@ -95,7 +96,7 @@ class ArbiterSettings:
     corridor_margin_m: float = 0.0
     obstacle_half_width_m: float = 1.0
     obstacle_margin_m: float = 2.0
-    max_lateral_accel_mps2: float = 4.0
+    max_lateral_accel_mps2: float = 6.0
     max_perception_age_s: float = 0.25
     blind_s: float = 1.0
     return_ticks: int = 10

@@ -65,7 +65,7 @@ class NMPCSettings(MPCSettings):
     solver: str = "sqp"
     max_sqp_iter: int = 1
     max_lateral_accel_mps2: float = 0.8
-    max_heading_rad: float = 0.12
+    max_heading_rad: float = 0.18
 
     def __post_init__(self) -> None:
         super().__post_init__()
