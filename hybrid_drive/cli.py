@@ -34,76 +34,91 @@ def _summary(metrics: dict, out_dir: Path | None) -> str:
             f"{metrics['wall_time_s']:.2f} s{where}")
 
 
-def _make_estimator(name: str | None, perception, vehicle):
-    """The lane-state filter by name; the default is ``kf`` for noisy perception."""
-    if name is None:
-        name = "kf" if perception.name in ("noisy", "cnn") else "none"
-    if name == "none":
-        return None
-    if perception.name == "state":
-        raise InputError("--estimator kf needs camera perception (truth, noisy or cnn); "
-                         "--perception state has no labels to filter")
-    from .estimators import LaneFilterSettings, LaneKalmanFilter
-
-    settings = LaneFilterSettings()
-    if perception.name == "cnn":  # the network's own measured pixel error as R
-        from .models.perception_cnn import validation_pixel_sigma
-
-        settings = LaneFilterSettings(pixel_sigma_px=validation_pixel_sigma(perception.model))
-    return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m,
-                            settings)
-
-
 def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
              perception_name: str = "truth", estimator_name: str | None = None,
-             perception_options: dict | None = None):
+             perception_options: dict | None = None, faults: str = ""):
     """Load, simulate and (optionally) write one run; returns its metrics.
 
     ``perception_options`` go to :func:`~hybrid_drive.sim.perception.make_perception`
-    (``cnn``: weights, scene class, condition)."""
-    options = perception_options or {}
-    from .analysis.metrics import run_metrics
-    from .controllers import ControllerContext, UnknownControllerError, make_controller
+    (``cnn``: weights, scene class, condition); ``faults`` is a ``--faults`` spec."""
+    from .analysis.metrics import driver_similarity, run_metrics
     from .outputs import write_run
-    from .sim import ScenarioError, SimSettings, load_scenario, simulate
-    from .sim.perception import make_perception
+    from .runs import RunRequest, run_by_name, run_settings
 
-    try:
-        scenario = load_scenario(scenario_name)
-        settings = SimSettings()
-        controller = make_controller(controller_name, ControllerContext(
-            vehicle=settings.vehicle, control_dt_s=settings.control_dt_s))
-        perception = make_perception(perception_name, vehicle=settings.vehicle, **options)
-    except (ScenarioError, UnknownControllerError, ValueError) as exc:  # Policy/PerceptionError
-        raise InputError(str(exc)) from None
-    estimator = _make_estimator(estimator_name, perception, settings.vehicle)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} exists and is not a folder")
-    result = simulate(scenario, controller, seed=seed, settings=settings, perception=perception,
-                      estimator=estimator)
-    metrics = run_metrics(result)
-    if controller_name != "driver":
-        # the same scenario, seed, perception and estimator driven by the driver model
-        from .analysis.metrics import driver_similarity
-
-        reference = simulate(scenario, make_controller("driver", ControllerContext(
-            vehicle=settings.vehicle, control_dt_s=settings.control_dt_s)), seed=seed,
-            settings=settings, perception=make_perception(perception_name,
-                                                          vehicle=settings.vehicle, **options),
-            estimator=_make_estimator(estimator_name, perception, settings.vehicle))
-        metrics.update(driver_similarity(result.log, reference.log))
-    metrics["perception"] = perception.name
-    metrics["estimator"] = estimator.name if estimator is not None else "none"
+    request = RunRequest(scenario_name, controller_name, seed, perception_name, estimator_name,
+                         faults, perception_options or {})
+    try:
+        run = run_by_name(request)
+        metrics = run_metrics(run.result)
+        if controller_name != "driver":
+            # the same scenario, seed, perception and estimator driven by the driver model,
+            # without faults
+            reference = run_by_name(dataclasses.replace(request, controller="driver",
+                                                        faults=""))
+            metrics.update(driver_similarity(run.result.log, reference.result.log))
+    except ValueError as exc:  # scenario, controller, policy, perception, fault errors
+        raise InputError(str(exc)) from None
+    metrics["perception"] = run.perception.name
+    metrics["estimator"] = run.estimator.name if run.estimator is not None else "none"
+    metrics["faults"] = faults
     if out_dir is not None:
-        params = getattr(controller, "params", None)
-        extra = {"controller_params": params} if dataclasses.is_dataclass(params) else {}
-        extra["perception"] = {"mode": perception.name, "calibration": perception.rig.to_dict(),
-                               **{k: v for k, v in vars(perception).items()
-                                  if dataclasses.is_dataclass(v) and k not in ("rig", "vehicle")}}
-        extra["estimator"] = ({"name": estimator.name, "settings": estimator.settings}
-                              if estimator is not None else {"name": "none"})
-        write_run(result, metrics, out_dir, extra)
+        write_run(run.result, metrics, out_dir, run_settings(run))
     return metrics
+
+
+DEFAULT_COMPARE_CONTROLLERS = ("driver", "deepdriving", "lqr", "lmpc", "nmpc", "lstm",
+                               "arbiter")
+
+
+def _cmd_compare(args) -> int:
+    from .analysis.compare import grid_requests, run_grid
+    from .analysis.report import write_report
+    from .controllers import controller_names
+    from .faults import FaultSpecError, parse_faults
+    from .sim import ScenarioError, load_scenario
+
+    out = args.out
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"--out {out} exists and is not an empty folder")
+    try:
+        for name in args.scenarios:
+            load_scenario(name)
+        for spec in args.faults or ():
+            parse_faults(spec)
+    except (ScenarioError, FaultSpecError) as exc:
+        raise InputError(str(exc)) from None
+    known = controller_names()
+    for name in args.controllers:
+        if name not in known:
+            raise InputError(f"unknown controller {name!r} (available: {', '.join(known)})")
+    faults = list(args.faults) if args.faults else [""]
+    if args.no_fault_free is False and args.faults:
+        faults = [""] + faults
+    arbiter_only = [f for f in faults if f and any(
+        k not in ("dropout", "frozen", "nan", "wrong", "latency", "actuator-lag")
+        for k in (x.kind for x in parse_faults(f)))]
+    if arbiter_only and any(not c.startswith("arbiter") for c in args.controllers):
+        raise InputError(f"fault spec {arbiter_only[0]!r} acts inside the arbiter; give only "
+                         f"arbiter controllers with it")
+    if args.perception == "state" and any(faults):
+        raise InputError("--faults needs camera perception (truth, noisy or cnn)")
+    requests = grid_requests(args.scenarios, args.controllers, args.seeds, faults,
+                             args.perception, args.estimator)
+    try:
+        runs = run_grid(requests, jobs=args.jobs, reference=not args.no_reference,
+                        progress=not args.quiet)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    command = "hybrid-drive " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["compare"] else ""
+    write_report(runs, out, command)
+    collisions = sum(g.metrics["collisions"] for g in runs if not g.reference)
+    departures = sum(g.metrics["lane_departures"] for g in runs if not g.reference)
+    print(f"hybrid-drive compare: {len(requests)} runs ({len(runs) - len(requests)} driver "
+          f"references), {collisions} collisions, {departures} lane departures; report: "
+          f"{out / 'report.html'} (and report.md, metrics.csv, lane_changes.csv)")
+    return 0
 
 
 def _cmd_scenarios(args) -> int:
@@ -128,7 +143,7 @@ def _cnn_options(args) -> dict:
 
 def _cmd_simulate(args) -> int:
     metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception,
-                       args.estimator, _cnn_options(args))
+                       args.estimator, _cnn_options(args), "; ".join(args.faults or ()))
     print(_summary(metrics, args.out))
     return 0
 
@@ -409,10 +424,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenery the cameras see with --perception cnn (default highway)")
     p.add_argument("--condition", choices=CONDITIONS, default=None,
                    help="weather / light with --perception cnn (default clear)")
+    p.add_argument("--faults", action="append", metavar="SPEC",
+                   help="inject faults, e.g. 'dropout:views=left,start=10,duration=2' "
+                        "(kinds and keys: README, 'Fault injection'); repeatable")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("compare", help="a grid of runs and the report comparing the "
+                                       "controllers (Markdown, HTML, CSV, figures)")
+    p.add_argument("--scenarios", nargs="+", required=True, metavar="SCENARIO")
+    p.add_argument("--controllers", nargs="+", default=list(DEFAULT_COMPARE_CONTROLLERS),
+                   metavar="CONTROLLER",
+                   help=f"default: {' '.join(DEFAULT_COMPARE_CONTROLLERS)}")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..N-1 (default 3)")
+    p.add_argument("--faults", action="append", metavar="SPEC",
+                   help="a fault spec; each one given is a column of the grid (repeatable); "
+                        "the fault-free runs are added unless --no-fault-free")
+    p.add_argument("--no-fault-free", action="store_true",
+                   help="with --faults: only the faulty runs")
+    p.add_argument("--perception", choices=["state", "truth", "noisy", "cnn"], default="truth")
+    p.add_argument("--estimator", choices=["none", "kf"], default=None)
+    p.add_argument("--jobs", type=_positive_int, default=1,
+                   help="worker processes (default 1; 2 on this 2-core machine)")
+    p.add_argument("--no-reference", action="store_true",
+                   help="no driver-model reference runs (no DTW / Frechet)")
+    p.add_argument("--out", type=Path, required=True, help="new (or empty) folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("dataset", help="make, check and look at RVD-like data sets")
     dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=_Parser)

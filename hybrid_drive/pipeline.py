@@ -307,8 +307,7 @@ class Pipeline:
         was_changing = planner.changing
         plan = planner.step(wanted, mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
                             mapview.d_l_right, mapview.d_r_left, mapview.d_r_right)
-        started = planner.changing if planner.changing is not None and was_changing is None \
-            else None
+        started = planner.changing if planner.changing not in (None, was_changing) else None
         v_cmd = speed_command(view.o_c, plan.intention, desired_speed, cog)
         cmap = CognitiveMap(mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
                             mapview.d_l_right, mapview.d_r_left, mapview.d_r_right,

@@ -151,6 +151,30 @@ def driver_similarity(log: dict, driver_log: dict) -> dict:
             "frechet_to_driver_m": float(similaritymeasures.frechet_dist(path_a, path_b))}
 
 
+def arbiter_metrics(log: dict, learned: str = "lstm") -> dict:
+    """How a run shared the car between its controllers (issue "Arbiter").
+
+    ``arbiter_switches``: changes of the active controller; ``time_on_learned_fraction``: share
+    of ticks on the learned policy; ``fallback_reasons``: ticks per reason among the ticks off
+    the learned policy (the arbiter's ``diag_reason``; empty for other controllers);
+    ``minimal_risk_activations``: starts of a minimal-risk manoeuvre.
+    """
+    source = log["active_controller"]
+    n = len(source)
+    switches = int(np.sum(source[1:] != source[:-1])) if n > 1 else 0
+    on_learned = source == learned
+    reasons: dict[str, int] = {}
+    if "diag_reason" in log:
+        for reason in log["diag_reason"][~on_learned]:
+            reasons[str(reason)] = reasons.get(str(reason), 0) + 1
+    risk = source == "minimal_risk"
+    activations = int(risk[0]) + int(np.sum(risk[1:] & ~risk[:-1])) if n else 0
+    return {"arbiter_switches": switches,
+            "time_on_learned_fraction": float(np.mean(on_learned)) if n else 0.0,
+            "fallback_reasons": dict(sorted(reasons.items())),
+            "minimal_risk_activations": activations}
+
+
 def _finite(values: np.ndarray) -> np.ndarray:
     return values[np.isfinite(values)]
 
@@ -165,8 +189,12 @@ def run_metrics(result) -> dict:
     ``max_lateral_accel_mps2``, ``sim_time_s``, ``wall_time_s``; and
     ``steering_reversal_rate_2hz_per_min`` (2 Hz / 0.1 degree), ``lane_changes_started``,
     ``lane_change_durations_s``, ``mean_lane_change_duration_s``, ``scenario``, ``controller``,
-    ``seed``; and the perception / estimator errors of :func:`estimation_metrics`.
+    ``seed``; the perception / estimator errors of :func:`estimation_metrics`; the controller
+    shares of :func:`arbiter_metrics`; and ``r79_lane_changes`` (UN R79's lane-change test of
+    every change, :func:`hybrid_drive.analysis.r79.lane_change_checks`).
     """
+    from .r79 import lane_change_checks
+
     log = result.log
     dt = result.settings.control_dt_s
     fs = 1.0 / dt
@@ -196,5 +224,7 @@ def run_metrics(result) -> dict:
         "sim_time_s": float(result.sim_time_s),
         "wall_time_s": float(result.wall_time_s),
         **estimation_metrics(log),
+        **arbiter_metrics(log),
+        "r79_lane_changes": lane_change_checks(result),
     }
 

@@ -370,6 +370,8 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
         if out.started_change is not None:
             lane_changes.append(LaneChange(out.started_change, t))
         if plan.completed is not None:
+            if not lane_changes or math.isfinite(lane_changes[-1].complete_t):
+                lane_changes.append(LaneChange(plan.completed, t))  # begun and done at once
             lane_changes[-1].complete_t = t
             nav.completed(plan.completed, t, s)
         if est is None:
