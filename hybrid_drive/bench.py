@@ -74,6 +74,16 @@ def run_bench(repeats: int = 5) -> dict:
     sim_realtime_factor_cnn
         ``sim_realtime_factor`` with ``--perception cnn`` (rendering and the network every
         tick), one run.
+    control_tick_ms_p99, control_tick_ms_median, control_tick_ms_max
+        The whole car-side stack for one tick, :class:`~hybrid_drive.pipeline.Pipeline` with
+        the committed perception CNN, the Kalman filter and the ``arbiter`` (LSTM and NMPC
+        side by side, the safety check with its recovery NMPC): three rendered 320x240 images
+        and the vehicle readings in, steering and speed out [ms], over every tick of
+        ``paper-a`` (both lane changes) replayed ``repeats`` times (the images rendered
+        beforehand: a car's cameras deliver them); target p99 <= 20 ms (a 50 Hz loop).
+    control_tick_ms_p99_without_cnn, control_tick_ms_median_without_cnn
+        The same ticks without the network: hold and freshness, eq. 2-6, the filter,
+        Algorithms 1-2 and the arbiter [ms].
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -121,6 +131,7 @@ def run_bench(repeats: int = 5) -> dict:
     if cnn["perception_imgs_per_s"] is not None:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
+        cnn.update(_control_tick(repeats))
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -146,6 +157,52 @@ def run_bench(repeats: int = 5) -> dict:
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "platform": platform.platform()},
     }
+
+
+def _control_tick(repeats: int) -> dict:
+    """``control_tick_ms_*`` and ``arbiter_tick_ms_*`` (see :func:`run_bench`)."""
+    from .controllers import make_controller
+    from .estimators import LaneKalmanFilter
+    from .pipeline import Pipeline
+    from .sim import BUILTIN_SCENARIOS, simulate
+    from .sim.render import Renderer
+    from .sim.scenery import make_scenery
+    from .types import SPEED, STEER, YAW_RATE, NavCommand
+
+    scenario = BUILTIN_SCENARIOS["paper-a"]
+    records = []
+    result = simulate(scenario, make_controller("arbiter"), seed=0,
+                      observer=records.append)
+    pipe = Pipeline(make_controller("arbiter"), perception_model="default")
+    renderer = Renderer(pipe.rig, make_scenery(result.road, "highway", "clear",
+                                               np.random.default_rng(0), traffic=False))
+    rng = np.random.default_rng(0)
+    frames = [renderer.render(r.scene, rng) for r in records]
+    log = result.log
+    ticks, rest = [], []
+    for _ in range(repeats):
+        pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
+                                          pipe.vehicle.cg_to_rear_m)
+        pipe.reset(0)
+        for k, (rec, images) in enumerate(zip(records, frames)):
+            st = rec.state
+            t0 = time.perf_counter()
+            percept = pipe.perceive(images)  # step(images=...) is these two calls
+            t1 = time.perf_counter()
+            pipe.step(rec.t, percept=percept, speed=st[SPEED], yaw_rate=st[YAW_RATE],
+                      steer=st[STEER], nav=NavCommand(int(log["g_navi"][k])),
+                      curvature=float(log["curvature_true"][k]),
+                      desired_speed=scenario.desired_speed_mps)
+            t2 = time.perf_counter()
+            ticks.append(t2 - t0)
+            rest.append(t2 - t1)
+    ms = np.array(ticks) * 1e3
+    return {"control_tick_ms_p99": round(float(np.percentile(ms, 99)), 2),
+            "control_tick_ms_median": round(float(np.median(ms)), 2),
+            "control_tick_ms_max": round(float(ms.max()), 2),
+            "control_tick_count": int(ms.size),
+            "control_tick_ms_p99_without_cnn": round(float(np.percentile(rest, 99)) * 1e3, 2),
+            "control_tick_ms_median_without_cnn": round(float(np.median(rest)) * 1e3, 2)}
 
 
 def _render_setup():

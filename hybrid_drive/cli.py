@@ -148,21 +148,58 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+DEMO_FAULT = "policy-saturated:start=10,duration=2"
+
+
 def _cmd_demo(args) -> int:
+    from .analysis.compare import run_grid
+    from .analysis.report import write_report
+    from .runs import RunRequest
+
     out = args.out
-    print("hybrid-drive demo: the human-like driver model through the paper's scenario (a)")
-    print("(two lanes, 40 km/h, stopped cars appear ahead at random moments) and a navigation-")
-    print("commanded lane change; outputs: metrics.json, log.parquet, trajectory.png.")
-    model = _load_perception(None)
-    for scenario in ("paper-a", "nav-change-left"):
-        metrics = _run_one(scenario, "driver", args.seed, out / scenario)
-        print(_summary(metrics, out / scenario))
+    report = out / "report"
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a folder")
+    if report.exists() and (not report.is_dir() or (any(report.iterdir())
+                                                    and not (report / "report.md").exists())):
+        raise InputError(f"{report} exists and does not hold an earlier demo report")
+    print("hybrid-drive demo: the whole pipeline on the paper's scenario (a) (two lanes, "
+          "40 km/h, stopped cars appear ahead): three rendered cameras -> perception CNN -> "
+          "eq. 2-6 -> Kalman filter -> Algorithms 1-2 -> LSTM and NMPC side by side -> "
+          "Simplex arbiter; then the same on exact camera labels, and with a fault injected "
+          f"into the learned policy ({DEMO_FAULT}), guarded and unguarded.")
+    seed = args.seed
+    requests = [RunRequest("paper-a", "arbiter", seed, "cnn", "kf"),
+                RunRequest("paper-a", "arbiter", seed, "truth", "kf"),
+                RunRequest("paper-a", "arbiter", seed, "truth", "kf", DEMO_FAULT),
+                RunRequest("paper-a", "arbiter-learned-only", seed, "truth", "kf", DEMO_FAULT)]
+    runs = run_grid(requests, jobs=2, progress=not args.quiet)
+    for g in runs:
+        if g.reference:
+            continue
+        r, m = g.request, g.metrics
+        state = "completed" if m["completed"] else "NOT completed"
+        print(f"  {r.scenario} / {r.controller} / {r.perception} perception"
+              f"{' / faults ' + r.faults if r.faults else ''}: {state}, {m['collisions']} "
+              f"collisions, {m['lane_departures']} lane departures, "
+              f"{m['time_on_learned_fraction']:.0%} of ticks on the LSTM, "
+              f"{m['arbiter_switches']} switches, {m['minimal_risk_activations']} minimal-risk "
+              f"manoeuvres")
+        if r.perception == "cnn" and m["collisions"]:
+            print("    the perception CNN saw the stopped car too late: its obstacle detection "
+                  "is the open weakness (README, 'Perception CNN'); the arbiter cannot avoid "
+                  "what perception does not report")
+    if report.exists() and any(report.iterdir()):
+        import shutil
+
+        shutil.rmtree(report)  # an earlier demo's report (checked above)
+    command = "hybrid-drive demo" + (f" --seed {seed}" if seed else "")
+    write_report(runs, report, command)
     cameras = out / "paper-a" / "cameras.png"
-    _demo_cameras(args.seed, cameras, model)
-    print(f"look at {out / 'paper-a' / 'trajectory.png'} for the lane changes and at {cameras} "
-          f"for what the three cameras saw as the first car came up: the exact labels (red / "
-          f"green / magenta) and the committed perception CNN's reading of the same images "
-          f"(yellow); 'hybrid-drive simulate --perception cnn' drives on the network")
+    _demo_cameras(seed, cameras, _load_perception(None))
+    print(f"report: {report / 'report.html'} (and report.md, metrics.csv, lane_changes.csv, "
+          f"figures/); the three camera views with the exact labels and the CNN's reading: "
+          f"{cameras}")
     return 0
 
 
@@ -400,6 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("hybrid-drive-demo"),
                    help="output folder (default: ./hybrid-drive-demo)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios")

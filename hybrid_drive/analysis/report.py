@@ -55,12 +55,20 @@ def _fmt(value, digits: int = 3) -> str:
     return f"{value:.{digits}g}"
 
 
+def label(g: GridRun, runs: list[GridRun]) -> str:
+    """The controller's name, with the perception mode when the runs mix modes."""
+    if len({x.request.perception for x in runs}) > 1:
+        return f"{g.request.controller} ({g.request.perception})"
+    return g.request.controller
+
+
 def _groups(runs: list[GridRun], by_faults: bool):
     groups = defaultdict(list)
     for g in runs:
         if g.reference:
             continue
-        key = (g.request.controller, g.request.faults) if by_faults else (g.request.controller,)
+        name = label(g, runs)
+        key = (name, g.request.faults) if by_faults else (name,)
         groups[key].append(g)
     return groups
 
@@ -139,7 +147,8 @@ def r79_rows(runs: list[GridRun]) -> list[dict]:
             continue
         r = g.request
         for i, lc in enumerate(g.r79):
-            out.append({"scenario": r.scenario, "controller": r.controller, "seed": r.seed,
+            out.append({"scenario": r.scenario, "controller": r.controller,
+                        "label": label(g, runs), "perception": r.perception, "seed": r.seed,
                         "faults": r.faults, "change": i, **lc})
     return out
 
@@ -148,7 +157,7 @@ def r79_table(runs: list[GridRun]) -> tuple[list[str], list[list]]:
     """UN R79 per controller and scenario."""
     groups = defaultdict(list)
     for row in r79_rows(runs):
-        groups[(row["controller"], row["scenario"], row["faults"])].append(row)
+        groups[(row["label"], row["scenario"], row["faults"])].append(row)
     head = ["controller", "scenario", "faults", "lane changes", "passed", "max accel [m/s^2]",
             "max jerk [m/s^3]", "longest manoeuvre [s]", "all continuous"]
     rows = []
@@ -163,12 +172,17 @@ def r79_table(runs: list[GridRun]) -> tuple[list[str], list[list]]:
 # --- figures --------------------------------------------------------------------------------
 
 def _figure_runs(runs: list[GridRun]) -> dict:
-    """Per scenario, the first seed's run of every controller (faultless where possible) and
-    the driver reference."""
+    """Per scenario, the first seed's run of every controller and the driver reference; with
+    up to three fault specs each faulty run too, with more only the runs without faults."""
     out: dict = defaultdict(dict)
+    specs = {g.request.faults for g in runs if g.request.faults}
     for g in runs:
         r = g.request
-        name = "driver (reference)" if g.reference else r.controller
+        name = "driver (reference)" if g.reference else label(g, runs)
+        if r.faults and not g.reference:
+            if len(specs) > 3:
+                continue
+            name = f"{name}, {r.faults}"
         have = out[r.scenario].get(name)
         better = have is None or (bool(have.request.faults) and not r.faults) or (
             have.request.faults == r.faults and r.seed < have.request.seed)

@@ -1,0 +1,76 @@
+"""The car-side entry point: images in, commands out, the same object the simulator drives."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_drive import Pipeline
+from hybrid_drive.controllers import make_controller
+from hybrid_drive.sim import BUILTIN_SCENARIOS, Road
+from hybrid_drive.sim.labels import exact_labels
+from hybrid_drive.sim.render import Renderer
+from hybrid_drive.sim.scene import Scene
+from hybrid_drive.sim.scenery import make_scenery
+
+README = Path(__file__).parent.parent / "README.md"
+
+
+@pytest.fixture(scope="module")
+def frames():
+    road = Road(BUILTIN_SCENARIOS["lane-keep-straight"].road)
+    x, y = road.to_cartesian(50.0, road.lane_centre_d(0))
+    scene = Scene(road, float(x), float(y), float(road.heading_at(50.0)), 50.0,
+                  road.lane_centre_d(0), 0.0, -1, ())
+    renderer = Renderer(Pipeline(make_controller("nmpc")).rig,
+                        make_scenery(road, "highway", "clear", np.random.default_rng(0)))
+    rng = np.random.default_rng(1)
+    return scene, [renderer.render(scene, rng) for _ in range(3)]
+
+
+def test_images_and_their_percept_give_the_same_commands(frames):
+    _, images = frames
+    a = Pipeline(make_controller("nmpc"), perception_model="default")
+    b = Pipeline(make_controller("nmpc"), perception_model=a.perception_model)
+    reading = dict(speed=16.7, yaw_rate=0.0, steer=0.0)
+    for k, frame in enumerate(images):
+        out_a = a.step(0.05 * k, images=frame, **reading)
+        out_b = b.step(0.05 * k, percept=a.perception_model.perceive_images(frame), **reading)
+        assert out_a.steer == out_b.steer and out_a.speed == out_b.speed
+        assert out_a.source == "nmpc" and out_a.healthy
+
+
+def test_a_frozen_camera_is_seen_and_ages(frames):
+    _, images = frames
+    pipe = Pipeline(make_controller("nmpc"), perception_model="default")
+    ages = [pipe.step(0.05 * k, images=images[0], speed=16.7, yaw_rate=0.0,
+                      steer=0.0).perception_age_s for k in range(8)]
+    # the same bytes again and again: no fresh reading after the first tick
+    assert ages[0] == 0.0 and ages[-1] == pytest.approx(7 * 0.05)
+    out = pipe.step(0.4, images=images[1], speed=16.7, yaw_rate=0.0, steer=0.0)
+    assert out.perception_age_s == 0.0
+
+
+def test_labels_drive_it_too_and_bad_calls_are_refused(frames):
+    scene, _ = frames
+    pipe = Pipeline(make_controller("lqr"))
+    out = pipe.step(0.0, percept=exact_labels(scene, pipe.rig), speed=16.7, yaw_rate=0.0,
+                    steer=0.0)
+    assert abs(out.lane.offset) < 1e-6 and out.healthy and np.isfinite(out.steer)
+    with pytest.raises(ValueError, match="exactly one"):
+        pipe.step(0.0, speed=1.0, yaw_rate=0.0, steer=0.0)
+    with pytest.raises(ValueError, match="perception_model"):
+        pipe.step(0.0, images=np.zeros((3, 240, 320, 3), np.uint8), speed=1.0, yaw_rate=0.0,
+                  steer=0.0)
+    with pytest.raises(ValueError, match="max_reading_age_s"):
+        Pipeline(make_controller("lqr"), max_reading_age_s=-1.0)
+
+
+def test_the_readme_example_runs():
+    text = README.read_text()
+    block = re.search(r"<!-- pipeline example -->\s*```python\n(.*?)```", text, re.S)
+    assert block, "README lost its pipeline example"
+    namespace: dict = {}
+    exec(compile(block.group(1), "README.md", "exec"), namespace)
+    assert np.isfinite(namespace["out"].steer)
