@@ -1,5 +1,6 @@
 """The command line: outputs, determinism, and one-line errors with exit code 2."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -90,13 +91,85 @@ def test_bad_scenario_files(tmp_path, body, message):
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_demo_says_where_its_outputs_are(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+def test_demo_runs_the_whole_pipeline_and_says_where_its_report_is(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert str(tmp_path / "demo" / "paper-a" / "trajectory.png") in out
-    assert (tmp_path / "demo" / "nav-change-left" / "metrics.json").exists()
+    report = tmp_path / "demo" / "report"
+    assert str(report / "report.html") in out
+    rows = list(csv.DictReader(open(report / "metrics.csv")))
+    runs = {(r["controller"], r["perception"], r["faults"]) for r in rows if r["reference"] == "0"}
+    fault = "policy-saturated:start=10,duration=2"
+    assert runs == {("arbiter", "cnn", ""), ("arbiter", "truth", ""), ("arbiter", "truth", fault),
+                    ("arbiter-learned-only", "truth", fault)}
+    by = {(r["controller"], r["perception"], r["faults"]): r for r in rows}
+    guarded, alone = by[("arbiter", "truth", fault)], by[("arbiter-learned-only", "truth", fault)]
+    assert guarded["collisions"] == "0" and guarded["lane_departures"] == "0"
+    assert int(alone["lane_departures"]) + int(alone["collisions"]) > 0
     cameras = tmp_path / "demo" / "paper-a" / "cameras.png"
     assert str(cameras) in out and cameras.read_bytes()[:4] == b"\x89PNG"
+    # a second demo replaces its own report, nothing else
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--quiet"]) == 0
+
+
+def test_compare_writes_the_report(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--scenarios", "nav-change-left", "--controllers", "nmpc", "lstm",
+                 "--seeds", "1", "--quiet", "--out", str(out)]) == 0
+    assert str(out / "report.html") in capsys.readouterr().out
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [(r["controller"], r["reference"]) for r in rows] == [("nmpc", "0"), ("lstm", "0"),
+                                                                ("driver", "1")]
+    assert float(rows[0]["dtw_to_driver_m"]) > 0 and rows[2]["dtw_to_driver_m"] == "0.0"
+    changes = list(csv.DictReader(open(out / "lane_changes.csv")))
+    assert {c["controller"] for c in changes} == {"nmpc", "lstm"}
+    assert next(c for c in changes if c["controller"] == "nmpc")["passed"] == "True"
+    md = (out / "report.md").read_text()
+    for title in ("## Safety", "## Tracking", "## Ranking", "## UN R79", "figures/"):
+        assert title in md
+    assert "<table>" in (out / "report.html").read_text()
+    assert (out / "figures" / "nav-change-left.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--controllers", "pilot"], "unknown controller 'pilot'"),
+    (["--controllers", "nmpc", "--faults", "nmpc-fail"], "acts inside the arbiter"),
+    (["--controllers", "arbiter", "--faults", "smoke"], "unknown fault 'smoke'"),
+    (["--scenarios", "paper-z"], "unknown scenario"),
+])
+def test_compare_bad_input(tmp_path, args, message):
+    out = tmp_path / "cmp"
+    base = ["compare", "--seeds", "1", "--out", str(out)]
+    if "--scenarios" not in args:
+        base += ["--scenarios", "paper-a"]
+    proc = _run(*base, *args)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_compare_keeps_an_existing_folder(tmp_path):
+    out = tmp_path / "cmp"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    proc = _run("compare", "--scenarios", "paper-a", "--seeds", "1", "--out", str(out))
+    assert proc.returncode == 2 and "not an empty folder" in proc.stderr
+    assert (out / "mine.txt").read_text() == "keep"
+
+
+def test_simulate_with_faults(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "paper-a", "--controller", "arbiter", "--estimator",
+                 "kf", "--faults", "policy-wrong-sign:start=10,duration=2", "--out",
+                 str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["collisions"] == 0 and metrics["lane_departures"] == 0
+    assert 0.5 < metrics["time_on_learned_fraction"] < 1.0 and metrics["arbiter_switches"] >= 2
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["faults"]["resolved"][0]["start_s"] == 10.0
+    assert settings["arbiter"]["mode"] == "simplex"
+    proc = _run("simulate", "--scenario", "paper-a", "--controller", "lstm", "--faults",
+                "policy-saturated", "--out", str(tmp_path / "bad"))
+    assert proc.returncode == 2 and "acts inside the arbiter" in proc.stderr
+    assert not (tmp_path / "bad").exists()
 
 
 def test_bench_reports_the_realtime_factor(tmp_path, capsys):
