@@ -44,6 +44,7 @@ check would have to run on every weight), so it adds no assurance over ``simplex
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -55,7 +56,6 @@ from .types import ControlObservation, SteeringCommand
 MODES = ("simplex", "learned-only", "mpc-only")
 #: The arbiter's states, as logged in ``diag_arbiter_state``.
 LEARNED, MPC, MINIMAL_RISK = 0, 1, 2
-_STATE_NAMES = {LEARNED: "learned", MPC: "mpc", MINIMAL_RISK: "minimal_risk"}
 
 
 @dataclass(frozen=True)
@@ -287,8 +287,6 @@ class Arbiter:
     # --- the tick -----------------------------------------------------------------------------
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Both commands, the check, and the command sent (class docstring)."""
-        import time
-
         from .planners.lateral import clip_command, tracking_state
 
         s, vp, dt = self.settings, self.vehicle, obs.dt
@@ -391,11 +389,6 @@ class Arbiter:
         x = np.array([min(max(lane.offset, -limit), limit), lane.heading - psi_ff,
                       obs.steer - u_ff])
         return float(u_ff - k @ x)
-
-
-def state_name(state: int) -> str:
-    """``learned``, ``mpc`` or ``minimal_risk`` for a logged ``diag_arbiter_state``."""
-    return _STATE_NAMES[int(state)]
 
 
 def make_arbiter(context, mode: str = "simplex") -> Arbiter:
