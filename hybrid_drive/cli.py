@@ -76,7 +76,7 @@ def _cmd_compare(args) -> int:
     from .analysis.compare import grid_requests, run_grid
     from .analysis.report import write_report
     from .controllers import controller_names
-    from .faults import FaultSpecError, parse_faults
+    from .faults import ARBITER_KINDS, FaultSpecError, parse_faults
     from .sim import ScenarioError, load_scenario
 
     out = args.out
@@ -94,11 +94,10 @@ def _cmd_compare(args) -> int:
         if name not in known:
             raise InputError(f"unknown controller {name!r} (available: {', '.join(known)})")
     faults = list(args.faults) if args.faults else [""]
-    if args.no_fault_free is False and args.faults:
+    if args.faults and not args.no_fault_free:
         faults = [""] + faults
     arbiter_only = [f for f in faults if f and any(
-        k not in ("dropout", "frozen", "nan", "wrong", "latency", "actuator-lag")
-        for k in (x.kind for x in parse_faults(f)))]
+        x.kind in ARBITER_KINDS for x in parse_faults(f))]
     if arbiter_only and any(not c.startswith("arbiter") for c in args.controllers):
         raise InputError(f"fault spec {arbiter_only[0]!r} acts inside the arbiter; give only "
                          f"arbiter controllers with it")

@@ -44,6 +44,8 @@ from .camera import VIEWS
 PERCEPTION_KINDS = ("dropout", "frozen", "nan", "wrong", "latency")
 POLICY_KINDS = ("policy-saturated", "policy-oscillating", "policy-wrong-sign")
 KINDS = PERCEPTION_KINDS + POLICY_KINDS + ("nmpc-fail", "actuator-lag")
+#: The kinds that act inside the arbiter (they need the learned policy and the NMPC).
+ARBITER_KINDS = POLICY_KINDS + ("nmpc-fail",)
 _KEYS = {"start", "duration", "views", "delay", "amplitude", "hz", "factor"}
 #: Window the start of a fault is drawn from when the spec gives none [s].
 START_WINDOW_S = (5.0, 25.0)

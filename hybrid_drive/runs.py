@@ -91,7 +91,7 @@ def run_by_name(request: RunRequest) -> Run:
         A bad scenario, controller, perception, estimator or fault spec (the message names it).
     """
     from .controllers import ControllerContext, make_controller
-    from .faults import PERCEPTION_KINDS, FaultPlan
+    from .faults import ARBITER_KINDS, FaultPlan
     from .sim import SimSettings, load_scenario, simulate
     from .sim.perception import make_perception
 
@@ -99,7 +99,7 @@ def run_by_name(request: RunRequest) -> Run:
     settings = SimSettings()
     faults = FaultPlan.parse(request.faults) if request.faults else None
     if faults is not None and not request.controller.startswith("arbiter"):
-        inner = [k for k in faults.kinds if k not in PERCEPTION_KINDS + ("actuator-lag",)]
+        inner = [k for k in faults.kinds if k in ARBITER_KINDS]
         if inner:
             raise ValueError(f"fault {inner[0]} acts inside the arbiter (it needs the learned "
                              f"policy and the NMPC side by side); use --controller arbiter, "
