@@ -359,8 +359,7 @@ class Arbiter:
         else:
             self._handing_over = False
             hold = float(mpc_cmd.steer) if not mpc_failed else self._lane_hold(obs)
-            kappa = obs.lane.curvature if math.isfinite(obs.lane.curvature) else 0.0
-            u_ff = self.mpc.model.feedforward(kappa)[0]
+            u_ff = self._feedforward(obs)[0]
             band = s.minimal_risk_steer_rad
             u = clip_command(hold, last, vp, dt, u_ff - band, u_ff + band)
             max_speed = 0.0
@@ -375,13 +374,18 @@ class Arbiter:
                   MINIMAL_RISK: "minimal_risk"}[state]
         return SteeringCommand(u, source, diag, max_speed)
 
+    def _feedforward(self, obs: ControlObservation) -> tuple[float, float]:
+        """The curve's steady-state (steering, heading); a straight road when the curvature is
+        unknown."""
+        kappa = obs.lane.curvature
+        return self.mpc.model.feedforward(kappa if math.isfinite(kappa) else 0.0)
+
     def _lane_hold(self, obs: ControlObservation) -> float:
         """The minimal-risk steering without the NMPC: the LQR law on the ego lane's centre
         (stateless, no solver, the offset limited as the LQR controller limits it); the
         curve's feed-forward when the lane state is unknown."""
         lane = obs.lane
-        kappa = lane.curvature if math.isfinite(lane.curvature) else 0.0
-        u_ff, psi_ff = self.mpc.model.feedforward(kappa)
+        u_ff, psi_ff = self._feedforward(obs)
         if not (math.isfinite(lane.offset) and math.isfinite(lane.heading)):
             return u_ff
         limit = self.lane_hold.settings.max_offset_m

@@ -180,10 +180,10 @@ def _control_tick(repeats: int) -> dict:
     frames = [renderer.render(r.scene, rng) for r in records]
     log = result.log
     ticks, rest = [], []
+    pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
+                                      pipe.vehicle.cg_to_rear_m)
     for _ in range(repeats):
-        pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
-                                          pipe.vehicle.cg_to_rear_m)
-        pipe.reset(0)
+        pipe.reset(0)  # the filter too
         for k, (rec, images) in enumerate(zip(records, frames)):
             st = rec.state
             t0 = time.perf_counter()

@@ -76,31 +76,27 @@ def _cmd_compare(args) -> int:
     from .analysis.compare import grid_requests, run_grid
     from .analysis.report import write_report
     from .controllers import controller_names
-    from .faults import ARBITER_KINDS, FaultSpecError, parse_faults
+    from .faults import FaultSpecError, check_controller, parse_faults
     from .sim import ScenarioError, load_scenario
 
     out = args.out
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"--out {out} exists and is not an empty folder")
-    try:
-        for name in args.scenarios:
-            load_scenario(name)
-        for spec in args.faults or ():
-            parse_faults(spec)
-    except (ScenarioError, FaultSpecError) as exc:
-        raise InputError(str(exc)) from None
     known = controller_names()
     for name in args.controllers:
         if name not in known:
             raise InputError(f"unknown controller {name!r} (available: {', '.join(known)})")
+    try:
+        for name in args.scenarios:
+            load_scenario(name)
+        for spec in args.faults or ():
+            for controller in args.controllers:
+                check_controller(parse_faults(spec), controller)
+    except (ScenarioError, FaultSpecError) as exc:
+        raise InputError(str(exc)) from None
     faults = list(args.faults) if args.faults else [""]
     if args.faults and not args.no_fault_free:
         faults = [""] + faults
-    arbiter_only = [f for f in faults if f and any(
-        x.kind in ARBITER_KINDS for x in parse_faults(f))]
-    if arbiter_only and any(not c.startswith("arbiter") for c in args.controllers):
-        raise InputError(f"fault spec {arbiter_only[0]!r} acts inside the arbiter; give only "
-                         f"arbiter controllers with it")
     if args.perception == "state" and any(faults):
         raise InputError("--faults needs camera perception (truth, noisy or cnn)")
     requests = grid_requests(args.scenarios, args.controllers, args.seeds, faults,

@@ -55,6 +55,23 @@ class FaultSpecError(ValueError):
     """A ``--faults`` spec is malformed; the message names the problem."""
 
 
+def check_controller(faults, controller: str) -> None:
+    """Refuse faults that act inside the arbiter for a controller that is not one.
+
+    Raises
+    ------
+    FaultSpecError
+        Naming the first such fault.
+    """
+    if controller.startswith("arbiter"):
+        return
+    inner = [f.kind for f in faults if f.kind in ARBITER_KINDS]
+    if inner:
+        raise FaultSpecError(f"fault {inner[0]} acts inside the arbiter (it needs the learned "
+                             f"policy and the NMPC side by side); use --controller arbiter, "
+                             f"arbiter-learned-only or arbiter-mpc-only")
+
+
 @dataclass(frozen=True)
 class Fault:
     """One injected fault (module docstring).

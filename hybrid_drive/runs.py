@@ -91,19 +91,15 @@ def run_by_name(request: RunRequest) -> Run:
         A bad scenario, controller, perception, estimator or fault spec (the message names it).
     """
     from .controllers import ControllerContext, make_controller
-    from .faults import ARBITER_KINDS, FaultPlan
+    from .faults import FaultPlan, check_controller
     from .sim import SimSettings, load_scenario, simulate
     from .sim.perception import make_perception
 
     scenario = load_scenario(request.scenario)
     settings = SimSettings()
     faults = FaultPlan.parse(request.faults) if request.faults else None
-    if faults is not None and not request.controller.startswith("arbiter"):
-        inner = [k for k in faults.kinds if k in ARBITER_KINDS]
-        if inner:
-            raise ValueError(f"fault {inner[0]} acts inside the arbiter (it needs the learned "
-                             f"policy and the NMPC side by side); use --controller arbiter, "
-                             f"arbiter-learned-only or arbiter-mpc-only")
+    if faults is not None:
+        check_controller(faults.faults, request.controller)
     controller = make_controller(request.controller, ControllerContext(
         vehicle=settings.vehicle, control_dt_s=settings.control_dt_s,
         options={"faults": faults} if faults is not None else {}))
