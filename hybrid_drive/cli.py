@@ -116,6 +116,33 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import BackendError, SpecError, SweepError, load_spec, run_sweep
+    from .sweep import write_sweep_report
+
+    try:
+        spec = load_spec(args.spec)
+        if args.address and args.backend != "ray":
+            raise SweepError("--address applies to --backend ray only")
+        outcome = run_sweep(spec, args.out, args.backend, args.jobs, args.address, args.resume,
+                            progress=not args.quiet)
+    except (SpecError, SweepError, BackendError) as exc:
+        raise InputError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"hybrid-drive sweep: interrupted; the finished runs are in {args.out / 'runs'}; "
+              f"'--resume' continues", file=sys.stderr)
+        return 130
+    command = "hybrid-drive " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["sweep"] else ""
+    report = write_sweep_report(args.out, command)
+    lost = (f"; {len(outcome.lost)} runs lost to dead workers (run again with --resume)"
+            if outcome.lost else "")
+    print(f"hybrid-drive sweep: {outcome.total} runs ({outcome.skipped} done before, "
+          f"{outcome.finished} now in {outcome.wall_s:.1f} s, {outcome.errors} raised: "
+          f"status and error columns){lost}; results: {args.out / 'results.parquet'}, "
+          f"report: {report / 'report.html'}")
+    return 1 if outcome.lost else 0
+
+
 def _cmd_scenarios(args) -> int:
     from .sim import BUILTIN_SCENARIOS
 
@@ -486,6 +513,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="new (or empty) folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("sweep", help="a sweep file's runs (scenarios x parameters x faults x "
+                                     "controllers x seeds) on this machine or a Ray cluster, "
+                                     "into a resumable Parquet data set and a report")
+    p.add_argument("--spec", type=Path, required=True,
+                   help="sweep file (.toml or .json; keys: README, 'Sweeps')")
+    p.add_argument("--out", type=Path, required=True,
+                   help="new (or empty) folder; with --resume, the sweep's folder")
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="local: a process pool here (default); ray: one Ray task per run")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (HOST:PORT, ray://HOST:PORT or auto); without "
+                        "it --backend ray starts a local Ray")
+    p.add_argument("--jobs", type=_non_negative_int, default=2,
+                   help="worker processes, or the local Ray's CPUs (default 2); with "
+                        "--address, 0 keeps all the cluster's CPUs busy")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the sweep in --out: only the runs without a row")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("dataset", help="make, check and look at RVD-like data sets")
     dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=_Parser)

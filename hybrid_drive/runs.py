@@ -46,8 +46,8 @@ class RunRequest:
 
     Attributes
     ----------
-    scenario : str
-        Built-in name or a ``.toml`` / ``.json`` file.
+    scenario : str or Scenario
+        Built-in name, a ``.toml`` / ``.json`` file, or a scenario itself (a sweep's variant).
     controller : str
         Registered controller name.
     seed : int
@@ -58,16 +58,21 @@ class RunRequest:
     faults : str
         A ``--faults`` spec (empty: none).
     perception_options : dict
-        ``make_perception`` options (``cnn``: weights, scene class, condition).
+        ``make_perception`` options (``cnn``: weights, scene class, condition; ``noisy``:
+        noise).
+    driver : dict
+        :class:`~hybrid_drive.sim.driver.DriverParams` fields set on the driver model (the
+        ``driver`` controller and the driver reference); empty: the seed's driver as drawn.
     """
 
-    scenario: str
+    scenario: object
     controller: str
     seed: int = 0
     perception: str = "truth"
     estimator: str | None = None
     faults: str = ""
     perception_options: dict = field(default_factory=dict)
+    driver: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -92,17 +97,20 @@ def run_by_name(request: RunRequest) -> Run:
     """
     from .controllers import ControllerContext, make_controller
     from .faults import FaultPlan, check_controller
-    from .sim import SimSettings, load_scenario, simulate
+    from .sim import Scenario, SimSettings, load_scenario, simulate
     from .sim.perception import make_perception
 
-    scenario = load_scenario(request.scenario)
+    scenario = (request.scenario if isinstance(request.scenario, Scenario)
+                else load_scenario(request.scenario))
     settings = SimSettings()
     faults = FaultPlan.parse(request.faults) if request.faults else None
     if faults is not None:
         check_controller(faults.faults, request.controller)
+    options = {"faults": faults} if faults is not None else {}
+    if request.controller == "driver" and request.driver:
+        options["driver_overrides"] = request.driver
     controller = make_controller(request.controller, ControllerContext(
-        vehicle=settings.vehicle, control_dt_s=settings.control_dt_s,
-        options={"faults": faults} if faults is not None else {}))
+        vehicle=settings.vehicle, control_dt_s=settings.control_dt_s, options=options))
     perception = make_perception(request.perception, vehicle=settings.vehicle,
                                  **request.perception_options)
     estimator = make_estimator(request.estimator, perception, settings.vehicle)

@@ -41,19 +41,30 @@ def grid_requests(scenarios, controllers, seeds: int, faults=("",), perception: 
             for sc in scenarios for f in faults for c in controllers for seed in range(seeds)]
 
 
-def _run(request: RunRequest, reference: bool = False) -> GridRun:
-    from .metrics import run_metrics
-    from ..runs import run_by_name
-
-    run = run_by_name(request)
-    metrics = run_metrics(run.result)
-    r79 = metrics.pop("r79_lane_changes")
-    log = run.result.log
+def trace_of(log: dict) -> dict:
+    """The signals of a run log the report's figures need (:data:`TRACE_COLUMNS`, and the
+    arbiter's two candidate commands where logged)."""
     trace = {k: np.asarray(log[k], dtype=float) for k in TRACE_COLUMNS}
     for key in ("diag_learned_steer", "diag_mpc_steer"):
         if key in log:
             trace[key] = np.asarray(log[key], dtype=float)
-    return GridRun(request, metrics, r79, trace, reference)
+    return trace
+
+
+def summarize(run) -> tuple[dict, list, dict]:
+    """A finished :class:`~hybrid_drive.runs.Run` as (metrics without the R79 list, R79
+    checks per lane change, trace)."""
+    from .metrics import run_metrics
+
+    metrics = run_metrics(run.result)
+    r79 = metrics.pop("r79_lane_changes")
+    return metrics, r79, trace_of(run.result.log)
+
+
+def _run(request: RunRequest, reference: bool = False) -> GridRun:
+    from ..runs import run_by_name
+
+    return GridRun(request, *summarize(run_by_name(request)), reference)
 
 
 def _run_packed(args):
@@ -121,7 +132,14 @@ def scalar_row(g: GridRun) -> dict:
     row = {"scenario": r.scenario, "controller": r.controller, "seed": r.seed,
            "faults": r.faults, "perception": r.perception,
            "estimator": r.estimator or "default", "reference": int(g.reference)}
-    for key, value in g.metrics.items():
+    return {**row, **scalar_metrics(g.metrics)}
+
+
+def scalar_metrics(metrics: dict) -> dict:
+    """The scalar metrics of a run for a table: dicts (fallback reasons) as ``key:value``
+    joined by spaces, lists left out, None as NaN; scenario, controller and seed left out."""
+    row = {}
+    for key, value in metrics.items():
         if key in ("scenario", "controller", "seed"):
             continue
         if isinstance(value, dict):

@@ -191,8 +191,10 @@ def _figure_runs(runs: list[GridRun]) -> dict:
     return out
 
 
-def write_figures(runs: list[GridRun], folder: Path) -> list[tuple[str, str]]:
-    """The figures; returns (scenario, file name) pairs."""
+def write_figures(runs: list[GridRun], folder: Path, max_figures: int | None = None
+                  ) -> list[tuple[str, str]]:
+    """The figures, of the first ``max_figures`` scenarios (all: None); returns (scenario,
+    file name) pairs."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,8 +203,10 @@ def write_figures(runs: list[GridRun], folder: Path) -> list[tuple[str, str]]:
 
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for scenario, by_name in _figure_runs(runs).items():
-        safe = scenario.replace("/", "_")
+    chosen = list(_figure_runs(runs).items())[:max_figures]
+    for index, (scenario, by_name) in enumerate(chosen):
+        safe = scenario.replace("/", "_") if len(scenario) <= 80 and "[" not in scenario \
+            else f"scenario-{index:03d}"
         fig, axes = plt.subplots(5, 1, figsize=(10, 14))
         ideal_drawn = False
         for name, g in by_name.items():
@@ -270,8 +274,10 @@ def sections(runs: list[GridRun]) -> list[tuple[str, str, tuple]]:
     ]
 
 
-def write_report(runs: list[GridRun], out: Path, command: str = "") -> Path:
-    """Write the report folder (module docstring); returns ``out``.
+def write_report(runs: list[GridRun], out: Path, command: str = "",
+                 max_figures: int | None = None) -> Path:
+    """Write the report folder (module docstring); returns ``out``. ``max_figures`` caps the
+    scenarios drawn (all: None); a sweep has many variants.
 
     Raises
     ------
@@ -296,7 +302,7 @@ def write_report(runs: list[GridRun], out: Path, command: str = "") -> Path:
             writer = csv.DictWriter(fh, fieldnames=fields)
             writer.writeheader()
             writer.writerows(lc)
-        figures = write_figures(runs, tmp / "figures")
+        figures = write_figures(runs, tmp / "figures", max_figures)
         secs = sections(runs)
         md = ["# hybrid-drive compare", ""]
         if command:
@@ -310,6 +316,11 @@ def write_report(runs: list[GridRun], out: Path, command: str = "") -> Path:
                      _html_table(head, table_rows)]
         md += ["## Figures", ""]
         body.append("<h2>Figures</h2>")
+        drawn = len({g.request.scenario for g in runs})
+        if len(figures) < drawn:
+            cap = f"The first {len(figures)} of {drawn} scenarios."
+            md += [cap, ""]
+            body.append(f"<p>{cap}</p>")
         for scenario, name in figures:
             md += [f"### {scenario}", "", f"![{scenario}](figures/{name})", ""]
             body += [f"<h3>{html.escape(scenario)}</h3>",

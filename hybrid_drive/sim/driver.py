@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -152,19 +152,28 @@ class DriverModel:
         Road-wheel steering limit of the car [rad].
     params : DriverParams or None
         A fixed driver; None draws a new driver from the seed at every :meth:`reset`.
+    overrides : dict, optional
+        :class:`DriverParams` fields set on top of the fixed or drawn driver (a sweep's
+        ``driver.*`` parameters); a bad name or value raises ``ValueError``.
     """
 
     name = "driver"
 
-    def __init__(self, max_steer: float, params: DriverParams | None = None) -> None:
+    def __init__(self, max_steer: float, params: DriverParams | None = None,
+                 overrides: dict | None = None) -> None:
         self.max_steer = max_steer
         self.fixed_params = params
+        self.overrides = dict(overrides or {})
+        unknown = sorted(set(self.overrides) - {f.name for f in fields(DriverParams)})
+        if unknown:
+            raise ValueError(f"unknown driver parameter {unknown[0]!r} (available: "
+                             f"{', '.join(f.name for f in fields(DriverParams))})")
         self.reset(0)
 
     def reset(self, seed: int | None = None) -> None:
         """Start a run; draws the driver (if not fixed) and the noise from ``seed``."""
         self._rng = np.random.default_rng(seed)
-        self.params = self.fixed_params or sample_driver(self._rng)
+        self.params = replace(self.fixed_params or sample_driver(self._rng), **self.overrides)
         self._seen: deque[tuple[float, float]] | None = None
         self._prev: tuple[float, float] | None = None
         self._intended = 0.0
@@ -225,5 +234,5 @@ class DriverModel:
 
 @register("driver")
 def _make_driver(context: ControllerContext) -> DriverModel:
-    params = context.options.get("driver_params")
-    return DriverModel(context.vehicle.max_steer_rad, params)
+    return DriverModel(context.vehicle.max_steer_rad, context.options.get("driver_params"),
+                       context.options.get("driver_overrides"))

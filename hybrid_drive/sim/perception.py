@@ -212,7 +212,8 @@ def make_perception(name: str, rig: CameraRig | None = None,
     vehicle : VehicleParams, optional
         The car (its bumpers, for the ``state`` mode).
     **options
-        For ``cnn``: ``weights``, ``scene_class``, ``condition`` (imports torch).
+        For ``cnn``: ``weights``, ``scene_class``, ``condition`` (imports torch); for
+        ``noisy``: ``noise`` (a :class:`NoiseModel`).
     """
     rig = rig or CameraRig()
     if name == "cnn":
@@ -224,7 +225,7 @@ def make_perception(name: str, rig: CameraRig | None = None,
     if name == "truth":
         return TruthPerception(rig)
     if name == "noisy":
-        return NoisyPerception(rig)
+        return NoisyPerception(rig, noise=options.get("noise") or NoiseModel())
     raise ValueError(f"unknown perception mode {name!r}; choose one of {PERCEPTION_MODES}")
 
 
