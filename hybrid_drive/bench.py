@@ -408,3 +408,93 @@ def _lstm_step_ms(repeats: int) -> dict:
         stateful()
     return {"lstm_step_ms": round(ring, 4),
             "lstm_stateful_step_ms": round(_median_us(stateful, 300, repeats) / 1e3, 4)}
+
+
+#: The sweep benchmark's workload: ``runs`` seeds of this, without driver references.
+SWEEP_BENCH_SPEC = {"scenarios": ["paper-a"], "controllers": ["nmpc"], "perception": "truth",
+                    "reference": False}
+
+
+def run_sweep_bench(repeats: int = 3, runs: int = 32) -> dict:
+    """Throughput of ``hybrid-drive sweep`` on each backend with 1 and 2 workers.
+
+    The same sweep (:data:`SWEEP_BENCH_SPEC`, ``runs`` seeds: the NMPC on ``paper-a`` with
+    truth perception, about 0.5 s of work a run) into a new folder per measurement, the four
+    configurations interleaved ``repeats`` times; medians.
+
+    Figures
+    -------
+    sweep_local_runs_per_s_1, sweep_local_runs_per_s_2, sweep_ray_runs_per_s_1, sweep_ray_runs_per_s_2
+        Runs per second of the whole command's work (start of the worker pool or of a local
+        Ray included, the report not) with 1 and 2 workers.
+    sweep_local_speedup_2, sweep_ray_speedup_2
+        2-worker over 1-worker runs per second, per backend.
+    sweep_local_steady_runs_per_s_1, ..._2, sweep_ray_steady_runs_per_s_1, ..._2
+        The rate once every worker has delivered its first run (start-up of the workers,
+        imports and the first CasADi build left out): (runs - workers) / (time of the last
+        row - time of the workers-th row).
+    sweep_local_steady_speedup_2, sweep_ray_steady_speedup_2
+        Their 2-worker over 1-worker ratios.
+    sweep_ray_startup_s
+        Seconds to start the local Ray (``ray.init``).
+    sweep_ray_overhead_per_run_ms_1, sweep_ray_overhead_per_run_ms_2
+        Ray's cost per run against the local backend with as many workers, from the steady
+        rates: workers / Ray's rate - workers / the local rate [ms of a worker per run]
+        (Ray's start-up is ``sweep_ray_startup_s``; it also starts its workers then, so a
+        comparison of whole wall times would credit Ray with the local pool's start).
+    """
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from .sweep import run_sweep, spec_from_dict
+
+    spec = spec_from_dict({**SWEEP_BENCH_SPEC, "seeds": runs})
+    walls: dict = {(b, w): [] for b in ("local", "ray") for w in (1, 2)}
+    starts = []
+    root = Path(tempfile.mkdtemp(prefix="hybrid-drive-sweep-bench-"))
+    try:
+        for rep in range(repeats):
+            for (backend, workers), times in walls.items():
+                folder = root / f"{backend}-{workers}-{rep}"
+                outcome = run_sweep(spec, folder, backend, workers, progress=False)
+                if outcome.finished != runs or outcome.errors:
+                    raise RuntimeError(f"sweep bench: {backend} x {workers} finished "
+                                       f"{outcome.finished} of {runs} runs, "
+                                       f"{outcome.errors} errors")
+                arrived = outcome.row_times_s
+                steady = (runs - workers) / (arrived[-1] - arrived[workers - 1])
+                times.append((outcome.wall_s, outcome.startup_s, steady))
+                if backend == "ray":
+                    starts.append(outcome.startup_s)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+    def rate(b, w):
+        return runs / statistics.median(t for t, _, _ in walls[(b, w)])
+
+    def steady(b, w):
+        return statistics.median(r for _, _, r in walls[(b, w)])
+
+    def overhead_ms(w):
+        return (w / steady("ray", w) - w / steady("local", w)) * 1e3
+
+    return {
+        "sweep_workload": f"{runs} runs: nmpc on paper-a, truth perception, no references",
+        "sweep_local_runs_per_s_1": round(rate("local", 1), 3),
+        "sweep_local_runs_per_s_2": round(rate("local", 2), 3),
+        "sweep_ray_runs_per_s_1": round(rate("ray", 1), 3),
+        "sweep_ray_runs_per_s_2": round(rate("ray", 2), 3),
+        "sweep_local_speedup_2": round(rate("local", 2) / rate("local", 1), 2),
+        "sweep_ray_speedup_2": round(rate("ray", 2) / rate("ray", 1), 2),
+        **{f"sweep_{b}_steady_runs_per_s_{w}": round(steady(b, w), 3)
+           for b in ("local", "ray") for w in (1, 2)},
+        "sweep_local_steady_speedup_2": round(steady("local", 2) / steady("local", 1), 2),
+        "sweep_ray_steady_speedup_2": round(steady("ray", 2) / steady("ray", 1), 2),
+        "sweep_ray_startup_s": round(statistics.median(starts), 2),
+        "sweep_ray_overhead_per_run_ms_1": round(overhead_ms(1), 1),
+        "sweep_ray_overhead_per_run_ms_2": round(overhead_ms(2), 1),
+        "repeats": repeats,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "platform": platform.platform()},
+    }

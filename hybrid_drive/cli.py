@@ -136,6 +136,8 @@ def _cmd_sweep(args) -> int:
     report = write_sweep_report(args.out, command)
     lost = (f"; {len(outcome.lost)} runs lost to dead workers (run again with --resume)"
             if outcome.lost else "")
+    if outcome.restarts:
+        lost += f"; workers died {outcome.restarts} times, their runs were run again"
     print(f"hybrid-drive sweep: {outcome.total} runs ({outcome.skipped} done before, "
           f"{outcome.finished} now in {outcome.wall_s:.1f} s, {outcome.errors} raised: "
           f"status and error columns){lost}; results: {args.out / 'results.parquet'}, "
@@ -269,9 +271,16 @@ def _demo_cameras(seed: int, out: Path, model) -> None:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import run_bench
+    from .bench import run_bench, run_sweep_bench
+    from .sweep import BackendError
 
-    figures = run_bench(repeats=args.repeats)
+    if args.sweep:
+        try:
+            figures = run_sweep_bench(repeats=args.repeats or 3)
+        except BackendError as exc:
+            raise InputError(str(exc)) from None
+    else:
+        figures = run_bench(repeats=args.repeats or 5)
     text = json.dumps(figures, indent=2)
     print(text)
     if args.json is not None:
@@ -611,8 +620,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="performance figures as JSON")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON to this file")
-    p.add_argument("--repeats", type=_positive_int, default=5,
-                   help="repetitions per figure; medians are reported (default 5)")
+    p.add_argument("--repeats", type=_positive_int, default=None,
+                   help="repetitions per figure; medians are reported (default 5; 3 with "
+                        "--sweep)")
+    p.add_argument("--sweep", action="store_true",
+                   help="only the sweep's throughput: local and Ray backends, 1 and 2 workers")
     p.set_defaults(func=_cmd_bench)
     return parser
 

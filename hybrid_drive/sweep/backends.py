@@ -17,8 +17,10 @@ and counted in the outcome.
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
+import tempfile
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -35,6 +37,9 @@ CONNECT_TIMEOUT_S = 3.0
 
 BACKENDS = ("local", "ray")
 
+#: Ray's setting of how many one-second tries a join of a cluster makes (default 20).
+_RAY_JOIN_TRIES = "RAY_gcs_server_port_wait_time_s"
+
 
 class BackendError(RuntimeError):
     """The backend cannot run (Ray missing, address unreachable); the message says why."""
@@ -42,9 +47,11 @@ class BackendError(RuntimeError):
 
 @dataclass
 class Lost:
-    """Runs that did not finish because their worker died, by task index."""
+    """Runs that did not finish because their worker died, by task index, and the worker
+    pools replaced on the way."""
 
     indices: list
+    restarts: int = 0
 
 
 def _init_local_worker() -> None:
@@ -65,8 +72,10 @@ def run_local(tasks: list, jobs: int, run_fn, on_row) -> Lost:
     context = get_context("spawn")
     attempts: Counter = Counter()
     lost = []
+    restarts = -1
     queue = list(tasks)
     while queue:
+        restarts += 1
         pool = ProcessPoolExecutor(max(1, jobs), mp_context=context,
                                    initializer=_init_local_worker)
         try:
@@ -94,12 +103,18 @@ def run_local(tasks: list, jobs: int, run_fn, on_row) -> Lost:
             _terminate(pool)
             raise
         pool.shutdown(wait=True)
-    return Lost(sorted(t.index for t in lost))
+    return Lost(sorted(t.index for t in lost), max(0, restarts))
+
+
+#: The HTTP/2 client preface and an empty SETTINGS frame: a gRPC server (Ray's GCS, the
+#: Ray Client server) answers with a SETTINGS frame of its own.
+_HTTP2_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
 
 
 def _check_reachable(address: str) -> None:
-    """Fail within :data:`CONNECT_TIMEOUT_S` when nothing listens at ``address``
-    (``ray.init`` itself retries for about 20 s)."""
+    """Fail within about :data:`CONNECT_TIMEOUT_S` when nothing at ``address`` answers as a
+    gRPC server: ``ray.init`` itself tries for 20 s, and hangs for minutes on a port that
+    accepts and stays silent."""
     if address == "auto":
         return
     hostport = address.split("://", 1)[-1].rstrip("/")
@@ -108,10 +123,25 @@ def _check_reachable(address: str) -> None:
         raise BackendError(f"--address must be HOST:PORT, ray://HOST:PORT or auto, "
                            f"got {address!r}")
     try:
-        socket.create_connection((host.strip("[]"), int(port)),
-                                 timeout=CONNECT_TIMEOUT_S).close()
+        conn = socket.create_connection((host.strip("[]"), int(port)),
+                                        timeout=CONNECT_TIMEOUT_S)
     except OSError as exc:
         raise BackendError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+    try:
+        conn.sendall(_HTTP2_HELLO)
+        reply = b""
+        while len(reply) < 9:
+            chunk = conn.recv(9 - len(reply))
+            if not chunk:
+                break
+            reply += chunk
+    except OSError:  # a timeout included
+        reply = b""
+    finally:
+        conn.close()
+    if len(reply) < 9 or reply[3] != 4:
+        raise BackendError(f"cannot join the Ray cluster at {address}: it accepts connections "
+                           f"but gives no gRPC answer within {CONNECT_TIMEOUT_S:g} s")
 
 
 def import_ray():
@@ -137,18 +167,36 @@ def start_ray(jobs: int, address: str | None):
     kwargs = {"log_to_driver": False, "configure_logging": False}
     if address:
         _check_reachable(address)
+        # Ray tries to join for about 20 s, one try a second, and its C++ core logs every
+        # failed try on stderr: a few tries (the user's own setting wins), and the log is
+        # shown only if the join succeeds (a failure is the one line of the error)
+        saved = os.environ.get(_RAY_JOIN_TRIES)
+        os.environ.setdefault(_RAY_JOIN_TRIES, str(int(CONNECT_TIMEOUT_S)))
+        log = tempfile.TemporaryFile()
+        stderr = os.dup(2)
+        os.dup2(log.fileno(), 2)
         try:
             ray.init(address=address, **kwargs)
         except Exception as exc:  # ConnectionError, RuntimeError, ... by Ray version
             raise BackendError(f"cannot join the Ray cluster at {address}: {exc}") from None
+        else:
+            log.seek(0)
+            os.write(stderr, log.read())
+        finally:
+            os.dup2(stderr, 2)
+            os.close(stderr)
+            log.close()
+            if saved is None:
+                os.environ.pop(_RAY_JOIN_TRIES, None)
         return ray, jobs or int(ray.cluster_resources().get("CPU", 1)), True
     ray.init(num_cpus=max(1, jobs), include_dashboard=False, **kwargs)
     return ray, max(1, jobs), True
 
 
-def run_ray(tasks: list, jobs: int, run_fn, on_row, address: str | None = None) -> Lost:
-    """Run ``tasks`` as Ray tasks (module docstring)."""
-    ray, workers, started = start_ray(jobs, address)
+def run_ray(tasks: list, session, run_fn, on_row) -> Lost:
+    """Run ``tasks`` as Ray tasks (module docstring) in ``session``, what
+    :func:`start_ray` returned."""
+    ray, workers, _ = session
     remote = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1)(run_fn)
     lost = []
     queue = list(reversed(tasks))
@@ -173,7 +221,4 @@ def run_ray(tasks: list, jobs: int, run_fn, on_row, address: str | None = None) 
         for ref in inflight:
             ray.cancel(ref, force=True)
         raise
-    finally:
-        if started:
-            ray.shutdown()
     return Lost(sorted(lost))

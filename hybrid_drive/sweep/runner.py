@@ -13,12 +13,16 @@ import json
 import math
 import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import store
-from .backends import BACKENDS, run_local, run_ray
+from .backends import BACKENDS, run_local, run_ray, start_ray
 from .execute import execute_run
+
+
+LOCK_FILE = ".lock"
 
 
 class SweepError(ValueError):
@@ -41,8 +45,14 @@ class SweepOutcome:
         Of all rows in the folder, those with ``status = "error"``.
     lost : list of int
         Indices of runs whose worker died on every try (left for ``--resume``).
+    restarts : int
+        Worker pools replaced after a worker died (local backend).
     wall_s : float
         Seconds the backend ran (start-up included).
+    startup_s : float
+        Of those, the seconds Ray took to start or join (0 for the local backend).
+    row_times_s : list of float
+        When each row of this call arrived, seconds after the start.
     """
 
     total: int
@@ -50,11 +60,15 @@ class SweepOutcome:
     finished: int = 0
     errors: int = 0
     lost: list = field(default_factory=list)
+    restarts: int = 0
     wall_s: float = math.nan
+    startup_s: float = 0.0
+    row_times_s: list = field(default_factory=list)
 
 
 def prepare_folder(folder: Path, spec, tasks: list, resume: bool) -> dict[int, str]:
-    """Check ``folder`` for a new or resumed sweep; returns the finished run keys by index.
+    """Check ``folder`` for a new or resumed sweep (writing nothing but the removal of a
+    resumed sweep's half-written files); returns the finished run keys by index.
 
     Raises
     ------
@@ -64,12 +78,11 @@ def prepare_folder(folder: Path, spec, tasks: list, resume: bool) -> dict[int, s
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise SweepError(f"--out {folder} exists and is not a folder")
-    has_content = folder.is_dir() and any(folder.iterdir())
+    has_content = folder.is_dir() and any(p.name != LOCK_FILE for p in folder.iterdir())
     if not resume:
         if has_content:
             raise SweepError(f"--out {folder} is not empty; --resume continues the sweep "
                              f"in it, or choose a new folder")
-        store.write_spec(folder, spec.to_dict(), spec.digest(), len(tasks))
         return {}
     if not has_content:
         raise SweepError(f"--resume: {folder} holds no sweep to resume")
@@ -111,13 +124,47 @@ def run_sweep(spec, folder: Path, backend: str = "local", jobs: int = 2,
     KeyboardInterrupt
         Ctrl-C: the rows of finished runs are on disk; ``resume`` continues.
     """
-    from tqdm import tqdm
-
     if backend not in BACKENDS:
         raise SweepError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if address and backend != "ray":
         raise SweepError("--address applies to --backend ray only")
     tasks = spec.tasks()
+    with _exclusive(folder):
+        return _run_locked(spec, tasks, Path(folder), backend, jobs, address, resume,
+                           progress, run_fn)
+
+
+@contextmanager
+def _exclusive(folder: Path):
+    """Hold ``folder``'s lock (``.lock``, flock): two sweeps never write one folder."""
+    import fcntl
+
+    folder = Path(folder)
+    created = not folder.exists()
+    if folder.exists() and not folder.is_dir():
+        raise SweepError(f"--out {folder} exists and is not a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = open(folder / LOCK_FILE, "a+")
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SweepError(f"another sweep is running in {folder}") from None
+        yield
+    except BaseException:
+        if {p.name for p in folder.iterdir()} <= {LOCK_FILE}:  # a sweep that never started
+            lock.close()
+            (folder / LOCK_FILE).unlink(missing_ok=True)
+            if created:
+                folder.rmdir()
+        raise
+    finally:
+        lock.close()
+
+
+def _run_locked(spec, tasks, folder, backend, jobs, address, resume, progress, run_fn):
+    from tqdm import tqdm
+
     done = prepare_folder(folder, spec, tasks, resume)
     pending = [t for t in tasks if done.get(t.index) != t.key]
     outcome = SweepOutcome(total=len(tasks), skipped=len(tasks) - len(pending))
@@ -127,19 +174,27 @@ def run_sweep(spec, folder: Path, backend: str = "local", jobs: int = 2,
     def on_row(row: dict) -> None:
         store.write_row(folder, row)
         outcome.finished += 1
+        outcome.row_times_s.append(time.perf_counter() - start)
         bar.update()
 
     start = time.perf_counter()
+    # the backend is up before the folder is written: a sweep that cannot start leaves none
+    session = start_ray(jobs, address) if backend == "ray" and pending else None
+    outcome.startup_s = time.perf_counter() - start
     try:
+        if not resume:
+            store.write_spec(folder, spec.to_dict(), spec.digest(), len(tasks))
         if pending:
-            if backend == "local":
+            if session is None:
                 lost = run_local(pending, jobs, run_fn, on_row)
             else:
-                lost = run_ray(pending, jobs, run_fn, on_row, address)
-            outcome.lost = lost.indices
+                lost = run_ray(pending, session, run_fn, on_row)
+            outcome.lost, outcome.restarts = lost.indices, lost.restarts
     finally:
         outcome.wall_s = time.perf_counter() - start
         bar.close()
+        if session is not None and session[2]:
+            session[0].shutdown()
     status = store.read_rows(folder, ["status"])
     outcome.errors = sum(1 for s in status["status"].to_pylist() if s == "error") \
         if "status" in status.column_names else 0
