@@ -424,7 +424,7 @@ def run_sweep_bench(repeats: int = 3, runs: int = 32) -> dict:
 
     Figures
     -------
-    sweep_local_runs_per_s_1, sweep_local_runs_per_s_2, sweep_ray_runs_per_s_1, sweep_ray_runs_per_s_2
+    sweep_local_runs_per_s_1, sweep_local_runs_per_s_2, sweep_ray_runs_per_s_1, ..._2
         Runs per second of the whole command's work (start of the worker pool or of a local
         Ray included, the report not) with 1 and 2 workers.
     sweep_local_speedup_2, sweep_ray_speedup_2

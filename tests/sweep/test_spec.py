@@ -116,7 +116,8 @@ def test_an_invalid_spec_names_the_key_and_value(data, match):
 @pytest.mark.parametrize("parameters, match", [
     ({"obstacles[2].distance_m": [50]}, "obstacles\\[2\\].distance_m: scenario 'paper-a' has "
                                         "2 obstacles"),
-    ({"road.lane_width_m": [12]}, r"road.lane_width_m = 12 make scenario .paper-a. invalid: .*\(0, 10\]"),
+    ({"road.lane_width_m": [12]},
+     r"road.lane_width_m = 12 make scenario .paper-a. invalid: .*\(0, 10\]"),
     ({"speed_kmh": [500]}, "speed_kmh = 500 make scenario 'paper-a' invalid: desired speed"),
     ({"obstacles.distance_m": [2]}, "distance_m = 2 make .* on or behind the car"),
     ({"road.curvature_1pm": [0.5]}, "curvature_1pm = 0.5 make .*radius >= 5 m"),
