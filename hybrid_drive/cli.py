@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -124,7 +125,12 @@ def _cmd_sweep(args) -> int:
         spec = load_spec(args.spec)
         if args.address and args.backend != "ray":
             raise SweepError("--address applies to --backend ray only")
-        outcome = run_sweep(spec, args.out, args.backend, args.jobs, args.address, args.resume,
+        jobs = args.jobs
+        if jobs is None:
+            jobs = 0 if args.address else os.cpu_count() or 1
+        elif jobs == 0 and not args.address:
+            raise SweepError("--jobs 0 applies to --address only (all the cluster's CPUs)")
+        outcome = run_sweep(spec, args.out, args.backend, jobs, args.address, args.resume,
                             progress=not args.quiet)
     except (SpecError, SweepError, BackendError) as exc:
         raise InputError(str(exc)) from None
@@ -535,9 +541,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="Ray cluster address (HOST:PORT, ray://HOST:PORT or auto); without "
                         "it --backend ray starts a local Ray")
-    p.add_argument("--jobs", type=_non_negative_int, default=2,
-                   help="worker processes, or the local Ray's CPUs (default 2); with "
-                        "--address, 0 keeps all the cluster's CPUs busy")
+    p.add_argument("--jobs", type=_non_negative_int, default=None,
+                   help="worker processes, or the local Ray's CPUs (default: this machine's "
+                        "CPUs); with --address, the runs to keep going (default 0: all the "
+                        "cluster's CPUs)")
     p.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: only the runs without a row")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -275,9 +275,11 @@ def sections(runs: list[GridRun]) -> list[tuple[str, str, tuple]]:
 
 
 def write_report(runs: list[GridRun], out: Path, command: str = "",
-                 max_figures: int | None = None) -> Path:
+                 max_figures: int | None = None, title: str = "hybrid-drive compare",
+                 extra_sections: tuple = ()) -> Path:
     """Write the report folder (module docstring); returns ``out``. ``max_figures`` caps the
-    scenarios drawn (all: None); a sweep has many variants.
+    scenarios drawn (all: None; a sweep has many variants); ``extra_sections`` are more
+    (title, note, (header, rows)) tables after those of :func:`sections`.
 
     Raises
     ------
@@ -303,11 +305,11 @@ def write_report(runs: list[GridRun], out: Path, command: str = "",
             writer.writeheader()
             writer.writerows(lc)
         figures = write_figures(runs, tmp / "figures", max_figures)
-        secs = sections(runs)
-        md = ["# hybrid-drive compare", ""]
+        secs = sections(runs) + list(extra_sections)
+        md = [f"# {title}", ""]
         if command:
             md += [f"`{command}`", ""]
-        body = ["<h1>hybrid-drive compare</h1>"]
+        body = [f"<h1>{html.escape(title)}</h1>"]
         if command:
             body.append(f"<p><code>{html.escape(command)}</code></p>")
         for title, note, (head, table_rows) in secs:
@@ -330,7 +332,7 @@ def write_report(runs: list[GridRun], out: Path, command: str = "",
                  "table{border-collapse:collapse;font-size:13px}"
                  "td,th{border:1px solid #bbb;padding:3px 6px}img{max-width:100%}")
         (tmp / "report.html").write_text(
-            f"<!doctype html><html><head><meta charset='utf-8'><title>hybrid-drive compare"
+            f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
             f"</title><style>{style}</style></head><body>{''.join(body)}</body></html>\n")
         if out.exists():
             out.rmdir()

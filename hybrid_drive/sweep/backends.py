@@ -84,21 +84,19 @@ def run_local(tasks: list, jobs: int, run_fn, on_row) -> Lost:
             waiting = set(futures)
             while waiting:
                 done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
-                broken = False
+                if any(f.exception() is not None for f in done):
+                    # a worker died and broke the pool: every future resolves now, the runs
+                    # that finished are kept and the others go to a new pool
+                    done, waiting = done | wait(waiting).done, set()
                 for fut in sorted(done, key=lambda f: futures[f].index):
                     try:
                         row = fut.result()
                     except BrokenProcessPool:
-                        broken = True
-                        continue
-                    on_row(row)
-                if broken:  # every run not finished goes to a new pool
-                    for fut in waiting | {f for f in done if f.exception() is not None}:
                         task = futures[fut]
                         attempts[task.index] += 1
                         (lost if attempts[task.index] >= MAX_ATTEMPTS else queue).append(task)
-                    waiting = set()
-                    queue.sort(key=lambda t: t.index)
+                        continue
+                    on_row(row)
         except BaseException:
             _terminate(pool)
             raise

@@ -228,8 +228,8 @@ def grid_runs(folder: Path) -> list:
 
 
 def write_sweep_report(folder: Path, command: str = "", max_figures: int = 12) -> Path:
-    """``results.parquet`` and the compare report (``report/``) of the finished runs, each
-    replacing the earlier one whole."""
+    """``results.parquet`` and the compare report (``report/``) of the finished runs, with a
+    table of the runs that raised, each replacing the earlier one whole."""
     from ..analysis.report import write_report
 
     folder = Path(folder)
@@ -239,7 +239,14 @@ def write_sweep_report(folder: Path, command: str = "", max_figures: int = 12) -
     old = folder / ".report.old"
     for path in (fresh, old):
         shutil.rmtree(path, ignore_errors=True)
-    write_report(grid_runs(folder), fresh, command, max_figures)
+    failed = store.read_rows(folder, ["status", "variant", "controller", "seed", "faults",
+                                      "error"]).to_pylist()
+    failed = [[r["run_index"], r["variant"], r["controller"], r["seed"], r["faults"] or "-",
+               r["error"]] for r in failed if r.get("status") == "error"]
+    errors = ("Runs that raised", "Recorded with status = error; not in the tables above.",
+              (["run", "scenario", "controller", "seed", "faults", "error"], failed))
+    write_report(grid_runs(folder), fresh, command, max_figures, title="hybrid-drive sweep",
+                 extra_sections=(errors,) if failed else ())
     if final.exists():
         final.rename(old)
     fresh.rename(final)

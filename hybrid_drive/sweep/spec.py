@@ -144,8 +144,13 @@ class SweepSpec:
         return {k: v for k, v in dataclasses.asdict(self).items() if k != "source"}
 
     def digest(self) -> str:
-        """Hash of the resolved spec (``--resume`` refuses a sweep whose spec changed)."""
-        return _hash(self.to_dict())
+        """Hash of the resolved spec and of the scenarios it names, files' contents included
+        (``--resume`` refuses a sweep whose spec or scenarios changed)."""
+        from ..outputs import to_jsonable
+        from ..sim import load_scenario
+
+        return _hash({**self.to_dict(),
+                      "scenario_data": [to_jsonable(load_scenario(s)) for s in self.scenarios]})
 
     def tasks(self) -> list[SweepTask]:
         """The runs, in order (module docstring); builds and validates every variant.

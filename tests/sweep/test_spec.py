@@ -170,3 +170,15 @@ def test_every_combination_once_with_its_values(widths, speeds, seeds):
         sc = t.request.scenario
         assert sc.road.lane_width_m == t.parameters["road.lane_width_m"]
         assert math.isclose(sc.desired_speed_mps * 3.6, t.parameters["speed_kmh"])
+
+
+def test_the_digest_follows_the_spec_and_the_scenario_files(tmp_path):
+    road = tmp_path / "road.toml"
+    road.write_text('duration_s = 10\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n')
+    spec = spec_from_dict({"scenarios": [str(road)], "controllers": ["lqr"]})
+    digest = spec.digest()
+    assert spec_from_dict({"scenarios": [str(road)], "controllers": ["lqr"]}).digest() == digest
+    assert spec_from_dict({"scenarios": [str(road)], "controllers": ["lqr"],
+                           "seeds": 2}).digest() != digest
+    road.write_text('duration_s = 12\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n')
+    assert spec.digest() != digest

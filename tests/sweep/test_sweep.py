@@ -16,7 +16,7 @@ import pytest
 from hybrid_drive.cli import main
 from hybrid_drive.runs import RunRequest, run_by_name
 from hybrid_drive.sweep import (TIMING_COLUMNS, BackendError, SweepError, read_rows, run_sweep,
-                                spec_from_dict)
+                                spec_from_dict, write_sweep_report)
 from hybrid_drive.sweep.store import RUNS_DIR
 
 import sweep_helpers
@@ -107,6 +107,10 @@ def test_a_run_that_raises_is_recorded_and_the_sweep_goes_on(short, tmp_path):
                                          "'no-such-controller'")
         else:
             assert r["status"] == "ok" and r["rms_lateral_error_m"] > 0
+    report = (write_sweep_report(tmp_path / "out") / "report.md").read_text()
+    failed = report.split("## Runs that raised")[1].split("##")[0]
+    assert failed.count("UnknownControllerError") == 4
+    assert "| lqr | 2 |" in report  # the runs that did not raise are reported
     # resume does not run the recorded failures again
     again = run_sweep(_spec(short), tmp_path / "out", "local", jobs=2, progress=False,
                       resume=True)
@@ -129,10 +133,15 @@ def test_a_killed_worker_loses_no_run(short, local_sweep, tmp_path, monkeypatch,
     assert _comparable(tmp_path / "out") == _comparable(local_sweep[0])
 
 
-def _run_cli(args, **kwargs):
+def _default_sigint():
+    # a test run in the background inherits an ignored SIGINT; the command must see Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _run_cli(args):
     return subprocess.Popen([sys.executable, "-m", "hybrid_drive.cli", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, **kwargs)
+                            start_new_session=True, preexec_fn=_default_sigint)
 
 
 def _count(folder: Path) -> int:
