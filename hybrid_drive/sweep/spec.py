@@ -428,8 +428,7 @@ def _parameters(table, perception: str) -> dict:
 
     if not isinstance(table, dict):
         raise SpecError(f"parameters must be a table, got {table!r}")
-    driver_fields = {f.name for f in dataclasses.fields(DriverParams)}
-    noise_fields = {f.name for f in dataclasses.fields(NoiseModel)}
+    classes = {"driver": DriverParams, "noise": NoiseModel}
     out = {}
     for key, raw in table.items():
         values = _values(key, raw)
@@ -442,33 +441,31 @@ def _parameters(table, perception: str) -> dict:
                 raise SpecError(f"parameters.{key}: each value must be {what}, got {v!r}")
         if len(values) != len(set(json.dumps(v) for v in values)):
             raise SpecError(f"parameters.{key} lists a value twice: {values!r}")
+        group = key.split(".", 1)[0]
         if key in PARAMETERS or _OBSTACLE_KEY.match(key):
             pass
-        elif key.startswith("driver."):
-            name = key.split(".", 1)[1]
-            if name not in driver_fields:
-                raise SpecError(f"unknown parameter {key!r} (driver fields: "
-                                f"{', '.join(sorted(driver_fields))})")
-            for v in values:
-                try:
-                    DriverParams(**{name: float(v)})
-                except ValueError as exc:
-                    raise SpecError(f"parameters.{key} = {v!r}: {exc}") from None
-        elif key.startswith("noise."):
-            name = key.split(".", 1)[1]
-            if name not in noise_fields:
-                raise SpecError(f"unknown parameter {key!r} (noise fields: "
-                                f"{', '.join(sorted(noise_fields))})")
-            if perception != "noisy":
+        elif group in classes:
+            if group == "noise" and perception != "noisy":
                 raise SpecError(f"parameters.{key} needs perception = 'noisy', "
                                 f"got {perception!r}")
-            for v in values:
-                try:
-                    NoiseModel(**{name: float(v)})
-                except ValueError as exc:
-                    raise SpecError(f"parameters.{key} = {v!r}: {exc}") from None
+            _check_field(key, values, classes[group])
         else:
             raise SpecError(f"unknown parameter {key!r} (available: {', '.join(PARAMETERS)}, "
                             f"obstacles[N].KEY, driver.FIELD, noise.FIELD)")
         out[key] = values
     return out
+
+
+def _check_field(key: str, values: list, cls) -> None:
+    """``GROUP.FIELD`` must name a field of the settings class ``cls``, and every value must
+    be one its validation accepts."""
+    name = key.split(".", 1)[1]
+    names = sorted(f.name for f in dataclasses.fields(cls))
+    if name not in names:
+        raise SpecError(f"unknown parameter {key!r} ({key.split('.')[0]} fields: "
+                        f"{', '.join(names)})")
+    for v in values:
+        try:
+            cls(**{name: float(v)})
+        except ValueError as exc:
+            raise SpecError(f"parameters.{key} = {v!r}: {exc}") from None
