@@ -182,3 +182,10 @@ def test_the_digest_follows_the_spec_and_the_scenario_files(tmp_path):
                            "seeds": 2}).digest() != digest
     road.write_text('duration_s = 12\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n')
     assert spec.digest() != digest
+
+
+def test_the_example_sweep_file_is_valid():
+    from pathlib import Path
+
+    spec = load_spec(Path(__file__).parents[2] / "examples" / "sweep.toml")
+    assert len(spec.tasks()) == 216
