@@ -24,6 +24,13 @@ Safety check of a learned command u (in the target-lane frame of
    the car safe. The learned policy's own future commands are not predicted (they depend on
    maps not yet seen).
 
+The NMPC drives with R79's comfort envelope (0.8 m/s^2, approach angle 0.18 rad). When the
+arbiter has given it the car and its own plan of the tick fails the same path check (an
+obstacle too close for that envelope, typically after a learned command drifted the wrong way),
+an emergency NMPC with a wider envelope (``emergency_lateral_accel_mps2``,
+``emergency_heading_rad``; stepped every tick beside it, so it is warm and plans from the
+command sent) drives instead, for as long as the comfort plan fails (``diag_emergency``).
+
 The NMPC "fails" when its solve fails (or a fault says so); perception that has been
 unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
 can send Algorithm 2's target off the road), also trigger the minimal-risk manoeuvre: neither
@@ -89,6 +96,9 @@ class ArbiterSettings:
     minimal_risk_steer_rad : float
         The minimal-risk manoeuvre steers at most this far from the curve's feed-forward
         [rad]: it brakes, and a controller tuned for speed steers hard as the car slows.
+    emergency_lateral_accel_mps2, emergency_heading_rad : float
+        The envelope of the emergency NMPC [m/s^2, rad]: when the NMPC's own comfort plan
+        (0.8 m/s^2, 0.18 rad) fails the path check, the NMPC drives with this one instead.
     """
 
     mode: str = "simplex"
@@ -102,6 +112,8 @@ class ArbiterSettings:
     return_ticks: int = 10
     handover_rate_radps: float = 0.35
     minimal_risk_steer_rad: float = 0.1
+    emergency_lateral_accel_mps2: float = 4.0
+    emergency_heading_rad: float = 0.35
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -109,7 +121,9 @@ class ArbiterSettings:
                              f"got {self.mode!r}")
         prefix = "ArbiterSettings "
         require_positive(self, ("max_lateral_accel_mps2", "handover_rate_radps",
-                                "obstacle_half_width_m", "minimal_risk_steer_rad"), prefix)
+                                "obstacle_half_width_m", "minimal_risk_steer_rad",
+                                "emergency_lateral_accel_mps2", "emergency_heading_rad"),
+                         prefix)
         require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
                                     "max_perception_age_s", "blind_s"), prefix)
         require_int_at_least(self, ("return_ticks",), 1, prefix)
@@ -206,6 +220,8 @@ class Arbiter:
         The safety controller.
     recovery : NonlinearMPC
         A second NMPC for the recovery plans of the check.
+    emergency : NonlinearMPC, optional
+        The NMPC with the emergency envelope; None: no emergency authority.
     lane_hold : LQR
         The minimal-risk manoeuvre's steering law (its gain; no state).
     vehicle : VehicleParams
@@ -218,12 +234,13 @@ class Arbiter:
     Diagnostics each tick: ``learned_steer``, ``mpc_steer`` (both commands), ``arbiter_state``
     (0 learned, 1 NMPC, 2 minimal risk), ``reason`` (why: ``safe``, ``hysteresis``, a check
     failure, ``mode``, ``mpc_failed``, ``blind``, ``bad_target``), ``learned_safe``, ``mpc_status``,
-    ``check_time_s``.
+    ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives).
     """
 
     def __init__(self, learned, mpc, recovery, lane_hold, vehicle,
-                 settings: ArbiterSettings | None = None, faults=None) -> None:
+                 settings: ArbiterSettings | None = None, faults=None, emergency=None) -> None:
         self.learned, self.mpc, self.recovery, self.lane_hold = learned, mpc, recovery, lane_hold
+        self.emergency = emergency
         self.vehicle = vehicle
         self.settings = settings or ArbiterSettings()
         self.faults = faults
@@ -236,6 +253,8 @@ class Arbiter:
         self.learned.reset(seed)
         self.mpc.reset(seed)
         self.recovery.reset(seed)
+        if self.emergency is not None:
+            self.emergency.reset(seed)
         self._state = LEARNED if self.settings.mode == "learned-only" else MPC
         self._safe_run = 0
         self._unhealthy_s = 0.0
@@ -284,6 +303,20 @@ class Arbiter:
         return path_violation(y, xs[:, 1], xs[:, 2], commands, speed * times, steps,
                               obs.cmap, speed, vp, s)
 
+    def plan_violation(self, mpc, obs: ControlObservation) -> str:
+        """Why ``mpc``'s plan of this tick is unsafe (``no_plan`` without one), or ``""``: the
+        same path check as a learned command's."""
+        if mpc.plan is None:
+            return "no_plan"
+        u, states = mpc.plan
+        h, dt = mpc.settings.step_s, obs.dt
+        commands = np.concatenate([[self._last_sent], u])
+        steps = np.concatenate([[0.0, dt], np.full(len(u) - 1, h)])
+        travel = max(obs.speed, 0.0) * h * np.arange(len(states))
+        return path_violation(states[:, 0] + obs.cmap.d_o, states[:, 1], states[:, 2],
+                              commands, travel, steps, obs.cmap, max(obs.speed, 0.0),
+                              self.vehicle, self.settings)
+
     # --- the tick -----------------------------------------------------------------------------
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Both commands, the check, and the command sent (class docstring)."""
@@ -316,6 +349,12 @@ class Arbiter:
         mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
         mpc_failed = mpc_failed or (mpc_status != 0 and x_act is not None) \
             or not math.isfinite(mpc_cmd.steer)
+        emergency_cmd = None
+        if self.emergency is not None and not mpc_failed:
+            emergency_cmd = self.emergency.step(mpc_obs)
+            if int(emergency_cmd.diagnostics.get("status", 0)) != 0 \
+                    or not math.isfinite(emergency_cmd.steer):
+                emergency_cmd = None
 
         handing_over = self._state != LEARNED or self._handing_over
         rate = s.handover_rate_radps if handing_over else vp.max_steer_rate_radps
@@ -350,6 +389,12 @@ class Arbiter:
             state, reason = MPC, unsafe or "hysteresis"
 
         max_speed = math.inf
+        emergency = False
+        if state == MPC and emergency_cmd is not None and self.plan_violation(self.mpc, obs):
+            # the comfort plan itself is unsafe (an obstacle too close for 0.8 m/s^2): the
+            # wider envelope drives
+            emergency = True
+            mpc_cmd = emergency_cmd
         if state == LEARNED:
             u = candidate if math.isfinite(candidate) else last
             self._handing_over = handing_over and abs(u - u_learned) > 1e-9
@@ -366,7 +411,10 @@ class Arbiter:
         self._state = state
         self._last_sent = u
         self.mpc.sent_instead(u)
+        if self.emergency is not None:
+            self.emergency.sent_instead(u)
         diag = {"learned_steer": u_learned, "mpc_steer": float(mpc_cmd.steer),
+                "emergency": int(emergency),
                 "arbiter_state": state, "reason": reason, "learned_safe": int(not unsafe),
                 "mpc_status": mpc_status, "check_time_s": check_s,
                 "mpc_solve_time_s": float(mpc_cmd.diagnostics.get("solve_time_s", math.nan))}
@@ -408,8 +456,11 @@ def make_arbiter(context, mode: str = "simplex") -> Arbiter:
     learned = make_controller("lstm", context)
     mpc = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
     recovery = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
+    emergency = NonlinearMPC(context.vehicle, context.control_dt_s, replace(
+        nmpc_settings, max_lateral_accel_mps2=settings.emergency_lateral_accel_mps2,
+        max_heading_rad=settings.emergency_heading_rad))
     return Arbiter(learned, mpc, recovery, LQR(context.vehicle, context.control_dt_s),
-                   context.vehicle, settings, opts.get("faults"))
+                   context.vehicle, settings, opts.get("faults"), emergency)
 
 
 @register("arbiter")

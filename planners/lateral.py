@@ -252,6 +252,9 @@ class RecedingHorizon:
         """Forget the plan, the commands in flight and any warm start."""
         self._last_u: float | None = None
         self._plan_u: np.ndarray | None = None
+        #: This tick's plan (commands (N,), states (N+1, 3) in the target-lane frame from the
+        #: delay-compensated state); None after a tick without a successful solve.
+        self.plan: tuple[np.ndarray, np.ndarray] | None = None
         self._reset_solver()
 
     def _reset_solver(self) -> None:
@@ -273,6 +276,7 @@ class RecedingHorizon:
         if not ok or not math.isfinite(u[0]):
             return self._fallback(obs, "solver_failed", seconds)
         self._plan_u = u
+        self.plan = (u, states)
         return self._send(float(u[0]), 0, seconds, states)
 
     def sent_instead(self, u: float) -> None:
@@ -303,6 +307,7 @@ class RecedingHorizon:
     def _fallback(self, obs: ControlObservation, reason: str, seconds: float) -> SteeringCommand:
         """Hold a safe command: the plan's next step if there is one, else the curve's
         feed-forward (or the current angle when even the curvature is unknown)."""
+        self.plan = None
         if self._plan_u is not None and len(self._plan_u) > 1:
             self._plan_u = self._plan_u[1:]
             u = float(self._plan_u[0])

@@ -84,9 +84,11 @@ def test_settings_are_validated(kwargs, match):
         ArbiterSettings(**kwargs)
 
 
-def _run(controller, scenario="paper-a", seed=0, faults=None):
+def _run(controller, scenario="paper-a", seed=0, faults=None, without_emergency=False):
     plan = FaultPlan.parse(faults) if faults else None
     c = make_controller(controller, ControllerContext(options={"faults": plan} if plan else {}))
+    if without_emergency:
+        c.emergency = None
     perception = TruthPerception()
     kf = LaneKalmanFilter(perception.rig, VP.wheelbase_m, VP.cg_to_rear_m)
     return simulate(BUILTIN_SCENARIOS[scenario], c, seed=seed, perception=perception,
@@ -151,6 +153,25 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
     first = np.flatnonzero(risky)[0]
     assert log["speed"][first + 20] < log["speed"][first] - 5.0  # braking, about 7 m/s^2 max
     assert m["lane_departures"] == 0 and m["collisions"] == 0
+
+
+def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
+    # paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
+    # around the first stopped car begins; the check hands over once the drift is unsafe
+    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign",
+                                    without_emergency=True))
+    assert comfort_only["collisions"] == 1  # 0.8 m/s^2 is too slow from there
+    result = _run("arbiter", "paper-f", 5, "policy-wrong-sign")
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+    log = result.log
+    emergency = log["diag_emergency"] == 1
+    assert emergency.any() and set(log["active_controller"][emergency]) == {"nmpc"}
+    # the emergency envelope, not more (4 m/s^2; the car's path, a little above the plan's)
+    assert np.max(np.abs(log["lat_accel"][emergency])) <= \
+        ArbiterSettings().emergency_lateral_accel_mps2 + 0.5
+    # without faults the comfort plans are never refused
+    assert not np.any(_run("arbiter", "paper-f", 5).log["diag_emergency"])
 
 
 def test_arbiter_metrics_of_a_log():

@@ -64,6 +64,21 @@ def test_driver_and_noise_parameters_reach_the_run():
     (task,) = spec.tasks()
     assert task.request.driver == {"reaction_delay_s": 0.3}
     assert task.request.perception_options["noise"].line_sigma_px == 5.0
+    # the driver model takes the override on top of the seed's drawn driver
+    import numpy as np
+
+    from hybrid_drive.sim.driver import DriverModel, sample_driver
+    from hybrid_drive.sim.perception import make_perception
+
+    model = DriverModel(0.5, overrides=task.request.driver)
+    model.reset(7)
+    drawn = sample_driver(np.random.default_rng(7))
+    assert model.params.reaction_delay_s == 0.3
+    assert model.params.k_far == drawn.k_far and model.params.far_time_s == drawn.far_time_s
+    with pytest.raises(ValueError, match="unknown driver parameter 'patience'"):
+        DriverModel(0.5, overrides={"patience": 1.0})
+    noisy = make_perception("noisy", **task.request.perception_options)
+    assert noisy.noise.line_sigma_px == 5.0 and noisy.noise.outlier_px == 60.0
 
 
 def test_a_range_table_is_evenly_spaced():
