@@ -30,6 +30,10 @@ obstacle too close for that envelope, typically after a learned command drifted 
 an emergency NMPC with a wider envelope (``emergency_lateral_accel_mps2``,
 ``emergency_heading_rad``; stepped every tick beside it, so it is warm and plans from the
 command sent) drives instead, for as long as the comfort plan fails (``diag_emergency``).
+Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
+counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
+the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents
+doubled).
 
 The NMPC "fails" when its solve fails (or a fault says so); perception that has been
 unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
@@ -98,7 +102,10 @@ class ArbiterSettings:
         [rad]: it brakes, and a controller tuned for speed steers hard as the car slows.
     emergency_lateral_accel_mps2, emergency_heading_rad : float
         The envelope of the emergency NMPC [m/s^2, rad]: when the NMPC's own comfort plan
-        (0.8 m/s^2, 0.18 rad) fails the path check, the NMPC drives with this one instead.
+        (0.8 m/s^2, 0.18 rad) runs into a perceived obstacle, on a healthy map, for
+        ``emergency_ticks`` ticks in a row, the NMPC drives with this one instead.
+    emergency_ticks : int
+        Consecutive ticks of that conflict before the emergency envelope is used.
     """
 
     mode: str = "simplex"
@@ -114,6 +121,7 @@ class ArbiterSettings:
     minimal_risk_steer_rad: float = 0.1
     emergency_lateral_accel_mps2: float = 4.0
     emergency_heading_rad: float = 0.35
+    emergency_ticks: int = 3
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -126,7 +134,7 @@ class ArbiterSettings:
                          prefix)
         require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
                                     "max_perception_age_s", "blind_s"), prefix)
-        require_int_at_least(self, ("return_ticks",), 1, prefix)
+        require_int_at_least(self, ("return_ticks", "emergency_ticks"), 1, prefix)
 
 
 def _lanes(cmap):
@@ -260,6 +268,7 @@ class Arbiter:
         self._unhealthy_s = 0.0
         self._last_sent: float | None = None
         self._handing_over = False
+        self._conflict_ticks = 0
 
     # --- the check ----------------------------------------------------------------------------
     def _healthy(self, obs: ControlObservation) -> str:
@@ -389,11 +398,15 @@ class Arbiter:
             state, reason = MPC, unsafe or "hysteresis"
 
         max_speed = math.inf
-        emergency = False
-        if state == MPC and emergency_cmd is not None and self.plan_violation(self.mpc, obs):
-            # the comfort plan itself is unsafe (an obstacle too close for 0.8 m/s^2): the
-            # wider envelope drives
-            emergency = True
+        # the comfort plan itself runs into a perceived obstacle (too close for 0.8 m/s^2):
+        # the wider envelope drives, but only on a map that is trusted (healthy, fresh) and has
+        # shown the conflict for emergency_ticks in a row: on a corrupted map (phantom
+        # obstacles, wrong lanes) a swerve does more harm than the comfort plan
+        conflict = state == MPC and not health and emergency_cmd is not None \
+            and self.plan_violation(self.mpc, obs) == "obstacle"
+        self._conflict_ticks = self._conflict_ticks + 1 if conflict else 0
+        emergency = self._conflict_ticks >= s.emergency_ticks
+        if emergency:
             mpc_cmd = emergency_cmd
         if state == LEARNED:
             u = candidate if math.isfinite(candidate) else last

@@ -117,10 +117,19 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _cmd_sweep(args) -> int:
+    import signal
+
     from .sweep import BackendError, SpecError, SweepError, load_spec, run_sweep
     from .sweep import write_sweep_report
 
+    # SIGTERM (a scheduler, a plain kill) stops the sweep as Ctrl-C does: workers stopped,
+    # finished rows kept
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         spec = load_spec(args.spec)
         if args.address and args.backend != "ray":

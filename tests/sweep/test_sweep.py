@@ -149,7 +149,7 @@ def _count(folder: Path) -> int:
     return len(list(runs.glob("part-*.parquet"))) if runs.is_dir() else 0
 
 
-@pytest.mark.parametrize("how", ["kill", "interrupt"])
+@pytest.mark.parametrize("how", ["kill", "interrupt", "terminate"])
 def test_an_interrupted_sweep_resumes_without_losing_or_repeating_a_run(short, tmp_path, how):
     spec_file = tmp_path / "spec.json"
     spec_file.write_text(json.dumps({"scenarios": [short], "controllers": ["lqr", "nmpc"],
@@ -161,12 +161,12 @@ def test_an_interrupted_sweep_resumes_without_losing_or_repeating_a_run(short, t
         time.sleep(0.02)
     if how == "kill":  # the sweep and its workers, no chance to clean up
         os.killpg(proc.pid, signal.SIGKILL)
-    else:  # Ctrl-C
-        proc.send_signal(signal.SIGINT)
+    else:  # Ctrl-C, or a plain kill
+        proc.send_signal(signal.SIGINT if how == "interrupt" else signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     before = _count(out)
     assert 4 <= before < 40, "the sweep was not stopped part-way"
-    if how == "interrupt":
+    if how != "kill":
         assert proc.returncode == 130 and "'--resume' continues" in err
     kept = {p.name: p.read_bytes() for p in (out / RUNS_DIR).glob("part-*.parquet")}
 
