@@ -33,7 +33,8 @@ command sent) drives instead, for as long as the comfort plan fails (``diag_emer
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
 the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents
-doubled).
+doubled). Even so it still swerves at some phantom obstacles that the lane filter accepts, so
+it is off by default (``ArbiterSettings.emergency``).
 
 The NMPC "fails" when its solve fails (or a fault says so); perception that has been
 unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
@@ -106,6 +107,11 @@ class ArbiterSettings:
         ``emergency_ticks`` ticks in a row, the NMPC drives with this one instead.
     emergency_ticks : int
         Consecutive ticks of that conflict before the emergency envelope is used.
+    emergency : bool
+        Use the emergency NMPC at all. Off by default: it clears the stopped car that the
+        comfort envelope hits under a wrong-sign policy, but on a corrupted map that the lane
+        filter accepts (the ``wrong`` fault) it swerves at phantom obstacles and leaves the
+        lane more often (README, "Arbiter"); a check that the obstacle is real is missing.
     """
 
     mode: str = "simplex"
@@ -122,6 +128,7 @@ class ArbiterSettings:
     emergency_lateral_accel_mps2: float = 4.0
     emergency_heading_rad: float = 0.35
     emergency_ticks: int = 3
+    emergency: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -471,7 +478,7 @@ def make_arbiter(context, mode: str = "simplex") -> Arbiter:
     recovery = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
     emergency = NonlinearMPC(context.vehicle, context.control_dt_s, replace(
         nmpc_settings, max_lateral_accel_mps2=settings.emergency_lateral_accel_mps2,
-        max_heading_rad=settings.emergency_heading_rad))
+        max_heading_rad=settings.emergency_heading_rad)) if settings.emergency else None
     return Arbiter(learned, mpc, recovery, LQR(context.vehicle, context.control_dt_s),
                    context.vehicle, settings, opts.get("faults"), emergency)
 

@@ -84,11 +84,12 @@ def test_settings_are_validated(kwargs, match):
         ArbiterSettings(**kwargs)
 
 
-def _run(controller, scenario="paper-a", seed=0, faults=None, without_emergency=False):
+def _run(controller, scenario="paper-a", seed=0, faults=None, arbiter_settings=None):
     plan = FaultPlan.parse(faults) if faults else None
-    c = make_controller(controller, ControllerContext(options={"faults": plan} if plan else {}))
-    if without_emergency:
-        c.emergency = None
+    options = {"faults": plan} if plan else {}
+    if arbiter_settings is not None:
+        options["arbiter_settings"] = arbiter_settings
+    c = make_controller(controller, ControllerContext(options=options))
     perception = TruthPerception()
     kf = LaneKalmanFilter(perception.rig, VP.wheelbase_m, VP.cg_to_rear_m)
     return simulate(BUILTIN_SCENARIOS[scenario], c, seed=seed, perception=perception,
@@ -158,10 +159,10 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
     # paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
     # around the first stopped car begins; the check hands over once the drift is unsafe
-    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign",
-                                    without_emergency=True))
-    assert comfort_only["collisions"] == 1  # 0.8 m/s^2 is too slow from there
-    result = _run("arbiter", "paper-f", 5, "policy-wrong-sign")
+    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign"))
+    assert comfort_only["collisions"] == 1  # the default: 0.8 m/s^2 is too slow from there
+    on = ArbiterSettings(emergency=True)
+    result = _run("arbiter", "paper-f", 5, "policy-wrong-sign", on)
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
     log = result.log
@@ -171,7 +172,7 @@ def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
     assert np.max(np.abs(log["lat_accel"][emergency])) <= \
         ArbiterSettings().emergency_lateral_accel_mps2 + 0.5
     # without faults the comfort plans are never refused
-    assert not np.any(_run("arbiter", "paper-f", 5).log["diag_emergency"])
+    assert not np.any(_run("arbiter", "paper-f", 5, arbiter_settings=on).log["diag_emergency"])
 
 
 def test_arbiter_metrics_of_a_log():
