@@ -222,8 +222,10 @@ def grid_runs(folder: Path) -> list:
                              estimator, row["faults"])
         trace = {c[len("trace_"):]: np.asarray(row[c], dtype=float) for c in traces
                  if row[c] is not None}
-        out.append(GridRun(request, json.loads(row["metrics_json"]),
-                           json.loads(row["r79_json"]), trace))
+        # JSON keeps NaN (a lane change not finished) as null; the report's tables want NaN
+        r79 = [{k: math.nan if v is None else v for k, v in lc.items()}
+               for lc in json.loads(row["r79_json"])]
+        out.append(GridRun(request, json.loads(row["metrics_json"]), r79, trace))
     return out
 
 

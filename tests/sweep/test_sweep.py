@@ -89,6 +89,18 @@ def test_the_ray_backend_gives_the_same_rows(short, local_sweep, tmp_path):
     assert _comparable(tmp_path / "ray") == _comparable(folder)
 
 
+def test_the_report_takes_a_lane_change_that_never_finished(local_sweep, tmp_path):
+    from hybrid_drive.sweep.store import write_row
+
+    (row,) = [r for r in read_rows(local_sweep[0]).to_pylist() if r["run_index"] == 0]
+    r79 = json.loads(row["r79_json"])
+    assert r79, "the run has a lane change"
+    r79[0]["manoeuvre_s"] = None  # as JSON stores a NaN
+    write_row(tmp_path / "out", {**row, "r79_json": json.dumps(r79)})
+    report = write_sweep_report(tmp_path / "out")
+    assert "| lqr |" in (report / "report.md").read_text()
+
+
 def test_one_worker_gives_the_same_rows_as_two(short, local_sweep, tmp_path):
     folder, _ = local_sweep
     run_sweep(_spec(short), tmp_path / "one", "local", jobs=1, progress=False)
