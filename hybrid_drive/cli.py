@@ -129,11 +129,9 @@ def _cmd_sweep(args) -> int:
 
     # SIGTERM (a scheduler, a plain kill) stops the sweep as Ctrl-C does: workers stopped,
     # finished rows kept
-    signal.signal(signal.SIGTERM, _interrupt)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         spec = load_spec(args.spec)
-        if args.address and args.backend != "ray":
-            raise SweepError("--address applies to --backend ray only")
         jobs = args.jobs
         if jobs is None:
             jobs = 0 if args.address else os.cpu_count() or 1
@@ -147,6 +145,8 @@ def _cmd_sweep(args) -> int:
         print(f"hybrid-drive sweep: interrupted; the finished runs are in {args.out / 'runs'}; "
               f"'--resume' continues", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     command = "hybrid-drive " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["sweep"] else ""
     report = write_sweep_report(args.out, command)
     lost = (f"; {len(outcome.lost)} runs lost to dead workers (run again with --resume)"

@@ -75,9 +75,7 @@ def prepare_folder(folder: Path, spec, tasks: list, resume: bool) -> dict[int, s
     SweepError
         A non-empty folder without ``resume``; ``resume`` of a folder that is not this spec's.
     """
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise SweepError(f"--out {folder} exists and is not a folder")
+    folder = Path(folder)  # a folder: _exclusive made sure of it
     has_content = folder.is_dir() and any(p.name != LOCK_FILE for p in folder.iterdir())
     if not resume:
         if has_content:
