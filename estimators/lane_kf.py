@@ -43,7 +43,12 @@ Health: unhealthy while the offset or heading standard deviation exceeds its lim
 than a share of recent lines is rejected, or when no line was accepted for longer than a stale
 time. The filter starts again from the measurements when no line was accepted for the stale
 time, or when a whole window of ticks rejected more than that share (an estimate locked out of
-its measurements, as after a fault fed it wrong ones).
+its measurements, as after a fault fed it wrong ones), but only once the measurements agree
+with themselves: the state they give (as at the first tick) must stay within
+``relock_offset_m`` and ``relock_heading_rad`` of the previous tick's, moved on by the motion
+model, for ``relock_ticks`` ticks in a row. Until then the filter dead-reckons with the vehicle
+states (P grows, the estimate is unhealthy): a camera delivering garbage cannot restart it onto
+garbage, and a lane change in progress keeps a target that moves with the car.
 """
 
 from __future__ import annotations
@@ -95,6 +100,11 @@ class LaneFilterSettings:
         out every measurement for ever).
     curvature : bool
         Estimate the road curvature (4 states); False keeps kappa at 0 (3 effective states).
+    relock_ticks : int
+        Consecutive ticks whose measurements must agree before a restart (module docstring).
+    relock_offset_m, relock_heading_rad : float
+        Largest tick-to-tick change of the measurements' own offset [m] and heading [rad] that
+        counts as agreeing (true lines move by v dt e_psi, a few cm a tick).
     """
 
     pixel_sigma_px: float = 3.0
@@ -110,18 +120,23 @@ class LaneFilterSettings:
     window_ticks: int = 20
     stale_s: float = 0.5
     curvature: bool = True
+    relock_ticks: int = 3
+    relock_offset_m: float = 0.3
+    relock_heading_rad: float = 0.05
 
     def __post_init__(self) -> None:
         require_positive(self, ("pixel_sigma_px", "q_offset_m", "q_heading_rad", "q_width_m",
                                 "q_curvature_per_m", "gate", "initial_width_m",
-                                "max_offset_std_m", "max_heading_std_rad", "stale_s"),
+                                "max_offset_std_m", "max_heading_std_rad", "stale_s",
+                                "relock_offset_m", "relock_heading_rad"),
                          "estimator ")
         if not 0 < self.max_rejected_fraction <= 1:
             raise ValueError(f"estimator max_rejected_fraction must be in (0, 1], "
                              f"got {self.max_rejected_fraction!r}")
-        if not (isinstance(self.window_ticks, int) and self.window_ticks >= 1):
-            raise ValueError(f"estimator window_ticks must be an integer >= 1, "
-                             f"got {self.window_ticks!r}")
+        for name in ("window_ticks", "relock_ticks"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"estimator {name} must be an integer >= 1, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -146,6 +161,12 @@ class LaneEstimate:
         Normalised innovation squared of the fused lines (NaN if none).
     nis_dof : int
         Its degrees of freedom (2 per fused line).
+    views_consistent : tuple of bool
+        Per camera (left, middle, right): it delivered at least one line this tick and the
+        gate accepted every line it delivered. The same image gave the camera's obstacle
+        reading, so :class:`hybrid_drive.tracking.ObstacleTracker` trusts a new obstacle only
+        from a consistent view (a camera reporting implausible lanes reports implausible
+        obstacles too).
     """
 
     offset: float
@@ -161,10 +182,12 @@ class LaneEstimate:
     missing: int
     nis: float
     nis_dof: int
+    views_consistent: tuple[bool, bool, bool] = (False, False, False)
 
 
 @dataclass
 class _Line:
+    view: int
     boundary: int
     z: np.ndarray
     R: np.ndarray
@@ -208,6 +231,7 @@ class LaneKalmanFilter:
         self._last_input: tuple[float, float, float] | None = None
         self.restarts = 0
         self._since_accept_s = math.inf
+        self._relock: tuple[np.ndarray, int] | None = None  # (last candidate state, ticks)
         self._window: deque[tuple[int, int]] = deque(maxlen=self.settings.window_ticks)
 
     # --- models ------------------------------------------------------------------------------
@@ -266,16 +290,19 @@ class LaneKalmanFilter:
         if x.shape != (3, 5) or np.shape(percept.lane) != (3,):
             raise ValueError(f"percept must hold (3, 5) labels and 3 lane flags, got "
                              f"{x.shape} and {np.shape(percept.lane)}")
-        lines, missing, invalid = self._lines(x, np.asarray(percept.lane, dtype=bool))
+        lines, missing, invalid, bad_views = self._lines(x, np.asarray(percept.lane, dtype=bool))
         kf = self.kf
         if self._initialised and lines and (self._since_accept_s > self.settings.stale_s
                                             or self._rejecting()):
-            self._initialised = False  # stale or locked out: start again from the measurements
-            self._window.clear()
-            self.restarts += 1
+            if self._relocks(lines, speed, dt):
+                self._initialised = False  # stale or locked out: start again from them
+                self._window.clear()
+                self.restarts += 1
+        else:
+            self._relock = None
         if not self._initialised and not lines:
             self._last_input = None
-            return self._estimate(0, 0, 0, invalid, missing, math.nan, 0)
+            return self._estimate(0, 0, 0, invalid, missing, math.nan, 0, (False,) * 3)
         beta = math.atan(self.cg_to_rear_m * math.tan(steer) / self.wheelbase_m)
         if self._initialised and self._last_input is not None:
             # trapezoidal rule: the mean of the vehicle states at both ends of the tick
@@ -284,7 +311,7 @@ class LaneKalmanFilter:
             kf.predict(u=np.array([0.5 * (r0 + yaw_rate), 0.5 * (b0 + beta)]), B=B, F=F)
         self._last_input = (speed, yaw_rate, beta)
         if not self._initialised:
-            self._initialise(lines)
+            self._initialise(self._initial_state(lines))
         shift = self._association(lines)
         accepted, rejected = [], invalid
         # per-line gate with the prior; H = [[-1, 0, c, 0], [0, 1, 0, 0]], written out
@@ -301,6 +328,7 @@ class LaneKalmanFilter:
                 accepted.append((self.line_H(line.boundary + shift), line))
             else:
                 rejected += 1
+                bad_views.add(line.view)
         nis, dof = math.nan, 0
         if accepted:
             H = np.vstack([h for h, _ in accepted])
@@ -315,10 +343,14 @@ class LaneKalmanFilter:
             self._since_accept_s += dt
         self._window.append((len(accepted), rejected))
         moved = self._reanchor()
-        return self._estimate(len(accepted), moved, shift - moved, rejected, missing, nis, dof)
+        seen = {line.view for line in lines}
+        consistent = tuple(v in seen and v not in bad_views for v in range(3))
+        return self._estimate(len(accepted), moved, shift - moved, rejected, missing, nis, dof,
+                              consistent)
 
-    def _lines(self, x: np.ndarray, lane: np.ndarray) -> tuple[list[_Line], int, int]:
-        lines, missing, invalid = [], 0, 0
+    def _lines(self, x: np.ndarray, lane: np.ndarray) -> tuple[list[_Line], int, int, set]:
+        """(the finite lines, lines missing, lines malformed, views with a malformed line)."""
+        lines, missing, invalid, bad_views = [], 0, 0, set()
         for view in range(3):
             if not lane[view]:
                 continue
@@ -329,23 +361,49 @@ class LaneKalmanFilter:
                     continue
                 if not (math.isfinite(a) and math.isfinite(b)):
                     invalid += 1  # one end NaN or infinite: malformed, counted, not fused
+                    bad_views.add(view)
                     continue
                 z, R = self.line_measurement(view, a, b)
                 if not (np.isfinite(z).all() and np.isfinite(R).all()):
                     invalid += 1
+                    bad_views.add(view)
                     continue
-                lines.append(_Line(k, z, R))
-        return lines, missing, invalid
+                lines.append(_Line(view, k, z, R))
+        return lines, missing, invalid, bad_views
 
-    def _initialise(self, lines: list[_Line]) -> None:
-        """First state from the lines: width from a pair of the middle camera, else assumed."""
-        s, kf = self.settings, self.kf
+    def _initial_state(self, lines: list[_Line]) -> np.ndarray:
+        """The state the lines alone give: width from a pair of the middle camera, else
+        assumed; offset and heading their medians; curvature 0."""
+        s = self.settings
         by_k = {line.boundary: line.z for line in lines}
         width = by_k[1][0] - by_k[0][0] if 0 in by_k and 1 in by_k else s.initial_width_m
         if not 2.0 <= width <= 6.0:
             width = s.initial_width_m
         offsets = [(k - 0.5) * width - z[0] for k, z in by_k.items()]
-        kf.x = np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width, 0.0])
+        return np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width, 0.0])
+
+    def _relocks(self, lines: list[_Line], speed: float, dt: float) -> bool:
+        """Whether the lines have agreed with themselves for ``relock_ticks`` ticks (the
+        restart condition of the module docstring); counts this tick."""
+        s = self.settings
+        x = self._initial_state(lines)
+        ticks = 1
+        if self._relock is not None:
+            last, n = self._relock
+            moved = last[0] + speed * dt * last[1]  # e_y' = e_y + v dt e_psi
+            if abs(x[0] - moved) <= s.relock_offset_m \
+                    and abs(x[1] - last[1]) <= s.relock_heading_rad:
+                ticks = n + 1
+        self._relock = (x, ticks)
+        if ticks < s.relock_ticks:
+            return False
+        self._relock = None
+        return True
+
+    def _initialise(self, x: np.ndarray) -> None:
+        """Start from the state ``x`` with the initial uncertainty."""
+        s, kf = self.settings, self.kf
+        kf.x = x
         kf.P = np.diag([0.5 ** 2, 0.05 ** 2, 0.3 ** 2, (1e-3 if s.curvature else 1e-12) ** 2])
         self._initialised = True
 
@@ -385,7 +443,8 @@ class LaneKalmanFilter:
         return done + bad > 0 and bad / (done + bad) > self.settings.max_rejected_fraction
 
     def _estimate(self, accepted: int, shift: int, perception_lane: int, rejected: int,
-                  missing: int, nis: float, dof: int) -> LaneEstimate:
+                  missing: int, nis: float, dof: int,
+                  consistent: tuple[bool, bool, bool]) -> LaneEstimate:
         s, kf = self.settings, self.kf
         P = kf.P.copy()
         done = sum(a for a, _ in self._window)
@@ -398,7 +457,8 @@ class LaneKalmanFilter:
         x = kf.x if self._initialised else np.array([math.nan, math.nan, s.initial_width_m,
                                                      0.0])
         return LaneEstimate(float(x[0]), float(x[1]), float(x[2]), float(x[3]), P, healthy,
-                            shift, perception_lane, accepted, rejected, missing, nis, dof)
+                            shift, perception_lane, accepted, rejected, missing, nis, dof,
+                            consistent)
 
 
 def _mahalanobis_2(nu: tuple[float, float], s00: float, s01: float, s11: float) -> float:

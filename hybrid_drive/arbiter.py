@@ -33,8 +33,10 @@ command sent) drives instead, for as long as the comfort plan fails (``diag_emer
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
 the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents
-doubled). Even so it still swerves at some phantom obstacles that the lane filter accepts, so
-it is off by default (``ArbiterSettings.emergency``).
+doubled). The obstacles it sees are the pipeline's confirmed ones
+(:mod:`hybrid_drive.tracking`): with raw readings it swerved at phantoms the lane filter
+accepted. On by default; ``ArbiterSettings(emergency=False)`` drives with the comfort
+envelope alone.
 
 The NMPC "fails" when its solve fails (or a fault says so); perception that has been
 unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
@@ -108,10 +110,9 @@ class ArbiterSettings:
     emergency_ticks : int
         Consecutive ticks of that conflict before the emergency envelope is used.
     emergency : bool
-        Use the emergency NMPC at all. Off by default: it clears the stopped car that the
-        comfort envelope hits under a wrong-sign policy, but on a corrupted map that the lane
-        filter accepts (the ``wrong`` fault) it swerves at phantom obstacles and leaves the
-        lane more often (README, "Arbiter"); a check that the obstacle is real is missing.
+        Use the emergency NMPC at all (default True): it clears the stopped car that the
+        comfort envelope hits under a wrong-sign policy. Sound only on confirmed obstacles:
+        fed raw readings it swerved at the ``wrong`` fault's phantoms (README, "Arbiter").
     """
 
     mode: str = "simplex"
@@ -128,7 +129,7 @@ class ArbiterSettings:
     emergency_lateral_accel_mps2: float = 4.0
     emergency_heading_rad: float = 0.35
     emergency_ticks: int = 3
-    emergency: bool = False
+    emergency: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -14,8 +14,12 @@ One tick (paper sec. III):
    is held at its last one up to ``hold_s``; the time since the oldest camera in use last
    delivered a fresh reading is the perception age of :class:`TickOutput`;
 3. eq. 2-6 give the basic cognitive map; the lane filter (if any) replaces the lane distances
-   and heading by its estimate;
-4. Algorithm 1 gives D_i, Algorithm 2 gives D_o, traffic knowledge gives the speed command;
+   and heading by its estimate; the obstacle tracker (:mod:`hybrid_drive.tracking`, if any)
+   replaces the obstacle gaps by the confirmed ones;
+4. Algorithm 1 gives D_i, Algorithm 2 gives D_o, traffic knowledge gives the speed command.
+   No lane change begins while perception is not healthy (stale, or the filter unhealthy):
+   Algorithm 1's change becomes "brake and stay in lane" until it is; a change in progress
+   goes on (Algorithm 2 carries it through);
 5. the steering controller (any registered one, the ``arbiter`` included) steps on the
    :class:`~hybrid_drive.types.ControlObservation`; its ``max_speed`` caps the speed command.
 
@@ -31,7 +35,7 @@ Example
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -41,6 +45,7 @@ from .cognitive import (CognitiveSettings, LaneChangePlanner, PlanStep, driving_
                         speed_command)
 from .controllers import SteeringController, default_vehicle
 from .geometry import LaneView, Percept, basic_cognitive_map
+from .tracking import ObstacleTracker
 from .types import (CognitiveMap, ControlObservation, Intention, LaneState, NavCommand,
                     SteeringCommand)
 
@@ -69,7 +74,8 @@ class TickOutput:
     cmap : CognitiveMap
         The cognitive map the controller saw.
     view : LaneView
-        The perceived basic cognitive map (before the filter).
+        The perceived basic cognitive map (before the filter), its obstacle gaps those of the
+        tracker (if any).
     lane : LaneState
         The lane state handed to the controller.
     plan : PlanStep
@@ -211,6 +217,9 @@ class Pipeline:
         is not) [s].
     max_perception_age_s : float
         Perception older than this is not fresh (``healthy`` False) [s].
+    tracker : ObstacleTracker or None
+        Obstacle confirmation between perception and Algorithm 1 (default on; None feeds the
+        raw obstacle readings, as the paper does).
     """
 
     controller: SteeringController
@@ -223,6 +232,7 @@ class Pipeline:
     hold_s: float = 0.5
     max_reading_age_s: float = 0.1
     max_perception_age_s: float = 0.25
+    tracker: ObstacleTracker | None = field(default_factory=ObstacleTracker)
 
     def __post_init__(self) -> None:
         self.front_m = 0.5 * self.vehicle.length_m + self.vehicle.footprint_offset_m
@@ -247,6 +257,8 @@ class Pipeline:
                                  self.max_reading_age_s)
         if self.estimator is not None:
             self.estimator.reset()
+        if self.tracker is not None:
+            self.tracker.reset()
         self.controller.reset(seed)
 
     def perceive(self, images: np.ndarray) -> Percept:
@@ -256,6 +268,17 @@ class Pipeline:
             raise ValueError("perceive needs a perception_model")
         self._fresh.images(images)
         return self.perception_model.perceive_images(images)
+
+    def _tracked(self, view: LaneView, percept: Percept, est, travelled_m: float) -> LaneView:
+        """``view`` with the tracker's confirmed obstacle gaps: a camera's reading is trusted
+        when it is fresh (not held, frozen or late) and, with a filter, its lines passed the
+        filter's gate."""
+        fresh = [not np.isnan(percept.x[i]).all() for i in range(3)]
+        trusted = tuple(f and (est is None or c) for f, c in
+                        zip(fresh, est.views_consistent if est is not None else fresh))
+        o_l, o_c, o_r = self.tracker.step((view.o_l, view.o_c, view.o_r), trusted,
+                                          tuple(bool(v) for v in percept.lane), travelled_m)
+        return replace(view, o_c=o_c, o_l=o_l, o_r=o_r)
 
     def step(self, t: float, *, speed: float, yaw_rate: float, steer: float,
              images: np.ndarray | None = None, percept: Percept | None = None,
@@ -298,11 +321,16 @@ class Pipeline:
             view = basic_cognitive_map(used, self.rig, self.front_m)
             if self.estimator is not None:  # the filter sees the raw labels, dropouts as NaN
                 est = self.estimator.step(percept, speed, yaw_rate, steer, dt)
+            if self.tracker is not None:
+                view = self._tracked(view, percept, est, speed * dt)
         elif self.estimator is not None:
             raise ValueError(f"the {self.estimator.name} estimator needs camera labels; a "
                              f"basic cognitive map gives none")
         mapview = view if est is None else _estimated_view(est, view, percept.lane)
+        healthy = (est is None or est.healthy) and age <= self.max_perception_age_s
         wanted = driving_intention(nav, view.o_c, view.o_l, view.o_r, cog.safety_distance(speed))
+        if not healthy and wanted in (Intention.CHANGE_LEFT, Intention.CHANGE_RIGHT):
+            wanted = Intention.BRAKE_STAY  # no manoeuvre begins on a map that is not trusted
         planner = self._planner
         was_changing = planner.changing
         plan = planner.step(wanted, mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
@@ -326,7 +354,6 @@ class Pipeline:
         obs = ControlObservation(t, cmap, lane, speed, steer, dt, age)
         cmd = self.controller.step(obs)
         u = float(cmd.steer)
-        healthy = lane.healthy and age <= self.max_perception_age_s
         return TickOutput(steer=u if math.isfinite(u) else steer,
                           speed=max(0.0, min(v_cmd, cmd.max_speed)),
                           source=cmd.source or self.controller.name,

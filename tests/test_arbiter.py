@@ -159,9 +159,11 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
     # paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
     # around the first stopped car begins; the check hands over once the drift is unsafe
-    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign"))
-    assert comfort_only["collisions"] == 1  # the default: 0.8 m/s^2 is too slow from there
-    on = ArbiterSettings(emergency=True)
+    off = ArbiterSettings(emergency=False)
+    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign", off))
+    assert comfort_only["collisions"] == 1  # 0.8 m/s^2 alone is too slow from there
+    on = ArbiterSettings()  # the default
+    assert on.emergency
     result = _run("arbiter", "paper-f", 5, "policy-wrong-sign", on)
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed

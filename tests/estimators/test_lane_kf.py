@@ -37,7 +37,7 @@ def test_steady_state_gain_matches_dlqe():
         est = kf.step(percept, speed, 0.0, 0.0, dt)
     assert est.accepted == 6
     F, _ = kf.transition(speed, dt)
-    lines, _, _ = kf._lines(percept.x, percept.lane)
+    lines, _, _, _ = kf._lines(percept.x, percept.lane)
     H = np.vstack([kf.line_H(line.boundary) for line in lines])
     R = np.zeros((12, 12))
     for i, line in enumerate(lines):
