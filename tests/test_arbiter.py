@@ -156,6 +156,19 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
     assert m["lane_departures"] == 0 and m["collisions"] == 0
 
 
+@pytest.mark.parametrize("scenario, seed", [("paper-a", 13), ("paper-c", 14)])
+def test_wildly_wrong_perception_causes_no_incident(scenario, seed):
+    """Two runs of the ``wrong`` fault that used to end badly: paper-a 13 hit a stopped car
+    after a phantom obstacle began a lane change into its lane; paper-c 14 left the road
+    after the lane filter restarted on the garbage mid-change. Confirmed obstacles, no change
+    begun on an unhealthy map and a filter that relocks only on agreeing lines: no incident,
+    and the run completes."""
+    result = _run("arbiter", scenario, seed, "wrong")
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+    assert result.log["faults_active"].any()
+
+
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
     # paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
     # around the first stopped car begins; the check hands over once the drift is unsafe

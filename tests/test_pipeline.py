@@ -1,5 +1,6 @@
 """The car-side entry point: images in, commands out, the same object the simulator drives."""
 
+import math
 import re
 from pathlib import Path
 
@@ -7,12 +8,18 @@ import numpy as np
 import pytest
 
 from hybrid_drive import Pipeline
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.camera import CameraRig
+from hybrid_drive.controllers import default_vehicle, make_controller
+from hybrid_drive.estimators import LaneKalmanFilter
+from hybrid_drive.geometry import P_O, Percept
 from hybrid_drive.sim import BUILTIN_SCENARIOS, Road
+from hybrid_drive.sim.road import RoadSpec
 from hybrid_drive.sim.labels import exact_labels
 from hybrid_drive.sim.render import Renderer
 from hybrid_drive.sim.scene import Scene
 from hybrid_drive.sim.scenery import make_scenery
+from hybrid_drive.tracking import ObstacleTracker
+from hybrid_drive.types import Intention
 
 README = Path(__file__).parent.parent / "README.md"
 
@@ -74,3 +81,54 @@ def test_the_readme_example_runs():
     namespace: dict = {}
     exec(compile(block.group(1), "README.md", "exec"), namespace)
     assert np.isfinite(namespace["out"].steer)
+
+
+def _middle_lane_labels(rig, phantom_row=None):
+    """Exact labels of a clear three-lane road, the car in the middle lane; with
+    ``phantom_row``, the middle camera also reports an obstacle whose contact row is that."""
+    road = Road(RoadSpec(lanes=3, lane_width_m=3.5))
+    percept = exact_labels(Scene.at(road, 100.0, road.lane_centre_d(1), 0.0), rig)
+    if phantom_row is None:
+        return percept
+    x, obstacle = percept.x.copy(), percept.obstacle.copy()
+    x[1, P_O], obstacle[1] = phantom_row, True
+    return Percept(x, percept.lane, obstacle)
+
+
+def test_a_one_tick_phantom_obstacle_starts_no_lane_change():
+    """The paper's pipeline (no tracker) starts a lane change on one wrong reading (Algorithm
+    1 on the raw gap, Algorithm 2 carries it through); the confirmed obstacles do not."""
+    reading = dict(speed=11.1, yaw_rate=0.0, steer=0.0)
+    started = {}
+    for name, tracker in (("tracked", ObstacleTracker()), ("raw", None)):
+        pipe = Pipeline(make_controller("nmpc"), tracker=tracker)
+        clear = _middle_lane_labels(pipe.rig)
+        for k in range(10):
+            pipe.step(0.05 * k, percept=clear, **reading)
+        phantom = _middle_lane_labels(pipe.rig, phantom_row=200.0)
+        out = pipe.step(0.5, percept=phantom, **reading)
+        assert out.view.o_c == math.inf if tracker else out.view.o_c < 20.0
+        started[name] = out.started_change
+    assert started == {"tracked": None, "raw": Intention.CHANGE_LEFT}
+
+
+def test_no_lane_change_begins_on_an_unhealthy_map():
+    """An obstacle ahead while the filter has had no line for 0.65 s (unhealthy): brake and
+    stay in lane instead of a change."""
+    reading = dict(speed=11.1, yaw_rate=0.0, steer=0.0)
+    vp = default_vehicle()
+    kf = LaneKalmanFilter(CameraRig(), vp.wheelbase_m, vp.cg_to_rear_m)
+    pipe = Pipeline(make_controller("nmpc"), estimator=kf, tracker=None)
+    clear = _middle_lane_labels(pipe.rig)
+    for k in range(20):
+        assert pipe.step(0.05 * k, percept=clear, **reading).healthy
+    dark = clear.x.copy()
+    dark[:, :4] = np.nan  # the lane lines lost, the obstacle row still read
+    for k in range(20, 33):
+        out = pipe.step(0.05 * k, percept=Percept(dark, clear.lane, clear.obstacle), **reading)
+    assert not out.healthy
+    blocked = _middle_lane_labels(pipe.rig, phantom_row=200.0)
+    dark[1, P_O] = blocked.x[1, P_O]
+    out = pipe.step(1.65, percept=Percept(dark, blocked.lane, blocked.obstacle), **reading)
+    assert out.view.o_c < 20.0 and out.started_change is None
+    assert out.plan.intention == Intention.BRAKE_STAY

@@ -168,11 +168,63 @@ def test_non_finite_input_is_rejected_not_propagated():
     assert np.isfinite(kf.kf.x).all()
 
 
+def test_each_view_is_consistent_only_when_every_line_it_delivered_passed():
+    kf = _filter()
+    good = _percept()
+    for _ in range(40):
+        est = kf.step(good, 11.0, 0.0, 0.0, 0.05)
+    assert est.views_consistent == (True, True, True)
+    bad = good.x.copy()
+    bad[2, 3] += 80.0  # the right camera's right line, top point
+    est = kf.step(Percept(bad, good.lane, good.obstacle), 11.0, 0.0, 0.0, 0.05)
+    assert est.views_consistent == (True, True, False)
+    dark = good.x.copy()
+    dark[0, :4] = np.nan  # the left camera delivers no line
+    est = kf.step(Percept(dark, good.lane, good.obstacle), 11.0, 0.0, 0.0, 0.05)
+    assert est.views_consistent == (False, True, True)
+
+
+def test_garbage_cannot_restart_the_filter_and_true_lines_relock_it():
+    """2 s of every output uniform over the image (the ``wrong`` fault): no restart onto the
+    garbage, the estimate dead-reckons (the car drives straight along the lane), then the true
+    lines restart it after ``relock_ticks`` ticks that agree."""
+    kf = _filter()
+    good = _percept(d=5.0)
+    for _ in range(40):
+        kf.step(good, 11.0, 0.0, 0.0, 0.05)
+    truth = kf.kf.x[0]
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        x = good.x.copy()
+        x[:, :4] = rng.uniform(0.0, 320.0, (3, 4))
+        est = kf.step(Percept(x, good.lane, good.obstacle), 11.0, 0.0, 0.0, 0.05)
+        assert abs(est.offset - truth) < 0.05  # predicted, never re-initialised on garbage
+    assert kf.restarts == 0 and not est.healthy
+    # the estimate had not drifted: the true lines pass the gate again at once
+    est = kf.step(good, 11.0, 0.0, 0.0, 0.05)
+    assert est.accepted == 6
+    # an estimate that did drift (moved 1 m by hand) is restarted after 3 agreeing ticks
+    kf = _filter()
+    for _ in range(40):
+        kf.step(good, 11.0, 0.0, 0.0, 0.05)
+    kf.kf.x[0] += 1.0
+    kf.kf.P = np.diag([1e-4, 1e-6, 1e-4, 1e-10])
+    restarts = []
+    for _ in range(30):
+        kf.step(good, 11.0, 0.0, 0.0, 0.05)
+        restarts.append(kf.restarts)
+    assert restarts[-1] == 1 and abs(kf.kf.x[0] - truth) < 0.05
+    # locked out once 30 % of the window's lines are rejected (7 ticks), then 3 that agree
+    assert restarts.index(1) == 6 + kf.settings.relock_ticks
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"pixel_sigma_px": -1.0}, "pixel_sigma_px"),
     ({"q_heading_rad": 0.0}, "q_heading_rad"),
     ({"max_rejected_fraction": 1.5}, "max_rejected_fraction"),
     ({"window_ticks": 0}, "window_ticks"),
+    ({"relock_ticks": True}, "relock_ticks"),
+    ({"relock_offset_m": 0.0}, "relock_offset_m"),
 ])
 def test_settings_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):
