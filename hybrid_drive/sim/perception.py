@@ -127,9 +127,9 @@ class NoiseModel:
 
     Notes
     -----
-    The obstacle row gets noise and misses but no outliers: one phantom obstacle would start a
-    lane change that Algorithm 2 carries through, and rejecting phantom obstacles belongs to an
-    obstacle tracker, which the paper's pipeline does not have.
+    The obstacle row gets noise and misses but no outliers: phantom obstacles are the ``wrong``
+    fault's (:mod:`hybrid_drive.faults`), which the pipeline's obstacle confirmation
+    (:mod:`hybrid_drive.tracking`) meets.
     """
 
     line_sigma_px: float = 3.0
