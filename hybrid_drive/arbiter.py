@@ -113,6 +113,12 @@ class ArbiterSettings:
         Use the emergency NMPC at all (default True): it clears the stopped car that the
         comfort envelope hits under a wrong-sign policy. Sound only on confirmed obstacles:
         fed raw readings it swerved at the ``wrong`` fault's phantoms (README, "Arbiter").
+    recovery_speed_mps : float
+        While the car is outside the comfort envelope (the emergency NMPC drives, or the
+        heading to the lane exceeds the comfort NMPC's bound), the speed command is held at
+        the present speed, but not below this [m/s]: the check and the NMPC predict at the
+        present speed, and a car that speeds up under them with a large heading drifts off
+        the road; the floor keeps a car that stopped that way from standing for ever.
     """
 
     mode: str = "simplex"
@@ -130,6 +136,7 @@ class ArbiterSettings:
     emergency_heading_rad: float = 0.35
     emergency_ticks: int = 3
     emergency: bool = True
+    recovery_speed_mps: float = 2.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -141,7 +148,8 @@ class ArbiterSettings:
                                 "emergency_lateral_accel_mps2", "emergency_heading_rad"),
                          prefix)
         require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
-                                    "max_perception_age_s", "blind_s"), prefix)
+                                    "max_perception_age_s", "blind_s",
+                                    "recovery_speed_mps"), prefix)
         require_int_at_least(self, ("return_ticks", "emergency_ticks"), 1, prefix)
 
 
@@ -277,6 +285,7 @@ class Arbiter:
         self._last_sent: float | None = None
         self._handing_over = False
         self._conflict_ticks = 0
+        self._emergency = False
 
     # --- the check ----------------------------------------------------------------------------
     def _healthy(self, obs: ControlObservation) -> str:
@@ -360,18 +369,20 @@ class Arbiter:
         hold_lane = blind or bad_target
         mpc_obs = replace(obs, cmap=replace(obs.cmap, d_o=-obs.lane.offset)) if hold_lane \
             else obs
-        mpc_failed = self.faults is not None and self.faults.mpc_fails(obs.t)
-        mpc_cmd = self.mpc.hold_plan(mpc_obs, "injected_failure") if mpc_failed \
+        injected = self.faults is not None and self.faults.mpc_fails(obs.t)
+        mpc_cmd = self.mpc.hold_plan(mpc_obs, "injected_failure") if injected \
             else self.mpc.step(mpc_obs)
         mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
-        mpc_failed = mpc_failed or (mpc_status != 0 and x_act is not None) \
+        mpc_failed = injected or (mpc_status != 0 and x_act is not None) \
             or not math.isfinite(mpc_cmd.steer)
         emergency_cmd = None
-        if self.emergency is not None and not mpc_failed:
+        if self.emergency is not None and not injected:
             emergency_cmd = self.emergency.step(mpc_obs)
             if int(emergency_cmd.diagnostics.get("status", 0)) != 0 \
                     or not math.isfinite(emergency_cmd.steer):
                 emergency_cmd = None
+        if mpc_failed and self._emergency and emergency_cmd is not None:
+            mpc_failed = False  # outside its envelope the comfort solve may fail: no matter
 
         handing_over = self._state != LEARNED or self._handing_over
         rate = s.handover_rate_radps if handing_over else vp.max_steer_rate_radps
@@ -409,11 +420,18 @@ class Arbiter:
         # the comfort plan itself runs into a perceived obstacle (too close for 0.8 m/s^2):
         # the wider envelope drives, but only on a map that is trusted (healthy, fresh) and has
         # shown the conflict for emergency_ticks in a row: on a corrupted map (phantom
-        # obstacles, wrong lanes) a swerve does more harm than the comfort plan
-        conflict = state == MPC and not health and emergency_cmd is not None \
-            and self.plan_violation(self.mpc, obs) == "obstacle"
-        self._conflict_ticks = self._conflict_ticks + 1 if conflict else 0
-        emergency = self._conflict_ticks >= s.emergency_ticks
+        # obstacles, wrong lanes) a swerve does more harm than the comfort plan. Once engaged
+        # it drives until the comfort plan is clean again (any violation keeps it): it has
+        # taken the car outside the comfort envelope, and must bring it back
+        planning = state == MPC and not health and emergency_cmd is not None
+        violation = self.plan_violation(self.mpc, obs) if planning else ""
+        if self._emergency:
+            self._emergency = bool(violation)
+            self._conflict_ticks = 0
+        else:
+            self._conflict_ticks = self._conflict_ticks + 1 if violation == "obstacle" else 0
+            self._emergency = self._conflict_ticks >= s.emergency_ticks
+        emergency = self._emergency
         if emergency:
             mpc_cmd = emergency_cmd
         if state == LEARNED:
@@ -429,6 +447,12 @@ class Arbiter:
             band = s.minimal_risk_steer_rad
             u = clip_command(hold, last, vp, dt, u_ff - band, u_ff + band)
             max_speed = 0.0
+        # the check and the NMPC predict at the present speed: outside the comfort envelope
+        # (an evasive manoeuvre, or a heading beyond the comfort bound) the car must not speed
+        # up under them, or a heading built at walking pace drifts it off the road
+        if s.mode != "learned-only" and (
+                emergency or abs(obs.lane.heading) > self.mpc.settings.max_heading_rad):
+            max_speed = min(max_speed, max(obs.speed, s.recovery_speed_mps))
         self._state = state
         self._last_sent = u
         self.mpc.sent_instead(u)
