@@ -12,6 +12,7 @@ from hybrid_drive.arbiter import ArbiterSettings, path_violation
 from hybrid_drive.controllers import ControllerContext, make_controller
 from hybrid_drive.estimators import LaneKalmanFilter
 from hybrid_drive.faults import FaultPlan
+from hybrid_drive.planners.nmpc import NMPCSettings
 from hybrid_drive.sim import BUILTIN_SCENARIOS, VehicleParams, simulate
 from hybrid_drive.sim.perception import TruthPerception
 from hybrid_drive.types import CognitiveMap
@@ -78,6 +79,7 @@ def test_the_check_names_each_violation():
     ({"mode": "blend"}, "mode"), ({"commit_s": -1.0}, "commit_s"),
     ({"return_ticks": 0}, "return_ticks"), ({"handover_rate_radps": 0.0}, "handover_rate"),
     ({"max_lateral_accel_mps2": math.nan}, "max_lateral_accel"),
+    ({"emergency_ticks": 0}, "emergency_ticks"), ({"recovery_speed_mps": -1.0}, "recovery_speed"),
 ])
 def test_settings_are_validated(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -156,17 +158,28 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
     assert m["lane_departures"] == 0 and m["collisions"] == 0
 
 
-@pytest.mark.parametrize("scenario, seed", [("paper-a", 13), ("paper-c", 14)])
-def test_wildly_wrong_perception_causes_no_incident(scenario, seed):
-    """Two runs of the ``wrong`` fault that used to end badly: paper-a 13 hit a stopped car
-    after a phantom obstacle began a lane change into its lane; paper-c 14 left the road
-    after the lane filter restarted on the garbage mid-change. Confirmed obstacles, no change
-    begun on an unhealthy map and a filter that relocks only on agreeing lines: no incident,
-    and the run completes."""
-    result = _run("arbiter", scenario, seed, "wrong")
+@pytest.mark.parametrize("scenario, seed, faults", [("paper-a", 13, "wrong"),
+                                                     ("paper-c", 14, "wrong"),
+                                                     ("paper-a", 13, "nmpc-fail")])
+def test_fault_runs_that_used_to_end_in_an_incident(scenario, seed, faults):
+    """``wrong`` on paper-a 13 hit a stopped car after a phantom obstacle began a lane change
+    into its lane; on paper-c 14 the car left the road after the lane filter restarted on the
+    garbage mid-change (fixed by confirmed obstacles, no change begun on an unhealthy map, and
+    a filter that relocks only on agreeing lines). ``nmpc-fail`` on paper-a 13: the stop
+    behind a car ends in a lane change at walking pace with the emergency NMPC, whose heading
+    (0.35 rad) drifted the car off the road once the speed came back (fixed by holding the
+    speed outside the comfort envelope). No incident, and the run completes."""
+    result = _run("arbiter", scenario, seed, faults)
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
-    assert result.log["faults_active"].any()
+    log = result.log
+    assert log["faults_active"].any()
+    outside = (np.abs(log["est_heading"]) > NMPCSettings().max_heading_rad) \
+        & (log["active_controller"] != "minimal_risk")
+    if faults == "nmpc-fail":
+        assert outside.any()  # the case the speed hold is for
+    floor = ArbiterSettings().recovery_speed_mps
+    assert np.all(log["speed_cmd"][outside] <= np.maximum(log["speed"][outside], floor) + 1e-9)
 
 
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
