@@ -11,6 +11,7 @@ magnitude above 1, absolute below: :func:`output_difference`).
 from __future__ import annotations
 
 import os
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -84,3 +85,25 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     finally:
         tmp.unlink(missing_ok=True)
     return diff
+
+
+def use_onnx_runtime(model: PerceptionModel, threads: int | None = None) -> PerceptionModel:
+    """Run ``model`` with ONNX Runtime from now on: its graph exported and checked against
+    PyTorch as :func:`export_onnx` does (within 1e-4), then held as ``model.session``.
+
+    Parameters
+    ----------
+    model : PerceptionModel
+    threads : int, optional
+        ONNX Runtime's intra-op threads (default: its own choice, the physical cores).
+
+    Returns
+    -------
+    PerceptionModel
+        ``model`` itself.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "perception.onnx"
+        export_onnx(model, path)
+        model.session = onnx_session(path, threads)
+    return model

@@ -321,6 +321,9 @@ class PerceptionModel:
         self.meta = meta or {}
         self.arch = net.arch
         self._views = torch.arange(len(VIEWS))
+        #: An ONNX Runtime session that runs the network instead of PyTorch
+        #: (:func:`hybrid_drive.models.export.use_onnx_runtime`); None: PyTorch.
+        self.session = None
 
     def outputs(self, images: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
         """Raw outputs (N, 7) for BGR uint8 images (N, H, W, 3); views default to
@@ -328,6 +331,9 @@ class PerceptionModel:
         x = images_to_tensor(images, self.arch)
         v = (torch.as_tensor(np.asarray(views), dtype=torch.long) if views is not None
              else self._views.repeat(math.ceil(len(x) / len(VIEWS)))[:len(x)])
+        if self.session is not None:
+            feed = {"images": x.contiguous().numpy(), "views": v.numpy()}
+            return self.session.run(None, feed)[0]
         with torch.inference_mode():
             return self.net(x, v).numpy()
 

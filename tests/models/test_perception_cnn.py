@@ -175,6 +175,16 @@ def test_onnx_export_matches_pytorch(tmp_path):
     assert (np.abs(got - want) / np.maximum(1.0, np.abs(want))).max() <= 1e-4
 
 
+def test_a_model_on_onnx_runtime_perceives_as_on_pytorch():
+    from hybrid_drive.models.export import output_difference, use_onnx_runtime
+
+    model = PerceptionModel(_random_net(3))
+    frame = np.random.default_rng(2).integers(0, 256, (3, 240, 320, 3), dtype=np.uint8)
+    want = model.outputs(frame)
+    assert use_onnx_runtime(model) is model and model.session is not None
+    assert output_difference(model.outputs(frame), want) <= 1e-4
+
+
 # --- the evaluation's criteria -------------------------------------------------------------
 
 def test_mask_scores_closed_form():
