@@ -84,6 +84,9 @@ def run_bench(repeats: int = 5) -> dict:
     control_tick_ms_p99_without_cnn, control_tick_ms_median_without_cnn
         The same ticks without the network: hold and freshness, eq. 2-6, the filter,
         Algorithms 1-2 and the arbiter [ms].
+    control_tick_ms_*_onnx
+        The same figures with the network on ONNX Runtime
+        (:func:`~hybrid_drive.models.export.use_onnx_runtime`).
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -132,6 +135,7 @@ def run_bench(repeats: int = 5) -> dict:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
         cnn.update(_control_tick(repeats))
+        cnn.update(_control_tick(repeats, onnx=True))
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -159,8 +163,9 @@ def run_bench(repeats: int = 5) -> dict:
     }
 
 
-def _control_tick(repeats: int) -> dict:
-    """``control_tick_ms_*`` and ``arbiter_tick_ms_*`` (see :func:`run_bench`)."""
+def _control_tick(repeats: int, onnx: bool = False) -> dict:
+    """``control_tick_ms_*`` (see :func:`run_bench`); with ``onnx`` the network runs on ONNX
+    Runtime and every key ends in ``_onnx``."""
     from .controllers import make_controller
     from .estimators import LaneKalmanFilter
     from .pipeline import Pipeline
@@ -174,6 +179,10 @@ def _control_tick(repeats: int) -> dict:
     result = simulate(scenario, make_controller("arbiter"), seed=0,
                       observer=records.append)
     pipe = Pipeline(make_controller("arbiter"), perception_model="default")
+    if onnx:
+        from .models.export import use_onnx_runtime
+
+        use_onnx_runtime(pipe.perception_model)
     renderer = Renderer(pipe.rig, make_scenery(result.road, "highway", "clear",
                                                np.random.default_rng(0), traffic=False))
     rng = np.random.default_rng(0)
@@ -197,12 +206,14 @@ def _control_tick(repeats: int) -> dict:
             ticks.append(t2 - t0)
             rest.append(t2 - t1)
     ms = np.array(ticks) * 1e3
-    return {"control_tick_ms_p99": round(float(np.percentile(ms, 99)), 2),
-            "control_tick_ms_median": round(float(np.median(ms)), 2),
-            "control_tick_ms_max": round(float(ms.max()), 2),
-            "control_tick_count": int(ms.size),
-            "control_tick_ms_p99_without_cnn": round(float(np.percentile(rest, 99)) * 1e3, 2),
-            "control_tick_ms_median_without_cnn": round(float(np.median(rest)) * 1e3, 2)}
+    figures = {"control_tick_ms_p99": round(float(np.percentile(ms, 99)), 2),
+               "control_tick_ms_median": round(float(np.median(ms)), 2),
+               "control_tick_ms_max": round(float(ms.max()), 2),
+               "control_tick_count": int(ms.size),
+               "control_tick_ms_p99_without_cnn": round(float(np.percentile(rest, 99)) * 1e3,
+                                                        2),
+               "control_tick_ms_median_without_cnn": round(float(np.median(rest)) * 1e3, 2)}
+    return {f"{k}_onnx" if onnx else k: v for k, v in figures.items()}
 
 
 def _render_setup():
