@@ -273,9 +273,8 @@ class Pipeline:
         """``view`` with the tracker's confirmed obstacle gaps: a camera's reading is trusted
         when it is fresh (not held, frozen or late) and, with a filter, its lines passed the
         filter's gate."""
-        fresh = [not np.isnan(percept.x[i]).all() for i in range(3)]
-        trusted = tuple(f and (est is None or c) for f, c in
-                        zip(fresh, est.views_consistent if est is not None else fresh))
+        consistent = est.views_consistent if est is not None else (True, True, True)
+        trusted = tuple(not np.isnan(percept.x[i]).all() and consistent[i] for i in range(3))
         o_l, o_c, o_r = self.tracker.step((view.o_l, view.o_c, view.o_r), trusted,
                                           tuple(bool(v) for v in percept.lane), travelled_m)
         return replace(view, o_c=o_c, o_l=o_l, o_r=o_r)

@@ -61,9 +61,10 @@ class _Track:
     __slots__ = ("gap", "candidate", "count")
 
     def __init__(self) -> None:
-        self.gap = math.inf
-        self.candidate = math.inf
-        self.count = 0
+        self.clear()
+
+    def clear(self) -> None:
+        self.gap, self.candidate, self.count = math.inf, math.inf, 0
 
 
 class ObstacleTracker:
@@ -111,7 +112,7 @@ class ObstacleTracker:
         out = []
         for track, gap, ok, lane in zip(self._tracks, gaps, trusted, exists):
             if not lane:
-                track.__init__()
+                track.clear()
                 out.append(gap)
                 continue
             coasted = max(0.0, track.gap - travelled) if math.isfinite(track.gap) else math.inf
