@@ -135,7 +135,6 @@ def run_bench(repeats: int = 5) -> dict:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
         cnn.update(_control_tick(repeats))
-        cnn.update(_control_tick(repeats, onnx=True))
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -163,31 +162,38 @@ def run_bench(repeats: int = 5) -> dict:
     }
 
 
-def _control_tick(repeats: int, onnx: bool = False) -> dict:
-    """``control_tick_ms_*`` (see :func:`run_bench`); with ``onnx`` the network runs on ONNX
-    Runtime and every key ends in ``_onnx``."""
+def _control_tick(repeats: int) -> dict:
+    """``control_tick_ms_*`` and ``control_tick_ms_*_onnx`` (see :func:`run_bench`): the drive
+    is recorded and its images rendered once, then replayed with the network on PyTorch and
+    on ONNX Runtime."""
     from .controllers import make_controller
-    from .estimators import LaneKalmanFilter
+    from .models.export import use_onnx_runtime
     from .pipeline import Pipeline
     from .sim import BUILTIN_SCENARIOS, simulate
     from .sim.render import Renderer
     from .sim.scenery import make_scenery
-    from .types import SPEED, STEER, YAW_RATE, NavCommand
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
     records = []
     result = simulate(scenario, make_controller("arbiter"), seed=0,
                       observer=records.append)
     pipe = Pipeline(make_controller("arbiter"), perception_model="default")
-    if onnx:
-        from .models.export import use_onnx_runtime
-
-        use_onnx_runtime(pipe.perception_model)
     renderer = Renderer(pipe.rig, make_scenery(result.road, "highway", "clear",
                                                np.random.default_rng(0), traffic=False))
     rng = np.random.default_rng(0)
     frames = [renderer.render(r.scene, rng) for r in records]
-    log = result.log
+    figures = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
+    use_onnx_runtime(pipe.perception_model)
+    onnx = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
+    return {**figures, **{f"{k}_onnx": v for k, v in onnx.items()}}
+
+
+def _replayed_ticks(pipe, scenario, records, frames, log, repeats: int) -> dict:
+    """The ``control_tick_ms_*`` figures of ``pipe`` (with a new lane filter) over the
+    recorded ticks and their images, ``repeats`` times."""
+    from .estimators import LaneKalmanFilter
+    from .types import SPEED, STEER, YAW_RATE, NavCommand
+
     ticks, rest = [], []
     pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
                                       pipe.vehicle.cg_to_rear_m)
@@ -206,14 +212,12 @@ def _control_tick(repeats: int, onnx: bool = False) -> dict:
             ticks.append(t2 - t0)
             rest.append(t2 - t1)
     ms = np.array(ticks) * 1e3
-    figures = {"control_tick_ms_p99": round(float(np.percentile(ms, 99)), 2),
-               "control_tick_ms_median": round(float(np.median(ms)), 2),
-               "control_tick_ms_max": round(float(ms.max()), 2),
-               "control_tick_count": int(ms.size),
-               "control_tick_ms_p99_without_cnn": round(float(np.percentile(rest, 99)) * 1e3,
-                                                        2),
-               "control_tick_ms_median_without_cnn": round(float(np.median(rest)) * 1e3, 2)}
-    return {f"{k}_onnx" if onnx else k: v for k, v in figures.items()}
+    return {"control_tick_ms_p99": round(float(np.percentile(ms, 99)), 2),
+            "control_tick_ms_median": round(float(np.median(ms)), 2),
+            "control_tick_ms_max": round(float(ms.max()), 2),
+            "control_tick_count": int(ms.size),
+            "control_tick_ms_p99_without_cnn": round(float(np.percentile(rest, 99)) * 1e3, 2),
+            "control_tick_ms_median_without_cnn": round(float(np.median(rest)) * 1e3, 2)}
 
 
 def _render_setup():

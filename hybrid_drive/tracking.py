@@ -119,7 +119,7 @@ class ObstacleTracker:
             if not ok or math.isnan(gap):
                 track.gap, track.candidate, track.count = coasted, math.inf, 0
             elif math.isinf(gap):
-                track.gap, track.candidate, track.count = math.inf, math.inf, 0
+                track.clear()
             elif math.isfinite(track.gap) and self._agrees(track.gap, gap, travelled):
                 track.gap, track.candidate, track.count = gap, math.inf, 0
             else:
