@@ -236,3 +236,12 @@ class DriverModel:
 def _make_driver(context: ControllerContext) -> DriverModel:
     return DriverModel(context.vehicle.max_steer_rad, context.options.get("driver_params"),
                        context.options.get("driver_overrides"))
+
+
+@register("driver-nominal")
+def _make_nominal_driver(context: ControllerContext) -> DriverModel:
+    """The nominal driver without motor noise, the same at every seed: the population's typical
+    driver as a deterministic controller. Against the ``driver`` reference (the seed's own
+    driver, with its motor noise) it measures how close any controller that does not know that
+    driver can come in DTW and Frechet distance."""
+    return DriverModel(context.vehicle.max_steer_rad, DriverParams(noise_radps=0.0))
