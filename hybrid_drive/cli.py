@@ -373,7 +373,8 @@ def _cmd_train_policy(args) -> int:
 
     try:
         settings = PolicyTrainSettings(runs_per_scenario=args.runs, epochs=args.epochs,
-                                       seed=args.seed, recovery_fraction=args.recovery_fraction)
+                                       seed=args.seed, recovery_fraction=args.recovery_fraction,
+                                       lane_change_weight=args.lane_change_weight)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     if args.out.suffix != ".pt":
@@ -597,6 +598,9 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--epochs", type=_positive_int, default=12, help="most epochs (default 12)")
     tp.add_argument("--recovery-fraction", type=float, default=0.5,
                     help="share of drives with the steering disturbance (default 0.5)")
+    tp.add_argument("--lane-change-weight", type=float, default=1.0,
+                    help="loss weight of the windows in a lane change, |D_o| > 0.5 m "
+                         "(default 1.0)")
     tp.add_argument("--seed", type=_non_negative_int, default=0)
     tp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tp.add_argument("--quiet", action="store_true", help="no progress bars")

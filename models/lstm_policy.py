@@ -35,6 +35,7 @@ FEATURES = ("d_m_left", "d_m_right", "d_l_left", "d_l_right", "d_r_left", "d_r_r
             "heading", "o_c", "o_l", "o_r", "stay", "change_left", "change_right", "brake_stay",
             "speed", "yaw_rate", "steer", "d_o", "curvature", "left_lane", "right_lane")
 N_FEATURES = len(FEATURES)
+D_O_FEATURE = FEATURES.index("d_o")
 OBSTACLE_CLIP_M = 100.0
 #: Default weights, produced by ``hybrid-drive train policy`` (README has the command).
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "lstm_policy.pt"

@@ -32,7 +32,7 @@ import torch
 from hybrid_drive._checks import require_int_at_least, require_positive
 
 from .fitting import fit
-from .lstm_policy import N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
+from .lstm_policy import D_O_FEATURE, N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
 
 #: Scenarios the data come from (all built-ins).
 TRAIN_SCENARIOS = ("paper-a", "paper-b", "paper-c", "paper-d", "paper-e", "paper-f",
@@ -53,13 +53,20 @@ class PolicyTrainSettings:
         Further drives per scenario held out for validation.
     sampled_driver_fraction : float
         Share of the runs driven by a driver sampled from the population; the others by the
-        nominal driver (the one ``--controller driver`` is and the DTW target compares with).
+        nominal driver (``DriverParams()``). The ``driver`` controller, and with it the DTW
+        reference, is the seed's driver drawn from the same population.
     recovery_fraction : float
         Share of the runs with the steering disturbance (0 = clean demonstrations only).
     recovery_sigma_rad : float
         Stationary standard deviation of the disturbance [rad].
     recovery_time_s : float
         Its correlation time [s].
+    lane_change_weight : float
+        Weight in the loss of a window whose last map has |D_o| above
+        ``lane_change_offset_m`` (a lane change under way: about 12 % of the ticks) relative
+        to the lane-keeping windows (1: every window alike).
+    lane_change_offset_m : float
+        That threshold on |D_o| [m].
     epochs, patience, batch_size : int
         Most epochs; epochs without improvement before stopping; windows per batch.
     learning_rate : float
@@ -72,6 +79,8 @@ class PolicyTrainSettings:
     recovery_fraction: float = 0.5
     recovery_sigma_rad: float = 0.01
     recovery_time_s: float = 0.5
+    lane_change_weight: float = 1.0
+    lane_change_offset_m: float = 0.5
     epochs: int = 12
     patience: int = 3
     batch_size: int = 256
@@ -85,8 +94,8 @@ class PolicyTrainSettings:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"train policy {name} must be in [0, 1], got {value!r}")
-        require_positive(self, ("recovery_sigma_rad", "recovery_time_s", "learning_rate"),
-                         "train policy ")
+        require_positive(self, ("recovery_sigma_rad", "recovery_time_s", "learning_rate",
+                                "lane_change_weight", "lane_change_offset_m"), "train policy ")
         require_int_at_least(self, ("seed",), 0, "train policy ")
 
 
@@ -158,6 +167,13 @@ def windows(runs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, to
     return torch.from_numpy(np.concatenate(xs)), torch.from_numpy(np.concatenate(ys))
 
 
+def sample_weights(x: torch.Tensor, settings: PolicyTrainSettings) -> torch.Tensor:
+    """Loss weight of each window (batch, 20, 21): ``lane_change_weight`` where the last map's
+    |D_o| exceeds ``lane_change_offset_m``, else 1."""
+    changing = x[:, -1, D_O_FEATURE].abs() > settings.lane_change_offset_m
+    return torch.where(changing, settings.lane_change_weight, 1.0).to(torch.float32)
+
+
 def train_policy(out: Path, settings: PolicyTrainSettings, resume: bool = False,
                  progress: bool = True) -> dict:
     """Collect the data, train, and write ``out`` (state dict), ``out.json`` (settings and
@@ -192,8 +208,12 @@ def train_policy(out: Path, settings: PolicyTrainSettings, resume: bool = False,
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
     scale = 0.05  # rad: the loss is in units of this steering angle
 
+    w_train = sample_weights(x_train, settings)
+
     def train_step(batch: torch.Tensor, generator: torch.Generator) -> float:
-        loss = torch.mean(((model(x_train[batch]) - y_train[batch]) / scale) ** 2)
+        w = w_train[batch]
+        err = ((model(x_train[batch]) - y_train[batch]) / scale) ** 2
+        loss = torch.sum(w * err) / torch.sum(w)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

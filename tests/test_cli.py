@@ -234,6 +234,9 @@ def test_train_policy_bad_input(tmp_path, capsys):
     assert main(["train", "policy", "--out", str(tmp_path / "p.pt"), "--recovery-fraction",
                  "2"]) == 2
     assert "recovery_fraction" in capsys.readouterr().err
+    assert main(["train", "policy", "--out", str(tmp_path / "p.pt"), "--lane-change-weight",
+                 "-1"]) == 2
+    assert "lane_change_weight" in capsys.readouterr().err
     assert not (tmp_path / "p.pt").exists()
 
 

@@ -145,3 +145,18 @@ def test_an_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypat
     assert [h["epoch"] for h in report["history"]] == [1, 2]
     assert report["history"][0] == first[0]
     assert out.exists() and not ckpt.exists()
+
+
+def test_lane_change_windows_weigh_more_in_the_loss():
+    """The weight goes by the last map's |D_o| only; weight 1 is the plain mean."""
+    from hybrid_drive.models.lstm_policy import D_O_FEATURE
+    from hybrid_drive.models.train_policy import PolicyTrainSettings, sample_weights
+
+    x = torch.zeros(4, SEQUENCE_LENGTH, N_FEATURES)
+    x[:, -1, D_O_FEATURE] = torch.tensor([0.0, 0.4, -0.6, 3.5])
+    x[0, :-1, D_O_FEATURE] = 3.5  # an earlier map in a change does not count
+    weights = sample_weights(x, PolicyTrainSettings(lane_change_weight=5.0))
+    assert weights.tolist() == [1.0, 1.0, 5.0, 5.0]
+    assert sample_weights(x, PolicyTrainSettings()).tolist() == [1.0] * 4
+    with pytest.raises(ValueError, match="lane_change_weight"):
+        PolicyTrainSettings(lane_change_weight=0.0)

@@ -103,3 +103,19 @@ def test_dynamic_vehicle_model_runs_the_paper_scenario():
 def test_bad_time_steps():
     with pytest.raises(ValueError, match="whole multiple"):
         SimSettings(physics_dt_s=0.01, control_dt_s=0.055)
+
+
+def test_nominal_driver_is_the_same_driver_without_motor_noise_at_every_seed():
+    """driver-nominal: the nominal parameters and no motor noise whatever the seed, so on exact
+    perception two seeds drive the same; the seed's own driver does not."""
+    from hybrid_drive.sim import DriverParams
+
+    sc = BUILTIN_SCENARIOS["lane-keep-straight"]
+    runs = {}
+    for seed in (1, 2):
+        controller = make_controller("driver-nominal")
+        runs[seed] = simulate(sc, controller, seed=seed).log
+        assert controller.params == DriverParams(noise_radps=0.0)
+    assert np.array_equal(runs[1]["d"], runs[2]["d"])
+    drawn = simulate(sc, make_controller("driver"), seed=1).log
+    assert not np.array_equal(drawn["d"], runs[1]["d"])

@@ -199,8 +199,9 @@ def test_the_digest_follows_the_spec_and_the_scenario_files(tmp_path):
     assert spec.digest() != digest
 
 
-def test_the_example_sweep_file_is_valid():
+@pytest.mark.parametrize("name, runs", [("sweep.toml", 216), ("lstm-targets.toml", 900)])
+def test_the_example_sweep_files_are_valid(name, runs):
     from pathlib import Path
 
-    spec = load_spec(Path(__file__).parents[2] / "examples" / "sweep.toml")
-    assert len(spec.tasks()) == 216
+    spec = load_spec(Path(__file__).parents[2] / "examples" / name)
+    assert len(spec.tasks()) == runs
