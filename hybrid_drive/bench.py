@@ -71,6 +71,10 @@ def run_bench(repeats: int = 5) -> dict:
     perception_efficiency, perception_efficiency_onnx
         Achieved FLOP/s at batch 32 (``perception_gflop_per_image`` x images/s) over
         ``matmul_gflops``.
+    matmul_gflops_bf16, perception_imgs_per_s_bf16, perception_frame_ms_bf16, perception_efficiency_bf16
+        The same in bfloat16 (``PerceptionModel.precision = "bf16"``, the matrix multiply of
+        bfloat16 matrices; the efficiency is over that rate); None where oneDNN has no
+        bfloat16 kernels on this CPU.
     sim_realtime_factor_cnn
         ``sim_realtime_factor`` with ``--perception cnn`` (rendering and the network every
         tick), one run.
@@ -87,6 +91,9 @@ def run_bench(repeats: int = 5) -> dict:
     control_tick_ms_*_onnx
         The same figures with the network on ONNX Runtime
         (:func:`~hybrid_drive.models.export.use_onnx_runtime`).
+    control_tick_ms_*_bf16
+        The same figures with the network in bfloat16 on PyTorch (None without bfloat16
+        kernels).
     """
     from .controllers import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -163,9 +170,11 @@ def run_bench(repeats: int = 5) -> dict:
 
 
 def _control_tick(repeats: int) -> dict:
-    """``control_tick_ms_*`` and ``control_tick_ms_*_onnx`` (see :func:`run_bench`): the drive
-    is recorded and its images rendered once, then replayed with the network on PyTorch and
-    on ONNX Runtime."""
+    """``control_tick_ms_*``, ``control_tick_ms_*_bf16`` and ``control_tick_ms_*_onnx`` (see
+    :func:`run_bench`): the drive is recorded and its images rendered once, then replayed with
+    the network on PyTorch (float32, then bfloat16) and on ONNX Runtime."""
+    import torch
+
     from .controllers import make_controller
     from .models.export import use_onnx_runtime
     from .pipeline import Pipeline
@@ -183,9 +192,15 @@ def _control_tick(repeats: int) -> dict:
     rng = np.random.default_rng(0)
     frames = [renderer.render(r.scene, rng) for r in records]
     figures = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
+    bf16 = dict.fromkeys(figures)
+    if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        pipe.perception_model.precision = "bf16"
+        bf16 = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
+        pipe.perception_model.precision = "fp32"
     use_onnx_runtime(pipe.perception_model)
     onnx = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
-    return {**figures, **{f"{k}_onnx": v for k, v in onnx.items()}}
+    return {**figures, **{f"{k}_onnx": v for k, v in onnx.items()},
+            **{f"{k}_bf16": v for k, v in bf16.items()}}
 
 
 def _replayed_ticks(pipe, scenario, records, frames, log, repeats: int) -> dict:
@@ -346,9 +361,12 @@ def _perception_cnn(repeats: int) -> dict:
 
     from .models.perception_cnn import DEFAULT_WEIGHTS, load_perception, network_flops
 
+    bf16 = ("matmul_gflops_bf16", "perception_imgs_per_s_bf16", "perception_frame_ms_bf16",
+            "perception_efficiency_bf16")
     keys = ("matmul_gflops", "perception_imgs_per_s", "perception_imgs_per_s_onnx",
             "perception_frame_ms", "perception_frame_ms_onnx", "perception_efficiency",
-            "perception_efficiency_onnx", "perception_gflop_per_image", "perception_threads")
+            "perception_efficiency_onnx", "perception_gflop_per_image",
+            "perception_threads") + bf16
     if not DEFAULT_WEIGHTS.exists():
         return dict.fromkeys(keys)
     from .models.export import export_onnx, onnx_session
@@ -367,6 +385,20 @@ def _perception_cnn(repeats: int) -> dict:
         matmul = 2 * 2048 ** 3 / _median_s(lambda: a @ b, repeats, 5) / 1e9
         torch_batch = _median_s(lambda: model.net(images, views), repeats)
     torch_frame = _median_s(lambda: model.outputs(frame), repeats, 10)
+    figures = dict.fromkeys(bf16)
+    if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        a16, b16 = a.bfloat16(), b.bfloat16()
+        with torch.inference_mode():
+            matmul16 = 2 * 2048 ** 3 / _median_s(lambda: a16 @ b16, repeats, 5) / 1e9
+            with torch.autocast("cpu", dtype=torch.bfloat16):  # as PerceptionModel.outputs
+                rate16 = batch / _median_s(lambda: model.net(images, views), repeats)
+        model.precision = "bf16"
+        frame16 = _median_s(lambda: model.outputs(frame), repeats, 10)
+        model.precision = "fp32"
+        figures = {"matmul_gflops_bf16": round(matmul16, 1),
+                   "perception_imgs_per_s_bf16": round(rate16, 1),
+                   "perception_frame_ms_bf16": round(1e3 * frame16, 2),
+                   "perception_efficiency_bf16": round(rate16 * flops / (matmul16 * 1e9), 3)}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "perception.onnx"
         export_onnx(model, path)
@@ -389,7 +421,8 @@ def _perception_cnn(repeats: int) -> dict:
             "perception_frame_ms": round(1e3 * torch_frame, 2),
             "perception_frame_ms_onnx": round(1e3 * onnx_frame, 2),
             "perception_efficiency": round(rate * flops / (matmul * 1e9), 3),
-            "perception_efficiency_onnx": round(rate_onnx * flops / (matmul * 1e9), 3)}
+            "perception_efficiency_onnx": round(rate_onnx * flops / (matmul * 1e9), 3),
+            **figures}
 
 
 def _lstm_step_ms(repeats: int) -> dict:

@@ -172,12 +172,14 @@ def _cnn_options(args) -> dict:
     """``make_perception`` options of ``--perception cnn`` from the command line."""
     if args.perception != "cnn":
         for flag, value in (("--weights", args.weights), ("--scene-class", args.scene_class),
-                            ("--condition", args.condition)):
+                            ("--condition", args.condition),
+                            ("--cnn-precision", args.cnn_precision)):
             if value is not None:
                 raise InputError(f"{flag} applies to --perception cnn only")
         return {}
     return {k: v for k, v in (("weights", args.weights), ("scene_class", args.scene_class),
-                              ("condition", args.condition)) if v is not None}
+                              ("condition", args.condition), ("precision", args.cnn_precision))
+            if v is not None}
 
 
 def _cmd_simulate(args) -> int:
@@ -392,7 +394,8 @@ def _cmd_train_perception(args) -> int:
 
     try:
         settings = PerceptionTrainSettings(epochs=args.epochs, max_minutes=args.max_minutes,
-                                           shared=not args.per_view, seed=args.seed)
+                                           shared=not args.per_view,
+                                           precision=args.precision, seed=args.seed)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     if args.out.suffix != ".pt":
@@ -411,11 +414,11 @@ def _cmd_train_perception(args) -> int:
     return 0
 
 
-def _load_perception(weights: Path | None, rig=None):
+def _load_perception(weights: Path | None, rig=None, precision: str = "fp32"):
     from .models.perception_cnn import PerceptionError, load_perception
 
     try:
-        return load_perception(weights, rig)
+        return load_perception(weights, rig, precision)
     except PerceptionError as exc:
         raise InputError(str(exc)) from None
 
@@ -426,7 +429,7 @@ def _cmd_evaluate_perception(args) -> int:
     from .models.perception_cnn import PerceptionError
 
     recording = _open_dataset(args.data)
-    model = _load_perception(args.weights, recording.rig)
+    model = _load_perception(args.weights, recording.rig, args.precision)
     if args.out.exists() and not args.out.is_dir():
         raise InputError(f"--out {args.out} exists and is not a folder")
     try:
@@ -435,6 +438,7 @@ def _cmd_evaluate_perception(args) -> int:
         raise InputError(str(exc)) from None
     report["weights"] = str(args.weights or "committed")
     report["data"] = str(args.data)
+    report["precision"] = args.precision
     write_report(report, args.out, samples)
     print(markdown_tables(report))
     print(f"wrote {args.out}/perception.json, perception.md, obstacle_errors.png and "
@@ -509,6 +513,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenery the cameras see with --perception cnn (default highway)")
     p.add_argument("--condition", choices=CONDITIONS, default=None,
                    help="weather / light with --perception cnn (default clear)")
+    p.add_argument("--cnn-precision", choices=["fp32", "bf16"], default=None,
+                   help="arithmetic of the network with --perception cnn (default fp32; bf16 "
+                        "pays on CPUs with bfloat16 kernels)")
     p.add_argument("--faults", action="append", metavar="SPEC",
                    help="inject faults, e.g. 'dropout:views=left,start=10,duration=2' "
                         "(kinds and keys: README, 'Fault injection'); repeatable")
@@ -608,11 +615,14 @@ def build_parser() -> argparse.ArgumentParser:
     tc = tsub.add_parser("perception", help="the perception CNN from an RVD-like data set")
     tc.add_argument("--data", type=Path, required=True, help="data-set folder")
     tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    tc.add_argument("--epochs", type=_positive_int, default=6, help="most epochs (default 6)")
+    tc.add_argument("--epochs", type=_positive_int, default=4, help="most epochs (default 4)")
     tc.add_argument("--max-minutes", type=float, default=27.0,
                     help="wall-clock budget of the training loop (default 27)")
     tc.add_argument("--per-view", action="store_true",
                     help="one network per camera instead of one shared network")
+    tc.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
+                    help="forward pass of the training: bf16 autocast where the CPU has "
+                         "bfloat16 kernels (auto, default), or bf16 / fp32")
     tc.add_argument("--seed", type=_non_negative_int, default=0)
     tc.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tc.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -628,6 +638,8 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--out", type=Path, default=Path("perception-eval"),
                     help="folder for perception.json, perception.md, obstacle_errors.png and "
                          "samples/ (default ./perception-eval)")
+    ep.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                    help="arithmetic of the network's forward pass (default fp32)")
     ep.add_argument("--quiet", action="store_true", help="no progress bar")
     ep.set_defaults(func=_cmd_evaluate_perception)
 

@@ -34,6 +34,8 @@ class CNNPerception:
         (:data:`~hybrid_drive.sim.scenery.SCENE_CLASSES`, :data:`~hybrid_drive.sim.scenery.CONDITIONS`).
     noise_sigma : float
         Sensor noise of the renderer [grey levels].
+    precision : {"fp32", "bf16"}
+        Arithmetic of the network (:class:`~hybrid_drive.models.perception_cnn.PerceptionModel`).
     """
 
     rig: CameraRig = field(default_factory=CameraRig)
@@ -41,6 +43,7 @@ class CNNPerception:
     scene_class: str = "highway"
     condition: str = "clear"
     noise_sigma: float = 3.0
+    precision: str = "fp32"
     name: str = "cnn"
 
     def __post_init__(self) -> None:
@@ -52,7 +55,7 @@ class CNNPerception:
         if self.condition not in CONDITIONS:
             raise ValueError(f"unknown condition {self.condition!r}; choose from "
                              f"{', '.join(CONDITIONS)}")
-        self.model = load_perception(self.weights, self.rig)
+        self.model = load_perception(self.weights, self.rig, self.precision)
         self._renderer = None
         self._road = None
         self._seed = 0

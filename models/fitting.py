@@ -41,7 +41,7 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         seed: int, checkpoint: Path, resume: bool = False,
         scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
         max_seconds: float | None = None, progress: bool = True,
-        unit: str = "batch") -> FitResult:
+        unit: str = "batch", scheduler_interval: str = "epoch") -> FitResult:
     """Train ``model`` until ``epochs``, early stopping or the time budget.
 
     Parameters
@@ -61,7 +61,7 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
     checkpoint : Path
         Written after every epoch; read when ``resume`` and it exists.
     scheduler : LRScheduler, optional
-        Stepped once per epoch.
+        Stepped once per epoch, or after every batch with ``scheduler_interval="batch"``.
     max_seconds : float, optional
         Wall-clock budget of the training itself: no epoch starts that would end past it (at
         the mean epoch time so far).
@@ -70,6 +70,9 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
     """
     from tqdm import tqdm
 
+    if scheduler_interval not in ("epoch", "batch"):
+        raise ValueError(f"scheduler_interval must be 'epoch' or 'batch', got "
+                         f"{scheduler_interval!r}")
     generator = torch.Generator().manual_seed(seed)
     start, best, best_state, history, stale, spent = 0, math.inf, None, [], 0, 0.0
     if resume and checkpoint.exists():
@@ -92,10 +95,12 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
                       unit=unit, leave=False, disable=not progress):
             batch = order[i:i + batch_size]
             total += float(train_step(batch, generator)) * len(batch)
+            if scheduler is not None and scheduler_interval == "batch":
+                scheduler.step()
         model.eval()
         with torch.inference_mode():
             record = {"epoch": epoch + 1, "train_loss": total / max(n_train, 1), **validate()}
-        if scheduler is not None:
+        if scheduler is not None and scheduler_interval == "epoch":
             scheduler.step()
         history.append(record)
         val = float(record["val_loss"])

@@ -64,6 +64,8 @@ CONV_LAYERS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (128, 3, 1))
 #: Fully connected layers after the convolutions (sec. V-A-2: "500, 100, 20, 5").
 DENSE_LAYERS = (500, 100, 20)
 N_OUTPUTS = 5
+#: Arithmetic of :class:`PerceptionModel`'s forward pass.
+INFERENCE_PRECISIONS = ("fp32", "bf16")
 #: Smallest height of an obstacle's contact row above the horizon the output can express [px].
 MIN_OBSTACLE_ROWS = 0.25
 
@@ -314,9 +316,16 @@ class PerceptionModel:
     net : PerceptionNet
     meta : dict, optional
         The JSON beside the weights (training settings and validation figures).
+    precision : {"fp32", "bf16"}
+        Arithmetic of the forward pass: float32, or the convolutions and dense layers in
+        bfloat16 under ``torch.autocast`` (weights stay float32; outputs are float32). bf16
+        pays where oneDNN has bfloat16 kernels (AMX, AVX512-BF16); README "Perception CNN"
+        quotes its speed and accuracy against float32.
     """
 
-    def __init__(self, net: PerceptionNet, meta: dict | None = None) -> None:
+    def __init__(self, net: PerceptionNet, meta: dict | None = None,
+                 precision: str = "fp32") -> None:
+        self.precision = precision
         self.net = fold_batch_norm(net).to(memory_format=torch.channels_last)
         self.meta = meta or {}
         self.arch = net.arch
@@ -324,6 +333,18 @@ class PerceptionModel:
         #: An ONNX Runtime session that runs the network instead of PyTorch
         #: (:func:`hybrid_drive.models.export.use_onnx_runtime`); None: PyTorch.
         self.session = None
+
+    @property
+    def precision(self) -> str:
+        """``"fp32"`` or ``"bf16"``: arithmetic of the forward pass (settable)."""
+        return self._precision
+
+    @precision.setter
+    def precision(self, value: str) -> None:
+        if value not in INFERENCE_PRECISIONS:
+            raise PerceptionError(f"perception precision must be one of "
+                                  f"{INFERENCE_PRECISIONS}, got {value!r}")
+        self._precision = value
 
     def outputs(self, images: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
         """Raw outputs (N, 7) for BGR uint8 images (N, H, W, 3); views default to
@@ -334,8 +355,9 @@ class PerceptionModel:
         if self.session is not None:
             feed = {"images": x.contiguous().numpy(), "views": v.numpy()}
             return self.session.run(None, feed)[0]
-        with torch.inference_mode():
-            return self.net(x, v).numpy()
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
+                                                    enabled=self.precision == "bf16"):
+            return self.net(x, v).float().numpy()
 
     def perceive_images(self, images: np.ndarray) -> Percept:
         """The percept of one tick's three images (3, H, W, 3), left, middle, right."""
@@ -366,7 +388,8 @@ def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> N
     os.replace(mtmp, weights_meta_path(path))
 
 
-def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> PerceptionModel:
+def load_perception(path: Path | None = None, rig: CameraRig | None = None,
+                    precision: str = "fp32") -> PerceptionModel:
     """Load perception weights (``weights_only=True``: no code from the file runs).
 
     Parameters
@@ -375,11 +398,14 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> P
         Weights file; its JSON (architecture) must lie beside it. Default: the committed ones.
     rig : CameraRig, optional
         When given, the weights must have been trained for its image size and horizons.
+    precision : {"fp32", "bf16"}
+        Of the forward pass (:class:`PerceptionModel`).
 
     Raises
     ------
     PerceptionError
-        Missing, truncated or unreadable files, weights of another network, or another rig.
+        Missing, truncated or unreadable files, weights of another network, another rig, or
+        an unknown precision.
     """
     path = Path(path or DEFAULT_WEIGHTS)
     hint = f"(train them with 'hybrid-drive train perception --data DIR --out {path}')"
@@ -419,7 +445,7 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None) -> P
             raise PerceptionError(f"perception weights {path} were trained for "
                                   f"{arch.width} x {arch.height} px images with horizons "
                                   f"{arch.horizon_rows}, not this camera rig")
-    return PerceptionModel(net, meta)
+    return PerceptionModel(net, meta, precision)
 
 
 def validation_pixel_sigma(model: PerceptionModel, default: float = 3.0) -> float:

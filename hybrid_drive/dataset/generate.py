@@ -1,7 +1,9 @@
 """``hybrid-drive dataset generate``: an RVD-like data set from simulated drives (sec. IV-B).
 
 Frames are shared out evenly over every (scene class, condition) pair asked for. Each pair gets
-drives of its own: a random road of that class (lanes, width, a curve or not), a sampled
+drives of its own, each at most ``drive_s`` long (so that a larger data set holds more drives,
+not longer ones, and obstacles and lane changes do not thin out per frame): a random road of
+that class (lanes, width, a curve or not), a sampled
 human-like driver (:func:`~hybrid_drive.sim.driver.sample_driver`) in closed loop with truth
 perception, other traffic and stopped cars that appear ahead (so the drives hold the paper's
 lane changes and obstacles), and navigation commands. Every ``frame_interval_s`` the three views
@@ -60,6 +62,9 @@ class GenerateSettings:
         Largest yaw of a recovery view [rad].
     frame_interval_s : float
         Time between recorded frames of a drive [s].
+    drive_s : float
+        Longest recorded stretch of one drive [s]; a pair's frames come from as many drives as
+        that takes.
     """
 
     frames: int
@@ -70,6 +75,7 @@ class GenerateSettings:
     max_lateral_m: float = 1.0
     max_yaw_rad: float = 0.12
     frame_interval_s: float = 0.5
+    drive_s: float = 30.0
     rig: CameraRig = field(default_factory=CameraRig)
 
     def __post_init__(self) -> None:
@@ -89,7 +95,8 @@ class GenerateSettings:
         if not (math.isfinite(self.augment_fraction) and 0 <= self.augment_fraction <= 0.9):
             raise ValueError(f"augment_fraction must be in [0, 0.9], got "
                              f"{self.augment_fraction!r}")
-        require_positive(self, ("max_lateral_m", "max_yaw_rad", "frame_interval_s"), "")
+        require_positive(self, ("max_lateral_m", "max_yaw_rad", "frame_interval_s", "drive_s"),
+                         "")
 
 
 def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
@@ -194,10 +201,12 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
     rows: list[dict] = []
     plan = _plan(settings)
     n_aug = settings.frames - sum(n for _, _, n in plan)
+    per_drive = max(int(settings.drive_s / settings.frame_interval_s), 1)
     for (scene_class, condition, wanted), child in zip(plan, seq.spawn(len(plan))):
         rng = np.random.default_rng(child)
         got = 0
-        for _attempt in range(20):  # a drive cut short (a collision) is topped up by another
+        # a drive cut short (a collision) is topped up by another, up to 20 times
+        for _attempt in range(-(-wanted // per_drive) + 20):
             if got >= wanted:
                 break
             records: list = []
@@ -208,7 +217,8 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
                     records.append(record)
                 ticks[0] += 1
 
-            scenario = _drive(scene_class, rng, (wanted - got) * settings.frame_interval_s)
+            scenario = _drive(scene_class, rng,
+                              min(wanted - got, per_drive) * settings.frame_interval_s)
             driver = DriverModel(vp.max_steer_rad, sample_driver(rng))
             result = simulate(scenario, driver, seed=int(rng.integers(2**31)),
                               settings=sim_settings, perception=TruthPerception(rig),
@@ -217,7 +227,7 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
             renderer = Renderer(rig, make_scenery(road, scene_class, condition, rng,
                                                   traffic=False))
             sequence = len({r["sequence"] for r in rows})
-            for record in records[:wanted - got]:
+            for record in records[:min(wanted - got, per_drive)]:
                 frame = len(rows)
                 images = renderer.render(record.scene, rng)
                 percept = record.percept  # the truth perception's exact labels of the tick

@@ -42,6 +42,18 @@ def test_every_scene_class_and_condition_is_in_the_table(dataset):
     assert np.isnan(rec.table["steering_wheel"][~real]).all()
 
 
+def test_a_pairs_frames_come_from_drives_no_longer_than_drive_s(tmp_path):
+    settings = GenerateSettings(frames=10, seed=3, scene_classes=("highway",),
+                                conditions=("clear",), augment_fraction=0.0, drive_s=2.0)
+    generate_dataset(tmp_path / "short", settings, progress=False)
+    table = open_dataset(tmp_path / "short").table
+    sequences, counts = np.unique(table["sequence"], return_counts=True)
+    assert len(sequences) >= 3 and counts.max() <= 4  # 2 s at a frame every 0.5 s
+    for s in sequences:  # each drive is recorded at the frame interval from its own start
+        t = np.asarray(table["t"])[np.asarray(table["sequence"]) == s]
+        assert np.allclose(np.diff(t), 0.5) and t[0] == pytest.approx(2.0)
+
+
 def _same(a, b):
     a, b = np.asarray(a), np.asarray(b)
     return np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()

@@ -266,7 +266,7 @@ def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_pat
     from hybrid_drive.models.train_perception import PerceptionTrainSettings, train_perception
 
     settings = PerceptionTrainSettings(epochs=2, patience=5, batch_size=32,
-                                       validation_fraction=0.2)
+                                       validation_fraction=0.2, precision="bf16")
     out = tmp_path / "p.pt"
     ckpt = tmp_path / "p.pt.ckpt"
     original = torch.optim.Adam.step
@@ -288,16 +288,25 @@ def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_pat
     assert out.exists() and not ckpt.exists()
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["settings"]["epochs"] == 2 and meta["architecture"]["shared"] is True
-    load_perception(out, CameraRig())
+    assert meta["precision"] == "bf16"  # the forward pass; the saved network is float
+    model = load_perception(out, CameraRig())
+    assert all(p.dtype == torch.float32 for p in model.net.parameters())
 
 
 def test_training_refuses_bad_settings():
     from hybrid_drive.models.train_perception import PerceptionTrainSettings
 
     for bad in ({"epochs": 0}, {"learning_rate": -1.0}, {"viewpoint_p": 1.5},
-                {"max_minutes": 0.0}):
+                {"max_minutes": 0.0}, {"precision": "fp16"}):
         with pytest.raises(ValueError):
             PerceptionTrainSettings(**bad)
+
+
+def test_precision_auto_resolves_to_a_supported_one():
+    from hybrid_drive.models.train_perception import resolve_precision
+
+    assert resolve_precision("fp32") == "fp32" and resolve_precision("bf16") == "bf16"
+    assert resolve_precision("auto") in ("bf16", "fp32")
 
 
 # --- the command line --------------------------------------------------------------------
@@ -325,6 +334,8 @@ def test_bad_input_on_the_command_line(tmp_path, capsys, small_data):
                     "not found")
     _one_line_error(capsys, ["simulate", "--scenario", "paper-a", "--controller", "driver",
                              "--condition", "night"], "applies to --perception cnn only")
+    _one_line_error(capsys, ["simulate", "--scenario", "paper-a", "--controller", "driver",
+                             "--cnn-precision", "bf16"], "applies to --perception cnn only")
 
 
 # --- the committed weights ---------------------------------------------------------------
@@ -349,6 +360,22 @@ def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     assert (tmp_path / "ev" / "perception.md").read_text().count("| highway |") == 3
     assert (tmp_path / "ev" / "obstacle_errors.png").stat().st_size > 1000
     assert "Free space" in capsys.readouterr().out
+
+
+@needs_weights
+def test_the_bfloat16_forward_pass_reads_images_as_the_float32_one(small_data):
+    recording = open_dataset(small_data)
+    model = load_perception(None, recording.rig)
+    images = np.concatenate([recording.images(f) for f in range(6)])
+    want = model.outputs(images)
+    model.precision = "bf16"
+    got = model.outputs(images)
+    assert got.dtype == np.float32
+    lanes = np.abs(got[:, :4] - want[:, :4])
+    assert np.median(lanes) < 1.0 and lanes.max() < 6.0  # px; the network's error is ~10 px
+    assert np.mean((got[:, 5:] > 0) == (want[:, 5:] > 0)) > 0.9
+    with pytest.raises(PerceptionError, match="precision"):
+        model.precision = "fp16"
 
 
 @needs_weights
