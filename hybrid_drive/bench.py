@@ -71,7 +71,8 @@ def run_bench(repeats: int = 5) -> dict:
     perception_efficiency, perception_efficiency_onnx
         Achieved FLOP/s at batch 32 (``perception_gflop_per_image`` x images/s) over
         ``matmul_gflops``.
-    matmul_gflops_bf16, perception_imgs_per_s_bf16, perception_frame_ms_bf16, perception_efficiency_bf16
+    matmul_gflops_bf16, perception_imgs_per_s_bf16, perception_frame_ms_bf16
+    perception_efficiency_bf16
         The same in bfloat16 (``PerceptionModel.precision = "bf16"``, the matrix multiply of
         bfloat16 matrices; the efficiency is over that rate); None where oneDNN has no
         bfloat16 kernels on this CPU.

@@ -230,6 +230,10 @@ def _cmd_demo(args) -> int:
             print("    the perception CNN saw the stopped car too late: its obstacle detection "
                   "is the open weakness (README, 'Perception CNN'); the arbiter cannot avoid "
                   "what perception does not report")
+        elif r.perception == "cnn" and m["lane_departures"]:
+            print("    the perception CNN lost the lane: it under-reads the heading in a lane "
+                  "change (README, 'Perception CNN'); the arbiter checks paths against the "
+                  "lanes perception reports")
     if report.exists() and any(report.iterdir()):
         import shutil
 
@@ -457,7 +461,8 @@ def _cmd_export(args) -> int:
     except ExportError as exc:
         raise InputError(str(exc)) from None
     print(f"wrote {args.out}: ONNX Runtime matches PyTorch within {diff:.2e} (largest "
-          f"difference of the outputs, relative to their magnitude above 1)")
+          f"difference of the outputs, relative to their magnitude, at least "
+          f"{model.arch.width / 2:g} px for the lane points and 1 for the rest)")
     return 0
 
 

@@ -5,7 +5,8 @@ The exported graph is the inference network (batch norms folded into the convolu
 2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
 dynamic batch size. After writing, the file is run by ONNX Runtime on random images of every
 view and its outputs must match PyTorch's within ``tolerance`` (relative to the output's
-magnitude above 1, absolute below: :func:`output_difference`).
+magnitude, and to at least half the image width for the lane points and 1 for the rest:
+:func:`output_difference`).
 """
 
 from __future__ import annotations
@@ -40,11 +41,16 @@ def onnx_session(path: Path, threads: int | None = None):
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-def output_difference(got: np.ndarray, want: np.ndarray) -> float:
-    """Largest difference of two output arrays, relative to the output's magnitude where that is
-    above 1 (the outputs are pixels, up to a few hundred, where float32 itself resolves only
-    about 3e-5) and absolute below."""
-    return float(np.max(np.abs(got - want) / np.maximum(1.0, np.abs(want))))
+def output_difference(got: np.ndarray, want: np.ndarray, width: float | None = None) -> float:
+    """Largest difference of two (N, 7) output arrays, relative to each output's magnitude and
+    at least to a floor: 1 for the obstacle row and the logits, and for the four lane points
+    half the image ``width`` when given [px]. A lane point is decoded as raw x W + W / 2, a sum
+    of terms of about W / 2 whose float32 rounding does not shrink when the sum is near 0 (an
+    output of 0.007 px from random images differed by 1.2e-4 px, 8e-7 of W / 2)."""
+    floor = np.ones(np.shape(want)[-1])
+    if width is not None:
+        floor[:4] = 0.5 * width
+    return float(np.max(np.abs(got - want) / np.maximum(floor, np.abs(want))))
 
 
 def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
@@ -77,7 +83,7 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
             want = net(images, views).numpy()
         got = onnx_session(tmp).run(None, {"images": images.numpy(),
                                            "views": views.numpy()})[0]
-        diff = output_difference(got, want)
+        diff = output_difference(got, want, arch.width)
         if not diff <= tolerance:
             raise ExportError(f"ONNX Runtime's outputs differ from PyTorch's by {diff:.3g} "
                               f"(more than {tolerance:g}); {out} not written")

@@ -336,8 +336,9 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
                  scheduler_interval="batch")
     net.load_state_dict(result.best_state)
     report = {"settings": asdict(settings), "data": str(Path(data).resolve()),
-              "data_settings": recording.meta.get("settings"), "data_frames": len(recording), "train_images": len(train),
-              "validation_images": len(val), "precision": precision, "best_validation_loss": result.best_loss,
+              "data_settings": recording.meta.get("settings"), "data_frames": len(recording),
+              "train_images": len(train), "validation_images": len(val),
+              "precision": precision, "best_validation_loss": result.best_loss,
               "stopped": result.stopped, "history": result.history,
               "wall_time_s": time.perf_counter() - t_start, "torch": torch.__version__,
               "calibration": rig.to_dict()}

@@ -3,10 +3,10 @@
 Frames are shared out evenly over every (scene class, condition) pair asked for. Each pair gets
 drives of its own, each at most ``drive_s`` long (so that a larger data set holds more drives,
 not longer ones, and obstacles and lane changes do not thin out per frame): a random road of
-that class (lanes, width, a curve or not), a sampled
-human-like driver (:func:`~hybrid_drive.sim.driver.sample_driver`) in closed loop with truth
-perception, other traffic and stopped cars that appear ahead (so the drives hold the paper's
-lane changes and obstacles), and navigation commands. Every ``frame_interval_s`` the three views
+that class (lanes, width, a curve or not), a sampled human-like driver
+(:func:`~hybrid_drive.sim.driver.sample_driver`) in closed loop with truth perception, other
+traffic and stopped cars that appear ahead (so the drives hold the paper's lane changes and
+obstacles), and navigation commands. Every ``frame_interval_s`` the three views
 are rendered and stored with the exact labels, free-space masks, vehicle states, the driver's
 actions (steering-wheel angle; accelerator and brake as the speed law's acceleration over its
 limits) and the cognitive map the driver saw. ``augment_fraction`` of the frames are recovery

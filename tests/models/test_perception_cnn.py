@@ -175,6 +175,18 @@ def test_onnx_export_matches_pytorch(tmp_path):
     assert (np.abs(got - want) / np.maximum(1.0, np.abs(want))).max() <= 1e-4
 
 
+def test_lane_points_near_zero_are_compared_at_the_scale_of_their_decoding():
+    from hybrid_drive.models.export import output_difference
+
+    want = np.array([[0.007, 100.0, 200.0, 300.0, 130.0, 2.0, -3.0]])
+    got = want.copy()
+    got[0, 0] += 1.2e-4  # float32 rounding of raw x 320 + 160
+    assert output_difference(got, want) > 1e-4
+    assert output_difference(got, want, width=320) < 1e-6
+    got[0, 6] += 2e-4  # a logit: floor 1
+    assert output_difference(got, want, width=320) == pytest.approx(2e-4 / 3.0)
+
+
 def test_a_model_on_onnx_runtime_perceives_as_on_pytorch():
     from hybrid_drive.models.export import output_difference, use_onnx_runtime
 
@@ -347,8 +359,8 @@ needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(),
 @needs_weights
 def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     """A freshly generated set (a seed the training never saw), 21 frames: the committed
-    weights' held-out figures (README, 1050 frames: free-space F1 0.89, boundary precision at
-    10 px 0.42, obstacle accuracy 0.65) with a margin, so that broken or swapped weights fail.
+    weights' held-out figures (README, 1050 frames: free-space F1 0.93, boundary precision at
+    10 px 0.65, obstacle accuracy 0.78) with a margin, so that broken or swapped weights fail.
     They are below the issue's targets; see README "Perception CNN"."""
     assert main(["evaluate", "perception", "--data", str(small_data), "--out",
                  str(tmp_path / "ev"), "--quiet"]) == 0
