@@ -174,10 +174,9 @@ def _control_tick(repeats: int) -> dict:
     """``control_tick_ms_*``, ``control_tick_ms_*_bf16`` and ``control_tick_ms_*_onnx`` (see
     :func:`run_bench`): the drive is recorded and its images rendered once, then replayed with
     the network on PyTorch (float32, then bfloat16) and on ONNX Runtime."""
-    import torch
-
     from .controllers import make_controller
     from .models.export import use_onnx_runtime
+    from .models.perception_cnn import bf16_kernels
     from .pipeline import Pipeline
     from .sim import BUILTIN_SCENARIOS, simulate
     from .sim.render import Renderer
@@ -194,7 +193,7 @@ def _control_tick(repeats: int) -> dict:
     frames = [renderer.render(r.scene, rng) for r in records]
     figures = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
     bf16 = dict.fromkeys(figures)
-    if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+    if bf16_kernels():
         pipe.perception_model.precision = "bf16"
         bf16 = _replayed_ticks(pipe, scenario, records, frames, result.log, repeats)
         pipe.perception_model.precision = "fp32"
@@ -360,7 +359,8 @@ def _perception_cnn(repeats: int) -> dict:
 
     threads = torch.get_num_threads()
 
-    from .models.perception_cnn import DEFAULT_WEIGHTS, load_perception, network_flops
+    from .models.perception_cnn import (DEFAULT_WEIGHTS, bf16_kernels, load_perception,
+                                        network_flops)
 
     bf16 = ("matmul_gflops_bf16", "perception_imgs_per_s_bf16", "perception_frame_ms_bf16",
             "perception_efficiency_bf16")
@@ -387,7 +387,7 @@ def _perception_cnn(repeats: int) -> dict:
         torch_batch = _median_s(lambda: model.net(images, views), repeats)
     torch_frame = _median_s(lambda: model.outputs(frame), repeats, 10)
     figures = dict.fromkeys(bf16)
-    if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+    if bf16_kernels():
         a16, b16 = a.bfloat16(), b.bfloat16()
         with torch.inference_mode():
             matmul16 = 2 * 2048 ** 3 / _median_s(lambda: a16 @ b16, repeats, 5) / 1e9

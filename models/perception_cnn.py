@@ -70,6 +70,12 @@ INFERENCE_PRECISIONS = ("fp32", "bf16")
 MIN_OBSTACLE_ROWS = 0.25
 
 
+def bf16_kernels() -> bool:
+    """Whether oneDNN has bfloat16 kernels on this CPU (AMX or AVX512-BF16), where the
+    ``"bf16"`` precision of training and inference pays."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 class PerceptionError(ValueError):
     """Missing, unreadable or mismatched perception weights, or images of the wrong kind."""
 

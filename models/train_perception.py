@@ -41,8 +41,8 @@ from hybrid_drive._checks import require_int_at_least, require_non_negative, req
 from hybrid_drive.camera import VIEWS
 
 from .fitting import fit
-from .perception_cnn import (Architecture, PerceptionNet, encode_targets, images_to_tensor,
-                             save_weights)
+from .perception_cnn import (Architecture, PerceptionNet, bf16_kernels, encode_targets,
+                             images_to_tensor, save_weights)
 
 
 #: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
@@ -56,7 +56,7 @@ def resolve_precision(precision: str) -> str:
     """``"bf16"`` or ``"fp32"``: ``"auto"`` is bf16 where oneDNN has bfloat16 kernels."""
     if precision != "auto":
         return precision
-    return "bf16" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "fp32"
+    return "bf16" if bf16_kernels() else "fp32"
 
 
 @dataclass(frozen=True)
