@@ -16,8 +16,9 @@ Augmentation (sec. V-A-1 and photometric), drawn per image from the loop's seede
 Precision: with ``precision="bf16"`` (the default ``"auto"`` picks it where oneDNN has
 bfloat16 kernels, e.g. AMX or AVX512-BF16 CPUs) the forward pass runs under
 ``torch.autocast`` in bfloat16; the weights, the optimiser, the anchors and the loss stay in
-float32, and the saved network is float32 (:mod:`.perception_cnn` folds and halves it on
-save). It trains about 1.5 times as many images per second on such a CPU.
+float32, and the weights are saved as always (:func:`~.perception_cnn.save_weights`: float16
+on disk, loaded as float32). On this project's AMX machine a step with its augmentation takes
+100 images per second in bfloat16 against 58 in float32 (README "Perception CNN").
 
 Loss: Huber loss of the lane points in units of ``lane_scale_px`` where the lane is seen, Huber
 loss of log(p_o - horizon) in units of ``obstacle_scale`` (a relative distance error) where an
