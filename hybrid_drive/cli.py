@@ -319,7 +319,8 @@ def _cmd_dataset_generate(args) -> int:
         settings = GenerateSettings(frames=args.frames, seed=args.seed,
                                     scene_classes=tuple(args.scenes),
                                     conditions=tuple(args.conditions),
-                                    augment_fraction=args.augment_fraction)
+                                    augment_fraction=args.augment_fraction,
+                                    drive_s=args.drive_s)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     try:
@@ -399,6 +400,7 @@ def _cmd_train_perception(args) -> int:
     try:
         settings = PerceptionTrainSettings(epochs=args.epochs, max_minutes=args.max_minutes,
                                            shared=not args.per_view,
+                                           guide_weight=args.guide_weight,
                                            precision=args.precision, seed=args.seed)
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -588,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--augment-fraction", type=float, default=0.2,
                    help="share of frames that are recovery views by viewpoint transformation "
                         "(default 0.2)")
+    g.add_argument("--drive-s", type=float, default=30.0,
+                   help="longest recorded stretch of one drive [s]; more frames take more "
+                        "drives (default 30)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_dataset_generate)
     s = dsub.add_parser("show", help="draw a frame's labels over its three images")
@@ -628,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
     tc.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
                     help="forward pass of the training: bf16 autocast where the CPU has "
                          "bfloat16 kernels (auto, default), or bf16 / fp32")
+    tc.add_argument("--guide-weight", type=float, default=100.0,
+                    help="weight of the guide loss on the feature map (training only; "
+                         "0: none; default 100)")
     tc.add_argument("--seed", type=_non_negative_int, default=0)
     tc.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tc.add_argument("--quiet", action="store_true", help="no progress bars")

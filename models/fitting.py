@@ -1,6 +1,13 @@
 """The training loop both networks share: epochs of shuffled mini-batches, validation after
 each epoch, early stopping, an optional wall-clock budget, and a checkpoint every epoch that an
 interrupted run resumes from (model, optimiser, scheduler, random state, history).
+
+Two ways of setting the learning rate: a torch ``scheduler`` stepped once per epoch, or an
+``lr_schedule`` of the training's progress, stepped before every batch, where progress is the
+larger of the share of all batches done and the share of the time budget spent: on a machine
+fast enough for every epoch the schedule runs on batches alone (and a run repeats exactly); on
+a slower one it follows the clock, and the budget ends the last epoch early with the schedule
+complete instead of leaving an epoch out at a learning rate still high.
 """
 
 from __future__ import annotations
@@ -41,7 +48,8 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         seed: int, checkpoint: Path, resume: bool = False,
         scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
         max_seconds: float | None = None, progress: bool = True,
-        unit: str = "batch", scheduler_interval: str = "epoch") -> FitResult:
+        unit: str = "batch", lr_schedule: Callable[[float], float] | None = None
+        ) -> FitResult:
     """Train ``model`` until ``epochs``, early stopping or the time budget.
 
     Parameters
@@ -61,18 +69,25 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
     checkpoint : Path
         Written after every epoch; read when ``resume`` and it exists.
     scheduler : LRScheduler, optional
-        Stepped once per epoch, or after every batch with ``scheduler_interval="batch"``.
+        Stepped once per epoch.
     max_seconds : float, optional
-        Wall-clock budget of the training itself: no epoch starts that would end past it (at
-        the mean epoch time so far).
+        Wall-clock budget of the training itself. Without ``lr_schedule``: no epoch starts
+        that would end past it (at the mean epoch time so far). With it: the batches stop
+        when it is spent, and that epoch is validated as the last.
     progress : bool
         tqdm bar per epoch and one line per epoch.
+    lr_schedule : callable, optional
+        ``lr_schedule(progress) -> factor``: every parameter group's learning rate is its
+        initial one times the factor, set before each batch; progress in [0, 1] (module
+        notes). Not together with ``scheduler``.
     """
     from tqdm import tqdm
 
-    if scheduler_interval not in ("epoch", "batch"):
-        raise ValueError(f"scheduler_interval must be 'epoch' or 'batch', got "
-                         f"{scheduler_interval!r}")
+    if scheduler is not None and lr_schedule is not None:
+        raise ValueError("give a scheduler or an lr_schedule, not both")
+    for group in optimiser.param_groups:
+        group.setdefault("initial_lr", group["lr"])
+    batches = math.ceil(n_train / batch_size)
     generator = torch.Generator().manual_seed(seed)
     start, best, best_state, history, stale, spent = 0, math.inf, None, [], 0, 0.0
     if resume and checkpoint.exists():
@@ -90,17 +105,29 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         t0 = time.perf_counter()
         model.train()
         order = torch.randperm(n_train, generator=generator)
-        total = 0.0
-        for i in tqdm(range(0, n_train, batch_size), desc=f"epoch {epoch + 1}/{epochs}",
-                      unit=unit, leave=False, disable=not progress):
+        total, seen, out_of_time = 0.0, 0, False
+        for k, i in enumerate(tqdm(range(0, n_train, batch_size),
+                                   desc=f"epoch {epoch + 1}/{epochs}", unit=unit, leave=False,
+                                   disable=not progress)):
+            if lr_schedule is not None:
+                elapsed = spent + time.perf_counter() - t0
+                if max_seconds is not None and elapsed >= max_seconds:
+                    out_of_time = True
+                    break
+                done = max((epoch * batches + k) / (epochs * batches),
+                           elapsed / max_seconds if max_seconds is not None else 0.0)
+                factor = float(lr_schedule(min(done, 1.0)))
+                for group in optimiser.param_groups:
+                    group["lr"] = group["initial_lr"] * factor
             batch = order[i:i + batch_size]
             total += float(train_step(batch, generator)) * len(batch)
-            if scheduler is not None and scheduler_interval == "batch":
-                scheduler.step()
+            seen += len(batch)
         model.eval()
         with torch.inference_mode():
-            record = {"epoch": epoch + 1, "train_loss": total / max(n_train, 1), **validate()}
-        if scheduler is not None and scheduler_interval == "epoch":
+            record = {"epoch": epoch + 1, "train_loss": total / max(seen, 1), **validate()}
+        if out_of_time:
+            record["batches"] = k  # of the epoch's, before the budget ended it
+        if scheduler is not None:
             scheduler.step()
         history.append(record)
         val = float(record["val_loss"])
@@ -122,10 +149,20 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         if stale >= patience:
             stopped = "early"
             break
-        if max_seconds is not None and epoch + 1 < epochs and (
+        if out_of_time or (lr_schedule is not None and max_seconds is not None
+                           and spent >= max_seconds and epoch + 1 < epochs):
+            stopped = "budget"  # the schedule ran to its end on the clock
+            break
+        if lr_schedule is None and max_seconds is not None and epoch + 1 < epochs and (
                 spent + spent / (epoch + 1) > max_seconds):
             stopped = "budget"  # the next epoch would overrun the budget
             break
     if best_state is None:
         best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     return FitResult(best_state, best, history, stopped)
+
+
+def cosine_factor(progress: float, floor: float = 0.05) -> float:
+    """Cosine decay of the learning rate from 1 at progress 0 to ``floor`` at progress 1
+    (an ``lr_schedule`` for :func:`fit`)."""
+    return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))

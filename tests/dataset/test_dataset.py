@@ -244,6 +244,7 @@ def test_generate_refuses_a_non_empty_folder_and_leaves_nothing_on_failure(tmp_p
     (["--frames", "0"], "must be >= 1"),
     (["--frames", "5", "--conditions", "hail"], "invalid choice"),
     (["--frames", "5", "--augment-fraction", "0.95"], "augment_fraction"),
+    (["--frames", "5", "--drive-s", "0"], "drive_s"),
 ])
 def test_generate_bad_arguments(tmp_path, capsys, args, message):
     assert main(["dataset", "generate", "--out", str(tmp_path / "x"), *args]) == 2
