@@ -400,7 +400,6 @@ def _cmd_train_perception(args) -> int:
     try:
         settings = PerceptionTrainSettings(epochs=args.epochs, max_minutes=args.max_minutes,
                                            shared=not args.per_view,
-                                           guide_weight=args.guide_weight,
                                            precision=args.precision, seed=args.seed)
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -633,9 +632,6 @@ def build_parser() -> argparse.ArgumentParser:
     tc.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
                     help="forward pass of the training: bf16 autocast where the CPU has "
                          "bfloat16 kernels (auto, default), or bf16 / fp32")
-    tc.add_argument("--guide-weight", type=float, default=100.0,
-                    help="weight of the guide loss on the feature map (training only; "
-                         "0: none; default 100)")
     tc.add_argument("--seed", type=_non_negative_int, default=0)
     tc.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tc.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -122,18 +122,6 @@ def feature_map_size(width: int, height: int) -> tuple[int, int]:
     return height, width
 
 
-def feature_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """Image rows and columns [px] of the centres of the last convolution's receptive fields,
-    (fh,) and (fw,): cell (i, j) looks at about (rows[i], cols[j]), spaced by the total
-    stride (8 px)."""
-    offset, stride = 0.0, 1
-    for _, k, s in CONV_LAYERS:
-        offset += 0.5 * (k - 1) * stride
-        stride *= s
-    fh, fw = feature_map_size(width, height)
-    return offset + stride * np.arange(fh), offset + stride * np.arange(fw)
-
-
 def network_flops(arch: Architecture) -> float:
     """Floating-point operations of one image through the inference network (2 per
     multiply-add of the convolutions and fully connected layers; biases and ReLU left out)."""
@@ -171,7 +159,7 @@ class PerceptionCNN(nn.Module):
             layers.append(nn.ReLU(inplace=True))
             channels = out
         # linear (no ReLU): with the dense layer after it, one factored affine map
-        layers.append(nn.Conv2d(channels, arch.bottleneck, 1))
+        layers += [nn.Conv2d(channels, arch.bottleneck, 1), nn.Flatten()]
         self.features = nn.Sequential(*layers)
         fh, fw = feature_map_size(arch.width, arch.height)
         if fh < 1 or fw < 1:
@@ -186,17 +174,12 @@ class PerceptionCNN(nn.Module):
         self.points = nn.Linear(size, N_OUTPUTS)
         self.presence = nn.Linear(size, 2)
 
-    def forward(self, images: torch.Tensor, onehot: torch.Tensor | None = None,
-                maps: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-        """Outputs (N, 7); with ``maps`` also the projection's feature map
-        (N, bottleneck, fh, fw), which training may supervise (``guide_weight``)."""
-        fmap = self.features(images)
-        z = fmap.flatten(1)
+    def forward(self, images: torch.Tensor, onehot: torch.Tensor | None = None) -> torch.Tensor:
+        z = self.features(images)
         if self.view_inputs:
             z = torch.cat([z, onehot], dim=1)
         h = self.dense(z)
-        out = torch.cat([self.points(h), self.presence(h)], dim=1)
-        return (out, fmap) if maps else out
+        return torch.cat([self.points(h), self.presence(h)], dim=1)
 
 
 class PerceptionNet(nn.Module):
@@ -223,24 +206,18 @@ class PerceptionNet(nn.Module):
         self.register_buffer("horizon", torch.tensor(arch.horizon_rows, dtype=torch.float32))
         self.register_buffer("anchor", torch.zeros(len(VIEWS), N_OUTPUTS + 2))
 
-    def raw(self, images: torch.Tensor, views: torch.Tensor, maps: bool = False
-            ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-        """Normalised outputs (N, 7) (see the module notes); with ``maps`` also the
-        projection's feature maps (N, bottleneck, fh, fw)."""
+    def raw(self, images: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs (N, 7) (see the module notes)."""
         x = (images - 0.5) * 4.0
         if self.arch.shared:
             onehot = nn.functional.one_hot(views, len(VIEWS)).to(x.dtype)
-            out, fmap = self.nets[0](x, onehot, maps=True)
-        else:
-            fh, fw = feature_map_size(self.arch.width, self.arch.height)
-            out = x.new_empty((x.shape[0], N_OUTPUTS + 2))
-            fmap = x.new_empty((x.shape[0], self.arch.bottleneck, fh, fw))
-            for v, net in enumerate(self.nets):
-                sel = views == v
-                if bool(sel.any()):
-                    out[sel], fmap[sel] = net(x[sel], maps=True)
-        out = out + self.anchor[views]
-        return (out, fmap) if maps else out
+            return self.nets[0](x, onehot) + self.anchor[views]
+        out = x.new_empty((x.shape[0], N_OUTPUTS + 2))
+        for v, net in enumerate(self.nets):
+            sel = views == v
+            if bool(sel.any()):
+                out[sel] = net(x[sel])
+        return out + self.anchor[views]
 
     def set_anchor(self, x: torch.Tensor, lane: torch.Tensor, obstacle: torch.Tensor,
                    views: torch.Tensor) -> None:

@@ -11,8 +11,7 @@ Augmentation (sec. V-A-1 and photometric), drawn per image from the loop's seede
   probability ``viewpoint_p`` the camera is moved sideways by up to ``viewpoint_lateral_m`` and
   yawed by up to ``viewpoint_yaw_rad``; image and labels go through the ground homography
   (on top of the recovery views the data set already holds);
-- photometric: brightness gain, contrast about the mean, per-channel gain and noise
-  (uniform, of a standard deviation drawn up to ``noise_grey``).
+- photometric: brightness gain, contrast about the mean, per-channel gain and Gaussian noise.
 
 Precision: with ``precision="bf16"`` (the default ``"auto"`` picks it where oneDNN has
 bfloat16 kernels, e.g. AMX or AVX512-BF16 CPUs) the forward pass runs under
@@ -23,23 +22,11 @@ on disk, loaded as float32). On this project's AMX machine a step with its augme
 
 Loss: Huber loss of the lane points in units of ``lane_scale_px`` where the lane is seen, Huber
 loss of log(p_o - horizon) in units of ``obstacle_scale`` (a relative distance error) where an
-obstacle is, binary cross-entropy of the two presence logits, and ``guide_weight`` times the
-guide loss. Adam with a cosine learning rate over the batches of all epochs or the time
-budget, whichever runs out first (:func:`~hybrid_drive.models.fitting.fit`: on a machine too
-slow for all epochs the decay follows the clock and still completes);
-:func:`~hybrid_drive.models.fitting.fit` also does validation, early stopping and the
+obstacle is, and binary cross-entropy of the two presence logits. Adam with a cosine learning
+rate over the batches of all epochs or the time budget, whichever runs out first
+(:func:`~hybrid_drive.models.fitting.fit`: on a machine too slow for all epochs the decay
+follows the clock and still completes); ``fit`` also does validation, early stopping and the
 checkpoint.
-
-Guide loss (training only; not in the paper): the first three channels of the 1 x 1
-projection before the dense layers (23 x 33 cells, 8 px apart) are pulled, by their mean
-squared error, towards maps drawn from the labels (:func:`guide_targets`): on each row below
-the horizon a hat function of the left and of the right boundary line, and the free space
-between them up to the obstacle. Hats 8 px wide sum to 1 over a row and weight the cells'
-columns to the line's column exactly, so the dense layers can read X from such a map
-linearly; a regressor without it has to find that spatial code from the five outputs' error
-alone, which the 30-minute budget on two cores leaves far from done. It is deep supervision
-(Lee et al., "Deeply-supervised nets", 2015) of an existing layer: the network, its size and
-its inference are unchanged.
 """
 
 from __future__ import annotations
@@ -58,7 +45,7 @@ from hybrid_drive.camera import VIEWS
 
 from .fitting import cosine_factor, fit
 from .perception_cnn import (Architecture, PerceptionNet, bf16_kernels, encode_targets,
-                             feature_grid, images_to_tensor, save_weights)
+                             images_to_tensor, save_weights)
 
 
 #: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
@@ -101,12 +88,9 @@ class PerceptionTrainSettings:
     brightness, contrast, colour : float
         Largest relative change of each.
     noise_grey : float
-        Largest standard deviation of the added (uniform) noise [grey levels].
+        Largest standard deviation of the added noise [grey levels].
     lane_scale_px, obstacle_scale : float
         Error units of the loss: pixels of a lane point, relative obstacle distance.
-    guide_weight : float
-        Weight of the guide loss on the projection's feature map (module notes); 0 leaves
-        it out.
     precision : str
         ``"auto"``, ``"bf16"`` or ``"fp32"`` of the forward pass (module notes).
     seed : int
@@ -129,7 +113,6 @@ class PerceptionTrainSettings:
     noise_grey: float = 6.0
     lane_scale_px: float = 2.0
     obstacle_scale: float = 0.03
-    guide_weight: float = 100.0
     precision: str = "auto"
     seed: int = 0
 
@@ -141,7 +124,7 @@ class PerceptionTrainSettings:
         require_positive(self, ("learning_rate", "max_minutes", "lane_scale_px",
                                 "obstacle_scale"), "")
         require_non_negative(self, ("viewpoint_lateral_m", "viewpoint_yaw_rad", "brightness",
-                                    "contrast", "colour", "noise_grey", "guide_weight"), "")
+                                    "contrast", "colour", "noise_grey"), "")
         for name in ("validation_fraction", "viewpoint_p"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value < 1.0):
@@ -219,19 +202,15 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
             x[i] = xt
     t = images_to_tensor(images, arch)
     n = len(batch)
-    gain = 1.0 + settings.brightness * rng.uniform(-1, 1, (n, 1, 1, 1))
-    colour = 1.0 + settings.colour * rng.uniform(-1, 1, (n, 3, 1, 1))
-    contrast = 1.0 + settings.contrast * rng.uniform(-1, 1, (n, 1, 1, 1))
-    mean = t.mean(dim=(1, 2, 3), keepdim=True).double().numpy()
-    # ((t - mean) * contrast + mean) * gain * colour, in one pass
-    scale = torch.from_numpy(contrast * gain * colour).float()
-    shift = torch.from_numpy(mean * (1.0 - contrast) * gain * colour).float()
-    t = torch.addcmul(shift, t, scale)
-    # uniform noise of standard deviation sigma (half the cost of drawing Gaussian noise)
-    sigma = rng.uniform(0, settings.noise_grey / 255.0, (n, 1, 1, 1))
-    noise = torch.empty_like(t).uniform_(-1.0, 1.0, generator=torch.Generator().manual_seed(
+    gain = 1.0 + settings.brightness * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
+    colour = 1.0 + settings.colour * torch.from_numpy(rng.uniform(-1, 1, (n, 3, 1, 1)))
+    contrast = 1.0 + settings.contrast * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
+    mean = t.mean(dim=(1, 2, 3), keepdim=True)
+    t = (t - mean) * contrast.float() + mean
+    t = t * (gain * colour).float()
+    sigma = torch.from_numpy(rng.uniform(0, settings.noise_grey / 255.0, (n, 1, 1, 1))).float()
+    t = t + sigma * torch.randn(t.shape, generator=torch.Generator().manual_seed(
         int(rng.integers(2**31))))
-    t.addcmul_(noise, torch.from_numpy(math.sqrt(3.0) * sigma).float())
     return t.clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last), x
 
 
@@ -253,55 +232,6 @@ def perception_loss(raw: torch.Tensor, x: torch.Tensor, lane: torch.Tensor,
     obs_bce = (F.binary_cross_entropy_with_logits(raw[:, 6], obstacle.float(), reduction="none")
                * lane_f).sum() / lane_f.sum().clamp(min=1.0)
     return lane_loss + obs_loss + PRESENCE_WEIGHT * (lane_bce + obs_bce)
-
-
-#: Feature-map channels the guide loss supervises: left line, right line, free space.
-GUIDE_CHANNELS = 3
-
-
-def guide_targets(x: np.ndarray, lane: np.ndarray, obstacle: np.ndarray, views: np.ndarray,
-                  arch: Architecture) -> tuple[torch.Tensor, torch.Tensor]:
-    """Targets of the guide loss on the projection's feature map, from the labels X [px].
-
-    Cell (i, j) of the map looks at image row r_i and column c_j (:func:`feature_grid`, 8 px
-    apart). On the rows below the horizon of a view that sees its lane, channel 0 is the hat
-    function max(0, 1 - |x_left(r_i) - c_j| / 8) of the left line of X, channel 1 the same of
-    the right line, channel 2 is 1 between the lines below the obstacle row (free space) and 0
-    elsewhere. The hats of a row sum to 1 and their centres weighted by them give the line's
-    column exactly (linear interpolation), so a map that matches them holds the lines in a
-    form the dense layers read linearly.
-
-    Returns
-    -------
-    targets : torch.Tensor
-        (N, 3, fh, fw).
-    weight : torch.Tensor
-        (N, 1, fh, 1): 1 on the supervised rows, else 0.
-    """
-    rows, cols = feature_grid(arch.width, arch.height)
-    spacing = float(cols[1] - cols[0])
-    t = rows[None, :] / (arch.height - 1.0)                             # (1, fh)
-    xs = np.nan_to_num(x, nan=0.5 * arch.width)
-    left = xs[:, [0]] + (xs[:, [1]] - xs[:, [0]]) * t                    # (N, fh)
-    right = xs[:, [2]] + (xs[:, [3]] - xs[:, [2]]) * t
-    hats = [np.clip(1.0 - np.abs(line[:, :, None] - cols[None, None, :]) / spacing, 0.0, None)
-            for line in (left, right)]
-    top = np.where(obstacle & lane, xs[:, 4], -np.inf)[:, None, None]
-    free = ((cols[None, None, :] >= left[:, :, None]) & (cols[None, None, :] <= right[:, :, None])
-            & (rows[None, :, None] >= top))
-    horizon = np.asarray(arch.horizon_rows)[views]
-    weight = (rows[None, :] >= horizon[:, None] + spacing) & lane[:, None]
-    targets = np.stack([hats[0], hats[1], free.astype(float)], axis=1)
-    return (torch.from_numpy(targets).float(),
-            torch.from_numpy(weight[:, None, :, None].astype(np.float32)))
-
-
-def guide_loss(fmap: torch.Tensor, targets: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """Mean squared error of the first :data:`GUIDE_CHANNELS` channels of the feature map
-    against :func:`guide_targets` over the supervised cells."""
-    err = (fmap[:, :GUIDE_CHANNELS] - targets) ** 2 * weight
-    cells = (weight.sum() * GUIDE_CHANNELS * fmap.shape[-1]).clamp(min=1.0)
-    return err.sum() / cells
 
 
 def _split(recording, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -381,13 +311,9 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
         images, x = augment_batch(batch, rig, arch, settings, rng)
         views = torch.from_numpy(batch.views).long()
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-            raw, fmap = net.raw(images, views, maps=True)
-        loss = perception_loss(raw.float(), torch.from_numpy(x).float(),
-                               torch.from_numpy(batch.lane), torch.from_numpy(batch.obstacle),
-                               views, arch, settings)
-        if settings.guide_weight > 0:
-            loss = loss + settings.guide_weight * guide_loss(
-                fmap.float(), *guide_targets(x, batch.lane, batch.obstacle, batch.views, arch))
+            raw = net.raw(images, views).float()
+        loss = perception_loss(raw, torch.from_numpy(x).float(), torch.from_numpy(batch.lane),
+                               torch.from_numpy(batch.obstacle), views, arch, settings)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

@@ -21,9 +21,8 @@ from hybrid_drive.cli import main
 from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
 from hybrid_drive.models.perception_cnn import (CONV_LAYERS, DEFAULT_WEIGHTS, Architecture,
                                                 PerceptionError, PerceptionModel, PerceptionNet,
-                                                encode_targets, feature_grid,
-                                                feature_map_size, fold_batch_norm,
-                                                load_perception,
+                                                encode_targets, feature_map_size,
+                                                fold_batch_norm, load_perception,
                                                 network_flops, save_weights)
 
 
@@ -306,57 +305,11 @@ def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_pat
     assert all(p.dtype == torch.float32 for p in model.net.parameters())
 
 
-def test_feature_grid_is_the_centre_of_each_cells_receptive_field():
-    arch = Architecture(batch_norm=False)
-    net = PerceptionNet(arch)
-    rows, cols = feature_grid(arch.width, arch.height)
-    assert (len(rows), len(cols)) == feature_map_size(arch.width, arch.height)
-    for i, j in ((0, 0), (11, 20), (22, 32)):
-        image = torch.zeros(1, 3, arch.height, arch.width, requires_grad=True)
-        _, fmap = net.raw(image, torch.tensor([1]), maps=True)
-        fmap[0, :, i, j].sum().backward()
-        r, c = np.nonzero(image.grad[0].abs().sum(0).numpy())
-        assert 0.5 * (r.min() + r.max()) == rows[i] and 0.5 * (c.min() + c.max()) == cols[j]
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.floats(60.0, 150.0), st.floats(-40.0, 40.0), st.floats(170.0, 260.0),
-       st.floats(-40.0, 40.0), st.floats(125.0, 239.0), st.booleans(), st.integers(0, 2))
-def test_guide_targets_hold_the_lines_of_the_labels(lb, lslope, rb, rslope, p_o, obstacle,
-                                                    view):
-    from hybrid_drive.models.train_perception import guide_targets
-
-    arch = Architecture()
-    x = np.array([[lb - lslope, lb, rb - rslope, rb, p_o]])
-    targets, weight = guide_targets(x, np.array([True]), np.array([obstacle]),
-                                    np.array([view]), arch)
-    rows, cols = feature_grid(arch.width, arch.height)
-    t = rows / (arch.height - 1.0)
-    supervised = weight[0, 0, :, 0].numpy() > 0
-    assert np.array_equal(supervised, rows >= arch.horizon_rows[view] + 8.0)
-    for channel, (top, bottom) in enumerate(((x[0, 0], x[0, 1]), (x[0, 2], x[0, 3]))):
-        hats = targets[0, channel].numpy().astype(float)
-        line = top + (bottom - top) * t
-        inside = (line >= cols[0]) & (line <= cols[-1])
-        assert np.allclose(hats[inside].sum(1), 1.0, atol=1e-5)       # a partition of unity
-        assert np.allclose(hats[inside] @ cols, line[inside], atol=1e-3)  # the line's column
-    free = targets[0, 2].numpy() > 0.5
-    left = x[0, 0] + (x[0, 1] - x[0, 0]) * t
-    right = x[0, 2] + (x[0, 3] - x[0, 2]) * t
-    between = (cols[None] >= left[:, None]) & (cols[None] <= right[:, None])
-    below = rows[:, None] >= (p_o if obstacle else -np.inf)
-    assert np.array_equal(free, between & below)
-    unseen, _ = guide_targets(np.full((1, 5), np.nan), np.array([False]), np.array([False]),
-                              np.array([view]), arch)
-    assert guide_targets(np.full((1, 5), np.nan), np.array([False]), np.array([False]),
-                         np.array([view]), arch)[1].sum() == 0 and unseen.isfinite().all()
-
-
 def test_training_refuses_bad_settings():
     from hybrid_drive.models.train_perception import PerceptionTrainSettings
 
     for bad in ({"epochs": 0}, {"learning_rate": -1.0}, {"viewpoint_p": 1.5},
-                {"max_minutes": 0.0}, {"precision": "fp16"}, {"guide_weight": -1.0}):
+                {"max_minutes": 0.0}, {"precision": "fp16"}):
         with pytest.raises(ValueError):
             PerceptionTrainSettings(**bad)
 
