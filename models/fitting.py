@@ -102,6 +102,9 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         spent = float(ckpt.get("seconds", 0.0))
     stopped = "epochs"
     for epoch in range(start, epochs):
+        if lr_schedule is not None and max_seconds is not None and spent >= max_seconds:
+            stopped = "budget"  # the schedule ran to its end on the clock
+            break
         t0 = time.perf_counter()
         model.train()
         order = torch.randperm(n_train, generator=generator)
@@ -149,9 +152,8 @@ def fit(model: torch.nn.Module, optimiser: torch.optim.Optimizer,
         if stale >= patience:
             stopped = "early"
             break
-        if out_of_time or (lr_schedule is not None and max_seconds is not None
-                           and spent >= max_seconds and epoch + 1 < epochs):
-            stopped = "budget"  # the schedule ran to its end on the clock
+        if out_of_time:
+            stopped = "budget"  # the clock ended this epoch part-way
             break
         if lr_schedule is None and max_seconds is not None and epoch + 1 < epochs and (
                 spent + spent / (epoch + 1) > max_seconds):

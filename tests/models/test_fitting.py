@@ -73,3 +73,16 @@ def test_a_scheduler_and_an_lr_schedule_are_not_taken_together(tmp_path):
         fit(model, opt, step, 40, validate, epochs=1, batch_size=10, patience=1, seed=0,
             checkpoint=tmp_path / "c.ckpt", lr_schedule=cosine_factor,
             scheduler=torch.optim.lr_scheduler.StepLR(opt, 1), progress=False)
+
+
+def test_resuming_a_run_the_budget_ended_trains_and_records_nothing_more(tmp_path):
+    seen, lrs = [], []
+    model, opt, step, validate = _problem(seen, lrs, n=400, sleep_s=0.05)
+    kwargs = dict(epochs=3, batch_size=10, patience=5, seed=0, checkpoint=tmp_path / "c.ckpt",
+                  lr_schedule=cosine_factor, max_seconds=0.5, progress=False)
+    first = fit(model, opt, step, 400, validate, **kwargs)
+    assert first.stopped == "budget" and len(first.history) == 1
+    steps = len(seen)
+    again = fit(model, opt, step, 400, validate, resume=True, **kwargs)
+    assert again.stopped == "budget" and len(seen) == steps
+    assert again.history == first.history
