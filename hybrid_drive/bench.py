@@ -63,11 +63,15 @@ def run_bench(repeats: int = 5) -> dict:
     matmul_gflops
         A 2048 x 2048 float32 matrix multiply by torch, this machine's attainable rate
         [GFLOP/s], measured in the same run as the perception figures.
+    perception_arch
+        The committed default network these figures are of (``rows``: the row-anchor one).
     perception_imgs_per_s, perception_imgs_per_s_onnx
         Images per second through the committed perception network at batch 32 (inference,
         channels-last), by PyTorch and by ONNX Runtime (the ``hybrid-drive export`` graph).
     perception_frame_ms, perception_frame_ms_onnx
-        One tick's three views, uint8 images to X, by each [ms] (median).
+        One tick's three views, uint8 images to X, by each [ms] (median); target <= 5 ms.
+    perception_frame_ms_paper
+        The same for the paper's network (``--arch paper``) in float32, in the same run.
     perception_efficiency, perception_efficiency_onnx
         Achieved FLOP/s at batch 32 (``perception_gflop_per_image`` x images/s) over
         ``matmul_gflops``.
@@ -85,7 +89,7 @@ def run_bench(repeats: int = 5) -> dict:
         side by side, the safety check with its recovery NMPC): three rendered 320x240 images
         and the vehicle readings in, steering and speed out [ms], over every tick of
         ``paper-a`` (both lane changes) replayed ``repeats`` times (the images rendered
-        beforehand: a car's cameras deliver them); target p99 <= 20 ms (a 50 Hz loop).
+        beforehand: a car's cameras deliver them); target p99 <= 10 ms.
     control_tick_ms_p99_without_cnn, control_tick_ms_median_without_cnn
         The same ticks without the network: hold and freshness, eq. 2-6, the filter,
         Algorithms 1-2 and the arbiter [ms].
@@ -359,15 +363,15 @@ def _perception_cnn(repeats: int) -> dict:
 
     threads = torch.get_num_threads()
 
-    from .models.perception_cnn import (DEFAULT_WEIGHTS, bf16_kernels, load_perception,
-                                        network_flops)
+    from .models.perception_cnn import (COMMITTED_WEIGHTS, DEFAULT_WEIGHTS, bf16_kernels,
+                                        images_to_tensor, load_perception, network_flops)
 
     bf16 = ("matmul_gflops_bf16", "perception_imgs_per_s_bf16", "perception_frame_ms_bf16",
             "perception_efficiency_bf16")
     keys = ("matmul_gflops", "perception_imgs_per_s", "perception_imgs_per_s_onnx",
             "perception_frame_ms", "perception_frame_ms_onnx", "perception_efficiency",
             "perception_efficiency_onnx", "perception_gflop_per_image",
-            "perception_threads") + bf16
+            "perception_threads", "perception_arch", "perception_frame_ms_paper") + bf16
     if not DEFAULT_WEIGHTS.exists():
         return dict.fromkeys(keys)
     from .models.export import export_onnx, onnx_session
@@ -378,7 +382,7 @@ def _perception_cnn(repeats: int) -> dict:
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (3, arch.height, arch.width, 3), dtype=np.uint8)
     batch = 32
-    images = torch.rand(batch, 3, arch.height, arch.width).contiguous(
+    images = torch.rand(batch, 3, *arch.input_size).contiguous(
         memory_format=torch.channels_last)
     views = torch.arange(batch) % 3
     a, b = torch.rand(2048, 2048), torch.rand(2048, 2048)
@@ -386,6 +390,10 @@ def _perception_cnn(repeats: int) -> dict:
         matmul = 2 * 2048 ** 3 / _median_s(lambda: a @ b, repeats, 5) / 1e9
         torch_batch = _median_s(lambda: model.net(images, views), repeats)
     torch_frame = _median_s(lambda: model.outputs(frame), repeats, 10)
+    paper_frame = None
+    if COMMITTED_WEIGHTS["paper"].exists():
+        paper = load_perception(arch="paper")
+        paper_frame = round(1e3 * _median_s(lambda: paper.outputs(frame), repeats, 10), 2)
     figures = dict.fromkeys(bf16)
     if bf16_kernels():
         a16, b16 = a.bfloat16(), b.bfloat16()
@@ -409,13 +417,13 @@ def _perception_cnn(repeats: int) -> dict:
         tick = {"views": np.arange(3)}
 
         def onnx_tick():  # the same conversion from uint8 BGR as the PyTorch path
-            tick["images"] = np.ascontiguousarray(frame[..., ::-1].transpose(0, 3, 1, 2),
-                                                  dtype=np.float32) / 255.0
+            tick["images"] = images_to_tensor(frame, arch).contiguous().numpy()
             return session.run(None, tick)
 
         onnx_frame = _median_s(onnx_tick, repeats, 10)
     rate, rate_onnx = batch / torch_batch, batch / onnx_batch
     return {"matmul_gflops": round(matmul, 1), "perception_threads": threads,
+            "perception_arch": arch.kind, "perception_frame_ms_paper": paper_frame,
             "perception_gflop_per_image": round(flops / 1e9, 4),
             "perception_imgs_per_s": round(rate, 1),
             "perception_imgs_per_s_onnx": round(rate_onnx, 1),

@@ -104,7 +104,7 @@ def _cmd_compare(args) -> int:
                              args.perception, args.estimator)
     try:
         runs = run_grid(requests, jobs=args.jobs, reference=not args.no_reference,
-                        progress=not args.quiet)
+                        progress=not args.quiet, baseline=args.baseline_perception)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     command = "hybrid-drive " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["compare"] else ""
@@ -172,13 +172,14 @@ def _cnn_options(args) -> dict:
     """``make_perception`` options of ``--perception cnn`` from the command line."""
     if args.perception != "cnn":
         for flag, value in (("--weights", args.weights), ("--scene-class", args.scene_class),
-                            ("--condition", args.condition),
+                            ("--condition", args.condition), ("--arch", args.arch),
                             ("--cnn-precision", args.cnn_precision)):
             if value is not None:
                 raise InputError(f"{flag} applies to --perception cnn only")
         return {}
     return {k: v for k, v in (("weights", args.weights), ("scene_class", args.scene_class),
-                              ("condition", args.condition), ("precision", args.cnn_precision))
+                              ("condition", args.condition), ("precision", args.cnn_precision),
+                              ("arch", args.arch))
             if v is not None}
 
 
@@ -320,7 +321,12 @@ def _cmd_dataset_generate(args) -> int:
                                     scene_classes=tuple(args.scenes),
                                     conditions=tuple(args.conditions),
                                     augment_fraction=args.augment_fraction,
-                                    drive_s=args.drive_s)
+                                    drive_s=args.drive_s,
+                                    frame_interval_s=args.frame_interval,
+                                    perturb_fraction=args.perturb_fraction,
+                                    loop_controllers=tuple(args.loop_controllers or ()),
+                                    loop_weights=(str(args.loop_weights)
+                                                  if args.loop_weights else None))
     except ValueError as exc:
         raise InputError(str(exc)) from None
     try:
@@ -395,10 +401,12 @@ def _cmd_train_policy(args) -> int:
 
 def _cmd_train_perception(args) -> int:
     from .dataset import DatasetError
+    from .models.perception_cnn import PerceptionError
     from .models.train_perception import PerceptionTrainSettings, train_perception
 
     try:
-        settings = PerceptionTrainSettings(epochs=args.epochs, max_minutes=args.max_minutes,
+        settings = PerceptionTrainSettings(arch=args.arch, epochs=args.epochs,
+                                           max_minutes=args.max_minutes,
                                            shared=not args.per_view,
                                            precision=args.precision, seed=args.seed)
     except ValueError as exc:
@@ -407,8 +415,8 @@ def _cmd_train_perception(args) -> int:
         raise InputError(f"--out {args.out} must end in .pt")
     try:
         report = train_perception(args.data, args.out, settings, resume=args.resume,
-                                  progress=not args.quiet)
-    except DatasetError as exc:
+                                  progress=not args.quiet, init=args.init)
+    except (DatasetError, PerceptionError) as exc:
         raise InputError(str(exc)) from None
     last = report["history"][-1]
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {report['train_images']} "
@@ -419,11 +427,39 @@ def _cmd_train_perception(args) -> int:
     return 0
 
 
-def _load_perception(weights: Path | None, rig=None, precision: str = "fp32"):
+def _cmd_train_perception_loop(args) -> int:
+    from .dataset import DatasetError
+    from .models.perception_cnn import PerceptionError
+    from .models.perception_loop import LoopRecipe, train_perception_loop
+
+    try:
+        recipe = LoopRecipe(base_frames=args.base_frames, loop_frames=args.loop_frames,
+                            rounds=args.rounds, base_minutes=args.base_minutes,
+                            round_minutes=args.round_minutes, seed=args.seed)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if args.out.suffix != ".pt":
+        raise InputError(f"--out {args.out} must end in .pt")
+    if args.work.exists() and not args.work.is_dir():
+        raise InputError(f"--work {args.work} exists and is not a folder")
+    try:
+        meta = train_perception_loop(args.work, args.out, recipe, progress=not args.quiet)
+    except (DatasetError, PerceptionError) as exc:
+        raise InputError(str(exc)) from None
+    minutes = sum(s["seconds"] for s in meta["stages"]) / 60
+    last = meta["history"][-1]
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {len(meta['stages'])} "
+          f"stages in {minutes:.1f} min, validation lane points "
+          f"{last['lane_point_error_px_median']:.2f} px (median)")
+    return 0
+
+
+def _load_perception(weights: Path | None, rig=None, precision: str = "fp32",
+                     arch: str = "rows"):
     from .models.perception_cnn import PerceptionError, load_perception
 
     try:
-        return load_perception(weights, rig, precision)
+        return load_perception(weights, rig, precision, arch)
     except PerceptionError as exc:
         raise InputError(str(exc)) from None
 
@@ -434,16 +470,16 @@ def _cmd_evaluate_perception(args) -> int:
     from .models.perception_cnn import PerceptionError
 
     recording = _open_dataset(args.data)
-    model = _load_perception(args.weights, recording.rig, args.precision)
+    model = _load_perception(args.weights, recording.rig, args.precision, args.arch)
     if args.out.exists() and not args.out.is_dir():
         raise InputError(f"--out {args.out} exists and is not a folder")
     try:
         report, samples = evaluate_perception(recording, model, progress=not args.quiet)
     except (DatasetError, PerceptionError) as exc:
         raise InputError(str(exc)) from None
-    report["weights"] = str(args.weights or "committed")
+    report["weights"] = str(args.weights or f"committed ({args.arch})")
     report["data"] = str(args.data)
-    report["precision"] = args.precision
+    report["precision"] = model.precision
     write_report(report, args.out, samples)
     print(markdown_tables(report))
     print(f"wrote {args.out}/perception.json, perception.md, obstacle_errors.png and "
@@ -456,7 +492,7 @@ def _cmd_export(args) -> int:
 
     if args.out.suffix != ".onnx":
         raise InputError(f"--out {args.out} must end in .onnx")
-    model = _load_perception(args.weights)
+    model = _load_perception(args.weights, arch=args.arch)
     try:
         diff = export_onnx(model, args.out)
     except ExportError as exc:
@@ -515,13 +551,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p.add_argument("--weights", type=Path, default=None,
                    help="perception weights for --perception cnn (default: the committed ones)")
+    p.add_argument("--arch", choices=["rows", "paper"], default=None,
+                   help="whose committed weights --perception cnn loads without --weights: the "
+                        "row-anchor network (default) or the paper's regression network")
     p.add_argument("--scene-class", choices=SCENE_CLASSES, default=None,
                    help="scenery the cameras see with --perception cnn (default highway)")
     p.add_argument("--condition", choices=CONDITIONS, default=None,
                    help="weather / light with --perception cnn (default clear)")
-    p.add_argument("--cnn-precision", choices=["fp32", "bf16"], default=None,
-                   help="arithmetic of the network with --perception cnn (default fp32; bf16 "
-                        "pays on CPUs with bfloat16 kernels)")
+    p.add_argument("--cnn-precision", choices=["auto", "fp32", "bf16"], default=None,
+                   help="arithmetic of the network with --perception cnn (default auto: bf16 "
+                        "where the CPU has bfloat16 kernels, else fp32)")
     p.add_argument("--faults", action="append", metavar="SPEC",
                    help="inject faults, e.g. 'dropout:views=left,start=10,duration=2' "
                         "(kinds and keys: README, 'Fault injection'); repeatable")
@@ -544,6 +583,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --faults: only the faulty runs")
     p.add_argument("--perception", choices=["state", "truth", "noisy", "cnn"], default="truth")
     p.add_argument("--estimator", choices=["none", "kf"], default=None)
+    p.add_argument("--baseline-perception", choices=["state", "truth", "noisy", "cnn"],
+                   default=None,
+                   help="also run every run on this perception and report each RMS error to "
+                        "target over the baseline's (e.g. cnn against truth)")
     p.add_argument("--jobs", type=_positive_int, default=1,
                    help="worker processes (default 1; 2 on this 2-core machine)")
     p.add_argument("--no-reference", action="store_true",
@@ -592,6 +635,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--drive-s", type=float, default=30.0,
                    help="longest recorded stretch of one drive [s]; more frames take more "
                         "drives (default 30)")
+    g.add_argument("--frame-interval", type=float, default=0.5,
+                   help="time between recorded frames of a drive [s] (default 0.5)")
+    g.add_argument("--perturb-fraction", type=float, default=0.0,
+                   help="share of frames rendered with the car moved anywhere across the road "
+                        "and yawed up to 0.15 rad, with exact labels (default 0)")
+    g.add_argument("--loop-controllers", nargs="+", metavar="CONTROLLER",
+                   help="closed-loop (DAgger) mode: these controllers drive, in turn, on the "
+                        "network's reading of the cameras; frames keep exact labels")
+    g.add_argument("--loop-weights", type=Path,
+                   help="closed-loop mode: the perception weights in the loop (default: the "
+                        "committed ones)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_dataset_generate)
     s = dsub.add_parser("show", help="draw a frame's labels over its three images")
@@ -622,8 +676,12 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--quiet", action="store_true", help="no progress bars")
     tp.set_defaults(func=_cmd_train_policy)
     tc = tsub.add_parser("perception", help="the perception CNN from an RVD-like data set")
-    tc.add_argument("--data", type=Path, required=True, help="data-set folder")
+    tc.add_argument("--data", type=Path, nargs="+", required=True,
+                    help="data-set folder(s), pooled")
     tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
+    tc.add_argument("--arch", choices=["rows", "paper"], default="rows",
+                    help="the row-anchor network (default) or the paper's regression network")
+    tc.add_argument("--init", type=Path, help="weights of the same network to start from")
     tc.add_argument("--epochs", type=_positive_int, default=4, help="most epochs (default 4)")
     tc.add_argument("--max-minutes", type=float, default=27.0,
                     help="wall-clock budget of the training loop (default 27)")
@@ -636,6 +694,25 @@ def build_parser() -> argparse.ArgumentParser:
     tc.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tc.add_argument("--quiet", action="store_true", help="no progress bars")
     tc.set_defaults(func=_cmd_train_perception)
+    tl = tsub.add_parser("perception-loop", help="the committed row-anchor weights: data, "
+                                                 "training and DAgger rounds in one resumable "
+                                                 "command")
+    tl.add_argument("--work", type=Path, required=True,
+                    help="folder of the stages (data sets, round weights); kept for --resume")
+    tl.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
+    tl.add_argument("--base-frames", type=_positive_int, default=8000,
+                    help="frames of the base data set (default 8000)")
+    tl.add_argument("--loop-frames", type=_positive_int, default=1500,
+                    help="frames of each closed-loop round (default 1500)")
+    tl.add_argument("--rounds", type=_non_negative_int, default=2,
+                    help="DAgger rounds after the first training (default 2)")
+    tl.add_argument("--base-minutes", type=float, default=18.0,
+                    help="training budget of round 0 (default 18)")
+    tl.add_argument("--round-minutes", type=float, default=7.0,
+                    help="training budget of each later round (default 7)")
+    tl.add_argument("--seed", type=_non_negative_int, default=21)
+    tl.add_argument("--quiet", action="store_true", help="no progress bars")
+    tl.set_defaults(func=_cmd_train_perception_loop)
 
     p = sub.add_parser("evaluate", help="evaluate a learned model")
     esub = p.add_subparsers(dest="evaluate_command", required=True, parser_class=_Parser)
@@ -643,19 +720,24 @@ def build_parser() -> argparse.ArgumentParser:
                                             "obstacle tables on a data set")
     ep.add_argument("--data", type=Path, required=True, help="labelled data-set folder")
     ep.add_argument("--weights", type=Path, default=None,
-                    help="perception weights (default: the committed ones)")
+                    help="perception weights (default: the committed ones of --arch)")
+    ep.add_argument("--arch", choices=["rows", "paper"], default="rows",
+                    help="the row-anchor network (default) or the paper's, without --weights")
     ep.add_argument("--out", type=Path, default=Path("perception-eval"),
                     help="folder for perception.json, perception.md, obstacle_errors.png and "
                          "samples/ (default ./perception-eval)")
-    ep.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
-                    help="arithmetic of the network's forward pass (default fp32)")
+    ep.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto",
+                    help="arithmetic of the network's forward pass (default auto: bf16 where "
+                         "the CPU has bfloat16 kernels, as in the closed loop)")
     ep.add_argument("--quiet", action="store_true", help="no progress bar")
     ep.set_defaults(func=_cmd_evaluate_perception)
 
     p = sub.add_parser("export", help="export the perception network to ONNX (checked against "
                                       "PyTorch with ONNX Runtime)")
     p.add_argument("--weights", type=Path, default=None,
-                   help="perception weights (default: the committed ones)")
+                   help="perception weights (default: the committed ones of --arch)")
+    p.add_argument("--arch", choices=["rows", "paper"], default="rows",
+                   help="the row-anchor network (default) or the paper's, without --weights")
     p.add_argument("--out", type=Path, required=True, help="ONNX file to write (.onnx)")
     p.set_defaults(func=_cmd_export)
 

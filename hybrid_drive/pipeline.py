@@ -10,9 +10,13 @@ One tick (paper sec. III):
 
 1. the perception network regresses X for the three views (when images are given);
 2. a stale reading (a frozen frame: the same image bytes again; or one delivered more than
-   ``max_reading_age_s`` after its capture) counts as no reading; a camera without a reading
-   is held at its last one up to ``hold_s``; the time since the oldest camera in use last
-   delivered a fresh reading is the perception age of :class:`TickOutput`;
+   ``max_reading_age_s`` after its capture) counts as no reading, and so does a middle
+   camera that reports no lane (the car is always in a lane: a network that cannot see it,
+   in a black, white or noise image, says so through its confidence); a camera without a
+   reading is held at its last one up to ``hold_s``; the time since the oldest camera in use
+   last delivered a fresh reading is the perception age of :class:`TickOutput` (infinite
+   before a camera's first reading, so a pipeline that has never seen its lane is not
+   healthy);
 3. eq. 2-6 give the basic cognitive map; the lane filter (if any) replaces the lane distances
    and heading by its estimate; the obstacle tracker (:mod:`hybrid_drive.tracking`, if any)
    replaces the obstacle gaps by the confirmed ones;
@@ -122,7 +126,7 @@ class _Freshness:
     def __init__(self, ticks: int, dt: float, max_age_s: float) -> None:
         self.ticks, self.dt, self.max_age_s = ticks, dt, max_age_s
         self._last: list = [None, None, None]
-        self._age = [0, 0, 0]
+        self._age = [math.inf, math.inf, math.inf]  # ticks since the last fresh reading
         self._frozen = [False, False, False]
         self._digests: list = [None, None, None]
 
@@ -134,14 +138,18 @@ class _Freshness:
             self._digests[i] = digest
 
     def fresh(self, percept: Percept) -> Percept:
-        """``percept`` with the stale cameras' readings as NaN (no reading)."""
+        """``percept`` with the stale cameras' readings as NaN (no reading), and a middle
+        camera without its lane as a camera without a reading."""
         stale = [f or percept.age_s > self.max_age_s for f in self._frozen]
         self._frozen = [False, False, False]
-        if not any(stale):
+        blind = not percept.lane[1]
+        if not any(stale) and not blind:
             return percept
-        x = percept.x.copy()
+        x, lane = percept.x.copy(), percept.lane.copy()
         x[np.array(stale)] = np.nan
-        return Percept(x, percept.lane, percept.obstacle, percept.age_s)
+        if blind:
+            x[1], lane[1] = np.nan, True
+        return Percept(x, lane, percept.obstacle, percept.age_s)
 
     def __call__(self, percept: Percept) -> tuple[Percept, int, float]:
         """(the percept with held cameras filled in, cameras held, age [s])."""
@@ -263,9 +271,22 @@ class Pipeline:
 
     def perceive(self, images: np.ndarray) -> Percept:
         """The perception network's reading of one tick's three images (step 1 alone; a
-        frozen frame is noted here)."""
+        frozen frame is noted here).
+
+        Raises
+        ------
+        ValueError
+            No perception model, or images that are not three uint8 BGR images of the rig's
+            size.
+        """
         if self.perception_model is None:
             raise ValueError("perceive needs a perception_model")
+        width, height = self.rig.image_size
+        images = np.asarray(images)
+        if images.dtype != np.uint8 or images.shape != (3, height, width, 3):
+            raise ValueError(f"images must be three {height} x {width} BGR uint8 images "
+                             f"(3, {height}, {width}, 3), left, middle, right; got "
+                             f"{images.dtype} {images.shape}")
         self._fresh.images(images)
         return self.perception_model.perceive_images(images)
 
@@ -345,7 +366,8 @@ class Pipeline:
             if math.isfinite(width):
                 self._width = width
             lane = LaneState(offset=-0.5 * (view.d_m_left + view.d_m_right),
-                             heading=view.heading, lane_width=self._width, curvature=curvature)
+                             heading=view.heading, lane_width=self._width, curvature=curvature,
+                             healthy=healthy)
         else:
             lane = LaneState(est.offset, est.heading, est.lane_width,
                              est.curvature if self.estimator.settings.curvature else curvature,

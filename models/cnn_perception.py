@@ -28,22 +28,28 @@ class CNNPerception:
     ----------
     rig : CameraRig
     weights : Path, optional
-        Weights file (default: the committed ones); must fit ``rig``.
+        Weights file (default: the committed ones of ``arch``); must fit ``rig``.
+    arch : {"rows", "paper"}
+        Whose committed weights load when ``weights`` is None: the row-anchor network or the
+        paper's.
     scene_class, condition : str
         Scenery laid along the scenario's road
         (:data:`~hybrid_drive.sim.scenery.SCENE_CLASSES`, :data:`~hybrid_drive.sim.scenery.CONDITIONS`).
     noise_sigma : float
         Sensor noise of the renderer [grey levels].
-    precision : {"fp32", "bf16"}
-        Arithmetic of the network (:class:`~hybrid_drive.models.perception_cnn.PerceptionModel`).
+    precision : {"auto", "fp32", "bf16"}
+        Arithmetic of the network
+        (:class:`~hybrid_drive.models.perception_cnn.PerceptionModel`; auto: bf16 where the
+        CPU has bfloat16 kernels).
     """
 
     rig: CameraRig = field(default_factory=CameraRig)
     weights: Path | None = None
+    arch: str = "rows"
     scene_class: str = "highway"
     condition: str = "clear"
     noise_sigma: float = 3.0
-    precision: str = "fp32"
+    precision: str = "auto"
     name: str = "cnn"
 
     def __post_init__(self) -> None:
@@ -55,7 +61,7 @@ class CNNPerception:
         if self.condition not in CONDITIONS:
             raise ValueError(f"unknown condition {self.condition!r}; choose from "
                              f"{', '.join(CONDITIONS)}")
-        self.model = load_perception(self.weights, self.rig, self.precision)
+        self.model = load_perception(self.weights, self.rig, self.precision, self.arch)
         self._renderer = None
         self._road = None
         self._seed = 0

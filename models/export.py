@@ -1,7 +1,9 @@
 """``hybrid-drive export``: the perception network as ONNX, checked with ONNX Runtime.
 
 The exported graph is the inference network (batch norms folded into the convolutions): inputs
-``images`` float32 (N, 3, H, W) RGB in [0, 1] and ``views`` int64 (N,) (0 left, 1 middle,
+``images`` float32 (N, 3, H, W) RGB in [0, 1] at the network's input size
+(:attr:`~.perception_cnn.Architecture.input_size`: the camera image, or for the row-anchor
+network its 2 x 2 average) and ``views`` int64 (N,) (0 left, 1 middle,
 2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
 dynamic batch size. After writing, the file is run by ONNX Runtime on random images of every
 view and its outputs must match PyTorch's within ``tolerance`` (relative to the output's
@@ -68,7 +70,8 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     arch = model.arch
     net = model.net.eval()
     rng = np.random.default_rng(seed)
-    images = torch.from_numpy(rng.random((batch, 3, arch.height, arch.width), np.float32))
+    height, width = arch.input_size
+    images = torch.from_numpy(rng.random((batch, 3, height, width), np.float32))
     views = torch.arange(batch, dtype=torch.long) % len(VIEWS)
     tmp = out.with_name(f".{out.stem}.tmp.onnx")
     try:

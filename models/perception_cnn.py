@@ -58,7 +58,12 @@ from torch import nn
 from hybrid_drive.camera import VIEWS, CameraRig
 from hybrid_drive.geometry import Percept
 
-DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "perception_cnn.pt"
+#: The committed weights of each network (``hybrid-drive train perception-loop`` made the
+#: row-anchor ones, ``hybrid-drive train perception --arch paper`` the paper's).
+COMMITTED_WEIGHTS = {"rows": Path(__file__).parent / "weights" / "perception_rows.pt",
+                     "paper": Path(__file__).parent / "weights" / "perception_cnn.pt"}
+#: The weights every ``--perception cnn`` run loads unless told otherwise.
+DEFAULT_WEIGHTS = COMMITTED_WEIGHTS["rows"]
 #: Conv layers (channels, kernel, stride): Table "Parameters of the five convolutional layers".
 CONV_LAYERS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (128, 3, 1))
 #: Fully connected layers after the convolutions (sec. V-A-2: "500, 100, 20, 5").
@@ -68,6 +73,8 @@ N_OUTPUTS = 5
 INFERENCE_PRECISIONS = ("fp32", "bf16")
 #: Smallest height of an obstacle's contact row above the horizon the output can express [px].
 MIN_OBSTACLE_ROWS = 0.25
+#: Perception networks: the paper's regression (this module) and the row-anchor network.
+ARCHITECTURES = ("paper", "rows")
 
 
 def bf16_kernels() -> bool:
@@ -97,6 +104,10 @@ class Architecture:
     batch_norm : bool
         Batch normalisation after each convolution while training (folded into the
         convolution's weights for inference, so the deployed network is the paper's).
+    kind : {"paper", "rows"}
+        The paper's regression network (this module) or the row-anchor network
+        (:mod:`.row_anchor_cnn`; ``shared`` and ``bottleneck`` do not apply to it). Weights
+        files written before the row-anchor network existed have no ``kind``: ``"paper"``.
     """
 
     shared: bool = True
@@ -105,14 +116,32 @@ class Architecture:
     height: int = 240
     horizon_rows: tuple = (119.5, 119.5, 119.5)
     batch_norm: bool = True
+    kind: str = "paper"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ARCHITECTURES:
+            raise ValueError(f"architecture kind must be one of {ARCHITECTURES}, got "
+                             f"{self.kind!r}")
 
     @classmethod
     def for_rig(cls, rig: CameraRig, shared: bool = True, bottleneck: int = 8,
-                batch_norm: bool = True) -> "Architecture":
+                batch_norm: bool = True, kind: str = "paper") -> "Architecture":
         """The architecture for a camera rig's image size and horizons."""
         width, height = rig.image_size
         return cls(shared, bottleneck, width, height,
-                   tuple(float(c.horizon_row) for c in rig.cameras), batch_norm)
+                   tuple(float(c.horizon_row) for c in rig.cameras), batch_norm, kind)
+
+    @property
+    def input_stride(self) -> int:
+        """Downsampling of the camera image before the network (1: full size)."""
+        from .row_anchor_cnn import INPUT_STRIDE
+
+        return INPUT_STRIDE if self.kind == "rows" else 1
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(height, width) of the network's input images [px]."""
+        return self.height // self.input_stride, self.width // self.input_stride
 
 
 def feature_map_size(width: int, height: int) -> tuple[int, int]:
@@ -122,9 +151,23 @@ def feature_map_size(width: int, height: int) -> tuple[int, int]:
     return height, width
 
 
+def build_network(arch: Architecture) -> nn.Module:
+    """The untrained network of ``arch``: :class:`PerceptionNet` (``"paper"``) or
+    :class:`~.row_anchor_cnn.RowAnchorNet` (``"rows"``). Both map (images, views) to (N, 7)."""
+    if arch.kind == "rows":
+        from .row_anchor_cnn import RowAnchorNet
+
+        return RowAnchorNet(arch)
+    return PerceptionNet(arch)
+
+
 def network_flops(arch: Architecture) -> float:
     """Floating-point operations of one image through the inference network (2 per
     multiply-add of the convolutions and fully connected layers; biases and ReLU left out)."""
+    if arch.kind == "rows":
+        from .row_anchor_cnn import row_anchor_flops
+
+        return row_anchor_flops(arch.width, arch.height)
     flops, channels, width, height = 0.0, 3, arch.width, arch.height
     for out, k, s in CONV_LAYERS:
         width, height = (width - k) // s + 1, (height - k) // s + 1
@@ -273,8 +316,21 @@ def images_to_tensor(images: np.ndarray, arch: Architecture) -> torch.Tensor:
     if images.ndim != 4 or images.shape[1:] != want:
         raise PerceptionError(f"images must be (N, {want[0]}, {want[1]}, 3) BGR, got "
                               f"{images.shape}")
+    if arch.input_stride != 1:
+        images = downsample(images, arch.input_stride)
     t = torch.from_numpy(np.ascontiguousarray(images[..., ::-1])).permute(0, 3, 1, 2)
     return t.float().div_(255.0).contiguous(memory_format=torch.channels_last)
+
+
+def downsample(images: np.ndarray, stride: int) -> np.ndarray:
+    """Images (N, H, W, 3) averaged over ``stride`` x ``stride`` blocks (``cv2.INTER_AREA``)."""
+    import cv2
+
+    n, h, w, _ = images.shape
+    out = np.empty((n, h // stride, w // stride, 3), np.uint8)
+    for i in range(n):
+        out[i] = cv2.resize(images[i], (w // stride, h // stride), interpolation=cv2.INTER_AREA)
+    return out
 
 
 def outputs_to_percepts(out: np.ndarray, arch: Architecture) -> list[Percept]:
@@ -295,22 +351,27 @@ def outputs_to_percepts(out: np.ndarray, arch: Architecture) -> list[Percept]:
     return percepts
 
 
-def fold_batch_norm(net: PerceptionNet) -> PerceptionNet:
-    """A copy of ``net`` (eval mode) with every batch norm folded into its convolution."""
+def fold_batch_norm(net: nn.Module) -> nn.Module:
+    """A copy of ``net`` (eval mode) with every batch norm that follows a convolution in a
+    ``Sequential`` folded into that convolution."""
     import copy
 
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
     net = copy.deepcopy(net).eval()
-    for cnn in net.nets:
-        layers = list(cnn.features)
+    for module in list(net.modules()):
+        if not isinstance(module, nn.Sequential):
+            continue
         fused = []
-        for layer in layers:
-            if isinstance(layer, nn.BatchNorm2d):
+        for layer in module:
+            if isinstance(layer, nn.BatchNorm2d) and fused and isinstance(fused[-1], nn.Conv2d):
                 fused[-1] = fuse_conv_bn_eval(fused[-1], layer)
             else:
                 fused.append(layer)
-        cnn.features = nn.Sequential(*fused)
+        if len(fused) != len(module):
+            module._modules.clear()
+            for i, layer in enumerate(fused):
+                module.add_module(str(i), layer)
     return net
 
 
@@ -319,19 +380,22 @@ class PerceptionModel:
 
     Parameters
     ----------
-    net : PerceptionNet
+    net : PerceptionNet or RowAnchorNet
     meta : dict, optional
         The JSON beside the weights (training settings and validation figures).
-    precision : {"fp32", "bf16"}
+    precision : {"fp32", "bf16", "auto"}
         Arithmetic of the forward pass: float32, or the convolutions and dense layers in
-        bfloat16 under ``torch.autocast`` (weights stay float32; outputs are float32). bf16
+        bfloat16 under ``torch.autocast`` (weights stay float32; outputs are float32);
+        ``"auto"`` is bf16 where oneDNN has bfloat16 kernels (:func:`bf16_kernels`). bf16
         pays where oneDNN has bfloat16 kernels (AMX, AVX512-BF16); README "Perception CNN"
         quotes its speed and accuracy against float32.
     """
 
-    def __init__(self, net: PerceptionNet, meta: dict | None = None,
+    def __init__(self, net: nn.Module, meta: dict | None = None,
                  precision: str = "fp32") -> None:
         self.precision = precision
+        #: The network as trained (batch norms unfolded): where a later training starts.
+        self.trained_net = net
         self.net = fold_batch_norm(net).to(memory_format=torch.channels_last)
         self.meta = meta or {}
         self.arch = net.arch
@@ -347,6 +411,8 @@ class PerceptionModel:
 
     @precision.setter
     def precision(self, value: str) -> None:
+        if value == "auto":
+            value = "bf16" if bf16_kernels() else "fp32"
         if value not in INFERENCE_PRECISIONS:
             raise PerceptionError(f"perception precision must be one of "
                                   f"{INFERENCE_PRECISIONS}, got {value!r}")
@@ -373,17 +439,25 @@ class PerceptionModel:
         return outputs_to_percepts(self.outputs(images), self.arch)[0]
 
 
+def _half_precision_keys(net: nn.Module) -> set:
+    """State-dict keys stored as float16: the parameters and batch-norm statistics (the
+    fixed buffers, such as pixel positions and horizons, stay float32)."""
+    keys = {k for k, _ in net.named_parameters()}
+    keys.update(k for k, _ in net.named_buffers() if "running_" in k)
+    return keys
+
+
 def weights_meta_path(path: Path) -> Path:
     """The JSON file beside a weights file."""
     return Path(path).with_suffix(".json")
 
 
-def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> None:
+def save_weights(net: nn.Module, path: Path, extra: dict | None = None) -> None:
     """Write the state dict (float16, halving the file) and its JSON, each through a
     temporary name."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if v.is_floating_point() and k not in ("horizon", "anchor") else v)
+    state = {k: (v.half() if v.is_floating_point() and k in _half_precision_keys(net) else v)
              for k, v in net.state_dict().items()}
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(state, tmp)
@@ -395,17 +469,20 @@ def save_weights(net: PerceptionNet, path: Path, extra: dict | None = None) -> N
 
 
 def load_perception(path: Path | None = None, rig: CameraRig | None = None,
-                    precision: str = "fp32") -> PerceptionModel:
+                    precision: str = "fp32", arch: str = "rows") -> PerceptionModel:
     """Load perception weights (``weights_only=True``: no code from the file runs).
 
     Parameters
     ----------
     path : Path, optional
-        Weights file; its JSON (architecture) must lie beside it. Default: the committed ones.
+        Weights file; its JSON (architecture) must lie beside it. Default: the committed
+        ones of ``arch``.
     rig : CameraRig, optional
         When given, the weights must have been trained for its image size and horizons.
-    precision : {"fp32", "bf16"}
+    precision : {"fp32", "bf16", "auto"}
         Of the forward pass (:class:`PerceptionModel`).
+    arch : {"rows", "paper"}
+        Whose committed weights load when ``path`` is None.
 
     Raises
     ------
@@ -413,8 +490,13 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None,
         Missing, truncated or unreadable files, weights of another network, another rig, or
         an unknown precision.
     """
-    path = Path(path or DEFAULT_WEIGHTS)
-    hint = f"(train them with 'hybrid-drive train perception --data DIR --out {path}')"
+    if arch not in COMMITTED_WEIGHTS:
+        raise PerceptionError(f"perception architecture must be one of "
+                              f"{tuple(COMMITTED_WEIGHTS)}, got {arch!r}")
+    path = Path(path or COMMITTED_WEIGHTS[arch])
+    hint = (f"(train them with 'hybrid-drive train perception-loop --work DIR --out {path}')"
+            if arch == "rows" else
+            f"(train them with 'hybrid-drive train perception --data DIR --out {path}')")
     meta_path = weights_meta_path(path)
     if not path.is_file():
         raise PerceptionError(f"perception weights {path} not found {hint}")
@@ -426,7 +508,7 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None,
         arch_dict = meta["architecture"]
         arch_dict["horizon_rows"] = tuple(arch_dict["horizon_rows"])
         arch = Architecture(**arch_dict)
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise PerceptionError(f"{meta_path} is not a perception-weights description: "
                               f"{exc}") from None
     try:
@@ -436,16 +518,16 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None,
                               f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                               ) from None
     try:
-        net = PerceptionNet(arch)
+        net = build_network(arch)
         if not isinstance(state, dict):
             raise RuntimeError("not a state dict")
         net.load_state_dict({k: v.float() for k, v in state.items()})
-    except (RuntimeError, AttributeError) as exc:
+    except (RuntimeError, AttributeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "mismatch"
         raise PerceptionError(f"perception weights {path} do not fit their architecture: "
                               f"{first}") from None
     if rig is not None:
-        want = Architecture.for_rig(rig, arch.shared, arch.bottleneck)
+        want = Architecture.for_rig(rig, arch.shared, arch.bottleneck, kind=arch.kind)
         if (want.width, want.height) != (arch.width, arch.height) or not np.allclose(
                 want.horizon_rows, arch.horizon_rows, atol=0.5):
             raise PerceptionError(f"perception weights {path} were trained for "

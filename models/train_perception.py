@@ -5,13 +5,26 @@ frames of a share of the drives (``validation_fraction``, whole sequences, so th
 validation frame has a near-copy in training) are held out for validation. All images are
 decoded once into memory (uint8).
 
+Two networks (``arch``): the row-anchor network (:mod:`.row_anchor_cnn`, the default) and the
+paper's regression network (:class:`~.perception_cnn.PerceptionNet`). The row-anchor network
+is trained on the images averaged down to its 160 x 120 input when they are loaded (a
+quarter of the memory: 12,000 frames take 2.1 GB), so the viewpoint transformation below,
+which warps full-size images, is not applied to it; its off-lane poses come from the data set
+(``dataset generate``'s recovery views and perturbed poses, rendered exactly, and the
+closed-loop frames of ``train perception-loop``).
+
 Augmentation (sec. V-A-1 and photometric), drawn per image from the loop's seeded generator:
 
-- viewpoint transformation (:func:`~hybrid_drive.augment.viewpoint_transform`): with
-  probability ``viewpoint_p`` the camera is moved sideways by up to ``viewpoint_lateral_m`` and
-  yawed by up to ``viewpoint_yaw_rad``; image and labels go through the ground homography
-  (on top of the recovery views the data set already holds);
-- photometric: brightness gain, contrast about the mean, per-channel gain and Gaussian noise.
+- viewpoint transformation (paper network only;
+  :func:`~hybrid_drive.augment.viewpoint_transform`): with probability ``viewpoint_p``
+  the camera is moved sideways by up to ``viewpoint_lateral_m`` and yawed by up to
+  ``viewpoint_yaw_rad``; image and labels go through the ground homography (on top of the
+  recovery views the data set already holds);
+- photometric: brightness gain, contrast about the mean, per-channel gain and Gaussian noise;
+- blank views (row-anchor network): with probability ``blank_p`` an image is replaced by a
+  black, white, uniform-grey or uniform-noise one labelled "no lane, no obstacle", so that
+  the network reports a camera that sees nothing as one (its confidence, not a lane it
+  invents).
 
 Precision: with ``precision="bf16"`` (the default ``"auto"`` picks it where oneDNN has
 bfloat16 kernels, e.g. AMX or AVX512-BF16 CPUs) the forward pass runs under
@@ -20,7 +33,9 @@ float32, and the weights are saved as always (:func:`~.perception_cnn.save_weigh
 on disk, loaded as float32). On this project's AMX machine a step with its augmentation takes
 100 images per second in bfloat16 against 58 in float32 (README "Perception CNN").
 
-Loss: Huber loss of the lane points in units of ``lane_scale_px`` where the lane is seen, Huber
+Loss of the row-anchor network: :func:`~.row_anchor_cnn.row_anchor_loss`. Loss of the
+paper's network: Huber loss of the lane points in units of ``lane_scale_px`` where the lane
+is seen, Huber
 loss of log(p_o - horizon) in units of ``obstacle_scale`` (a relative distance error) where an
 obstacle is, and binary cross-entropy of the two presence logits. Adam with a cosine learning
 rate over the batches of all epochs or the time budget, whichever runs out first
@@ -44,8 +59,9 @@ from hybrid_drive._checks import require_int_at_least, require_non_negative, req
 from hybrid_drive.camera import VIEWS
 
 from .fitting import cosine_factor, fit
-from .perception_cnn import (Architecture, PerceptionNet, bf16_kernels, encode_targets,
-                             images_to_tensor, save_weights)
+from .perception_cnn import (ARCHITECTURES, Architecture, PerceptionError, bf16_kernels,
+                             build_network, downsample, encode_targets, images_to_tensor,
+                             load_perception, save_weights)
 
 
 #: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
@@ -68,6 +84,8 @@ class PerceptionTrainSettings:
 
     Attributes
     ----------
+    arch : {"rows", "paper"}
+        The row-anchor network or the paper's regression network (module notes).
     epochs, batch_size, patience : int
     learning_rate : float
         Peak Adam learning rate (cosine decay to 5 %, set before every batch, over the
@@ -78,17 +96,20 @@ class PerceptionTrainSettings:
     validation_fraction : float
         Share of the drives (sequences) held out.
     shared : bool
-        One network with a view input, or one per view.
+        One network with a view input, or one per view (paper network).
     bottleneck : int
-        Channels of the projection before the first fully connected layer.
+        Channels of the projection before the first fully connected layer (paper network).
     viewpoint_p : float
-        Probability of a viewpoint transformation per image.
+        Probability of a viewpoint transformation per image (paper network).
     viewpoint_lateral_m, viewpoint_yaw_rad : float
         Largest sideways shift [m] and yaw [rad] of that transformation.
     brightness, contrast, colour : float
         Largest relative change of each.
     noise_grey : float
         Largest standard deviation of the added noise [grey levels].
+    blank_p : float
+        Probability that an image is replaced by a blank one without lane (row-anchor
+        network).
     lane_scale_px, obstacle_scale : float
         Error units of the loss: pixels of a lane point, relative obstacle distance.
     precision : str
@@ -96,6 +117,7 @@ class PerceptionTrainSettings:
     seed : int
     """
 
+    arch: str = "rows"
     epochs: int = 4
     batch_size: int = 16
     patience: int = 3
@@ -111,12 +133,15 @@ class PerceptionTrainSettings:
     contrast: float = 0.3
     colour: float = 0.1
     noise_grey: float = 6.0
+    blank_p: float = 0.03
     lane_scale_px: float = 2.0
     obstacle_scale: float = 0.03
     precision: str = "auto"
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.arch not in ARCHITECTURES:
+            raise ValueError(f"arch must be one of {ARCHITECTURES}, got {self.arch!r}")
         require_int_at_least(self, ("epochs", "batch_size", "patience", "bottleneck"), 1)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
@@ -125,7 +150,7 @@ class PerceptionTrainSettings:
                                 "obstacle_scale"), "")
         require_non_negative(self, ("viewpoint_lateral_m", "viewpoint_yaw_rad", "brightness",
                                     "contrast", "colour", "noise_grey"), "")
-        for name in ("validation_fraction", "viewpoint_p"):
+        for name in ("validation_fraction", "viewpoint_p", "blank_p"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value < 1.0):
                 raise ValueError(f"{name} must be in [0, 1), got {value!r}")
@@ -161,24 +186,36 @@ class ImageSet:
 
     def subset(self, idx: np.ndarray) -> "ImageSet":
         """The items ``idx``."""
-        return ImageSet(*(getattr(self, f)[idx] for f in
-                          ("images", "x", "lane", "obstacle", "views", "frames")))
+        return ImageSet(*(getattr(self, f)[idx] for f in _FIELDS))
+
+    @staticmethod
+    def concatenate(parts: list["ImageSet"]) -> "ImageSet":
+        """The items of ``parts`` one after another (frame indices stay each set's own)."""
+        if len(parts) == 1:
+            return parts[0]
+        return ImageSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
 
 
-def load_images(recording, frames: np.ndarray | None = None, progress: bool = True) -> ImageSet:
-    """Decode the images of ``frames`` (default: all) of an opened data set into memory."""
+_FIELDS = ("images", "x", "lane", "obstacle", "views", "frames")
+
+
+def load_images(recording, frames: np.ndarray | None = None, progress: bool = True,
+                stride: int = 1) -> ImageSet:
+    """Decode the images of ``frames`` (default: all) of an opened data set into memory,
+    averaged over ``stride`` x ``stride`` blocks (the network's input size)."""
     from tqdm import tqdm
 
     frames = np.arange(len(recording)) if frames is None else np.asarray(frames)
     width, height = recording.rig.image_size
     n = len(frames) * len(VIEWS)
-    images = np.empty((n, height, width, 3), np.uint8)
+    images = np.empty((n, height // stride, width // stride, 3), np.uint8)
     x = np.empty((n, 5))
     lane = np.empty(n, bool)
     obstacle = np.empty(n, bool)
     for k, f in enumerate(tqdm(frames.tolist(), desc="loading images", unit="frame",
                                disable=not progress)):
-        images[3 * k:3 * k + 3] = recording.images(f)
+        views = recording.images(f)
+        images[3 * k:3 * k + 3] = downsample(views, stride) if stride != 1 else views
         xf, lf, of = recording.labels(f)
         x[3 * k:3 * k + 3], lane[3 * k:3 * k + 3], obstacle[3 * k:3 * k + 3] = xf, lf, of
     views = np.tile(np.arange(len(VIEWS)), len(frames))
@@ -192,6 +229,8 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
 
     images = batch.images.copy()
     x = batch.x.copy()
+    if arch.kind == "rows":
+        return photometric(_to_input(images), settings, rng), x
     for i in np.flatnonzero(rng.random(len(batch)) < settings.viewpoint_p):
         camera = rig.cameras[int(batch.views[i])]
         target = displaced_camera(camera, rng.uniform(-1, 1) * settings.viewpoint_lateral_m,
@@ -200,8 +239,19 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
                                                camera, target)
         if batch.lane[i]:
             x[i] = xt
-    t = images_to_tensor(images, arch)
-    n = len(batch)
+    return photometric(images_to_tensor(images, arch), settings, rng), x
+
+
+def _to_input(images: np.ndarray) -> torch.Tensor:
+    """BGR uint8 images already at the network's input size as its input (RGB in [0, 1])."""
+    t = torch.from_numpy(np.ascontiguousarray(images[..., ::-1])).permute(0, 3, 1, 2)
+    return t.float().div_(255.0).contiguous(memory_format=torch.channels_last)
+
+
+def photometric(t: torch.Tensor, settings: PerceptionTrainSettings,
+                rng: np.random.Generator) -> torch.Tensor:
+    """Brightness, contrast, colour and noise drawn per image (module notes)."""
+    n = len(t)
     gain = 1.0 + settings.brightness * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
     colour = 1.0 + settings.colour * torch.from_numpy(rng.uniform(-1, 1, (n, 3, 1, 1)))
     contrast = 1.0 + settings.contrast * torch.from_numpy(rng.uniform(-1, 1, (n, 1, 1, 1)))
@@ -211,7 +261,23 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
     sigma = torch.from_numpy(rng.uniform(0, settings.noise_grey / 255.0, (n, 1, 1, 1))).float()
     t = t + sigma * torch.randn(t.shape, generator=torch.Generator().manual_seed(
         int(rng.integers(2**31))))
-    return t.clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last), x
+    return t.clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last)
+
+
+def blank_views(t: torch.Tensor, x: np.ndarray, lane: np.ndarray, obstacle: np.ndarray,
+                probability: float, rng: np.random.Generator) -> tuple:
+    """Replace each image with probability ``probability`` by a black, white, uniform-grey
+    or uniform-noise one with no lane and no obstacle (module notes)."""
+    lane, obstacle, x = lane.copy(), obstacle.copy(), x.copy()
+    for i in np.flatnonzero(rng.random(len(t)) < probability):
+        kind = int(rng.integers(4))
+        if kind == 3:
+            t[i] = torch.from_numpy(rng.random(t[i].shape, np.float32))
+        else:
+            t[i] = (0.0, 1.0, float(rng.uniform(0.1, 0.9)))[kind]
+        lane[i] = obstacle[i] = False
+        x[i] = np.nan
+    return t, x, lane, obstacle
 
 
 def perception_loss(raw: torch.Tensor, x: torch.Tensor, lane: torch.Tensor,
@@ -252,7 +318,7 @@ def _split(recording, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarra
 def validation_summary(out: np.ndarray, data: ImageSet, arch: Architecture) -> dict:
     """Median lane-point error [px], median relative obstacle-distance error and presence
     accuracies of the network's outputs ``out`` (N, 7) [px, logits] for ``data``."""
-    seen = data.lane
+    seen = data.lane & np.isfinite(data.x[:, :4]).all(axis=1)
     lane_err = np.abs(out[seen, :4] - data.x[seen, :4])
     both = data.obstacle & data.lane
     horizon = np.asarray(arch.horizon_rows)[data.views[both]]
@@ -265,55 +331,104 @@ def validation_summary(out: np.ndarray, data: ImageSet, arch: Architecture) -> d
             if seen.any() else 1.0}
 
 
-def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
-                     resume: bool = False, progress: bool = True) -> dict:
-    """Train on the data set ``data`` and write ``out`` (weights), ``out.json`` (architecture,
-    settings, history) and, while running, the checkpoint ``out.ckpt``.
+def train_perception(data, out: Path, settings: PerceptionTrainSettings,
+                     resume: bool = False, progress: bool = True,
+                     init: Path | None = None) -> dict:
+    """Train on the data set(s) ``data`` and write ``out`` (weights), ``out.json``
+    (architecture, settings, history) and, while running, the checkpoint ``out.ckpt``.
+
+    Parameters
+    ----------
+    data : Path or sequence of Path
+        One data set, or several of the same camera rig whose frames are pooled (a DAgger
+        round's aggregate; each set's drives are split into training and validation).
+    init : Path, optional
+        Weights of the same architecture to start from (a later DAgger round) instead of a
+        fresh initialisation.
 
     Raises
     ------
     hybrid_drive.dataset.DatasetError
-        ``data`` is not a valid data set, has no labels or too few frames.
+        A data set is not valid, has no labels or too few frames, or the rigs differ.
+    hybrid_drive.models.perception_cnn.PerceptionError
+        ``init`` cannot be loaded or is of another architecture.
     """
     from hybrid_drive.dataset import DatasetError, open_dataset
 
     t_start = time.perf_counter()
-    recording = open_dataset(Path(data))
-    if len(recording) < 2:
-        raise DatasetError(f"{data} has {len(recording)} frame(s); training needs at least 2")
-    if not recording.labelled:
-        raise DatasetError(f"{data} has no labels (p_lt ... p_o per view) to train on")
+    sources = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
+    recordings = [open_dataset(d) for d in sources]
+    for d, recording in zip(sources, recordings):
+        if len(recording) < 2:
+            raise DatasetError(f"{d} has {len(recording)} frame(s); training needs at least 2")
+        if not recording.labelled:
+            raise DatasetError(f"{d} has no labels (p_lt ... p_o per view) to train on")
+        if recording.rig.to_dict() != recordings[0].rig.to_dict():
+            raise DatasetError(f"{d} was recorded with another camera rig than {sources[0]}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     checkpoint = out.with_suffix(out.suffix + ".ckpt")
     torch.manual_seed(settings.seed)
-    rig = recording.rig
-    arch = Architecture.for_rig(rig, settings.shared, settings.bottleneck)
-    train_frames, val_frames = _split(recording, settings.validation_fraction, settings.seed)
-    if not len(val_frames):
-        val_frames = train_frames[-1:]
-        train_frames = train_frames[:-1]
-    train = load_images(recording, train_frames, progress)
-    val = load_images(recording, val_frames, progress)
-    net = PerceptionNet(arch).to(memory_format=torch.channels_last)
-    net.set_anchor(torch.from_numpy(train.x).float(), torch.from_numpy(train.lane),
-                   torch.from_numpy(train.obstacle), torch.from_numpy(train.views).long())
+    rig = recordings[0].rig
+    arch = Architecture.for_rig(rig, settings.shared, settings.bottleneck, kind=settings.arch)
+    stride = arch.input_stride
+    start = None
+    if init is not None:  # before the images load, so that a bad file fails at once
+        start = load_perception(init, rig)
+        if start.arch != arch:
+            raise PerceptionError(f"--init {init} is a {start.arch.kind} network of another "
+                                  f"architecture than the one trained here")
+    parts_train, parts_val = [], []
+    for recording in recordings:
+        train_frames, val_frames = _split(recording, settings.validation_fraction,
+                                          settings.seed)
+        if not len(val_frames):
+            val_frames = train_frames[-1:]
+            train_frames = train_frames[:-1]
+        parts_train.append(load_images(recording, train_frames, progress, stride))
+        parts_val.append(load_images(recording, val_frames, progress, stride))
+    train, val = ImageSet.concatenate(parts_train), ImageSet.concatenate(parts_val)
+    if start is not None:
+        net = start.trained_net
+    else:
+        net = build_network(arch)
+        if arch.kind == "paper":
+            net.set_anchor(torch.from_numpy(train.x).float(), torch.from_numpy(train.lane),
+                           torch.from_numpy(train.obstacle), torch.from_numpy(train.views).long())
+    net = net.to(memory_format=torch.channels_last)
     optimiser = torch.optim.Adam(net.parameters(), lr=settings.learning_rate)
-    val_images = images_to_tensor(val.images, arch)
+    val_images = (_to_input(val.images) if stride != 1 else images_to_tensor(val.images, arch))
     val_views = torch.from_numpy(val.views).long()
     val_x = torch.from_numpy(val.x).float()
     val_lane, val_obs = torch.from_numpy(val.lane), torch.from_numpy(val.obstacle)
     precision = resolve_precision(settings.precision)
 
+    def loss_of(images, views, x, lane, obstacle):
+        """The loss and the network's (N, 7) outputs."""
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            if arch.kind == "rows":
+                heads = net.heads(images, views)
+            else:
+                raw = net.raw(images, views).float()
+        if arch.kind == "rows":
+            from .row_anchor_cnn import row_anchor_loss
+
+            loss = row_anchor_loss(net, heads, x, lane, obstacle, views)
+            return loss, lambda: net.decode(heads, views)
+        return (perception_loss(raw, x, lane, obstacle, views, arch, settings),
+                lambda: net.decode(raw, views))
+
     def train_step(indices: torch.Tensor, generator: torch.Generator) -> float:
         rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=generator)))
         batch = train.subset(indices.numpy())
         images, x = augment_batch(batch, rig, arch, settings, rng)
+        lane, obstacle = batch.lane, batch.obstacle
+        if arch.kind == "rows" and settings.blank_p > 0:
+            images, x, lane, obstacle = blank_views(images, x, lane, obstacle,
+                                                    settings.blank_p, rng)
         views = torch.from_numpy(batch.views).long()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-            raw = net.raw(images, views).float()
-        loss = perception_loss(raw, torch.from_numpy(x).float(), torch.from_numpy(batch.lane),
-                               torch.from_numpy(batch.obstacle), views, arch, settings)
+        loss, _ = loss_of(images, views, torch.from_numpy(x).float(), torch.from_numpy(lane),
+                          torch.from_numpy(obstacle))
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -321,12 +436,13 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
 
     def validate() -> dict:
         losses, outs = [], []
-        for i in range(0, len(val), 64):
-            sl = slice(i, i + 64)
-            raw = net.raw(val_images[sl], val_views[sl])
-            losses.append(float(perception_loss(raw, val_x[sl], val_lane[sl], val_obs[sl],
-                                                val_views[sl], arch, settings)) * len(raw))
-            outs.append(net.decode(raw, val_views[sl]).numpy())
+        with torch.no_grad():
+            for i in range(0, len(val), 64):
+                sl = slice(i, i + 64)
+                loss, decoded = loss_of(val_images[sl], val_views[sl], val_x[sl], val_lane[sl],
+                                        val_obs[sl])
+                losses.append(float(loss) * len(val_views[sl]))
+                outs.append(decoded().float().numpy())
         return {"val_loss": sum(losses) / len(val),
                 **validation_summary(np.concatenate(outs), val, arch)}
 
@@ -335,8 +451,10 @@ def train_perception(data: Path, out: Path, settings: PerceptionTrainSettings,
                  checkpoint=checkpoint, resume=resume, lr_schedule=cosine_factor,
                  max_seconds=60.0 * settings.max_minutes, progress=progress, unit="batch")
     net.load_state_dict(result.best_state)
-    report = {"settings": asdict(settings), "data": str(Path(data).resolve()),
-              "data_settings": recording.meta.get("settings"), "data_frames": len(recording),
+    report = {"settings": asdict(settings), "data": [str(d.resolve()) for d in sources],
+              "data_settings": [r.meta.get("settings") for r in recordings],
+              "data_frames": sum(len(r) for r in recordings),
+              "init": str(init) if init is not None else None,
               "train_images": len(train), "validation_images": len(val),
               "precision": precision, "best_validation_loss": result.best_loss,
               "stopped": result.stopped, "history": result.history,

@@ -255,3 +255,19 @@ def test_simulate_reports_the_distance_to_the_driver(tmp_path):
                  "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["dtw_to_driver_m"] > 0 and metrics["frechet_to_driver_m"] > 0
+
+
+def test_compare_against_a_baseline_perception(tmp_path, capsys):
+    """--baseline-perception runs every run again on the baseline and reports the ratio of
+    the RMS errors to target; the baseline runs are not rows of the report."""
+    out = tmp_path / "cmp"
+    assert main(["compare", "--scenarios", "nav-change-left", "--controllers", "nmpc",
+                 "--seeds", "1", "--perception", "noisy", "--baseline-perception", "truth",
+                 "--no-reference", "--quiet", "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [(r["controller"], r["perception"]) for r in rows] == [("nmpc", "noisy")]
+    ratio = float(rows[0]["rms_error_ratio_to_baseline"])
+    base = float(rows[0]["baseline_rms_lateral_error_m"])
+    assert ratio == pytest.approx(float(rows[0]["rms_lateral_error_m"]) / base)
+    assert 0.5 < ratio < 2.0  # noisy labels through the filter track about as truth does
+    assert "RMS error / baseline's" in (out / "report.md").read_text()

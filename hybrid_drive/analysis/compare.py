@@ -72,7 +72,7 @@ def _run_packed(args):
 
 
 def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
-             progress: bool = True) -> list[GridRun]:
+             progress: bool = True, baseline: str | None = None) -> list[GridRun]:
     """Simulate ``requests`` (and the driver references) with a progress bar.
 
     Parameters
@@ -84,6 +84,11 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
         Also drive each (scenario, seed, perception, estimator) with the driver model, without
         faults, and add ``dtw_to_driver_m`` and ``frechet_to_driver_m`` to every run.
     progress : bool
+    baseline : str, optional
+        A perception mode (say ``truth``): every request is also run on it (its default
+        estimator), and each run gets ``baseline_rms_lateral_error_m`` and
+        ``rms_error_ratio_to_baseline`` (its RMS error to target over the baseline's); the
+        baseline runs themselves are not returned.
 
     Returns
     -------
@@ -102,6 +107,10 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
             if key not in keys:
                 keys[key] = dataclasses.replace(r, controller="driver", faults="")
         work += [(r, True) for r in keys.values()]
+    n_main = len(work)
+    if baseline is not None:
+        work += [(dataclasses.replace(r, perception=baseline, estimator=None,
+                                      perception_options={}), False) for r in requests]
     bar = tqdm(total=len(work), desc="compare", unit="run", disable=not progress)
     if jobs <= 1:
         done = []
@@ -115,6 +124,13 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
                 done.append(out)
                 bar.update()
     bar.close()
+    for g, base in zip(done[:len(requests)], done[n_main:]):
+        rms, ref = g.metrics.get("rms_lateral_error_m"), base.metrics.get("rms_lateral_error_m")
+        g.metrics["baseline_rms_lateral_error_m"] = ref
+        g.metrics["rms_error_ratio_to_baseline"] = (
+            rms / ref if rms is not None and ref and math.isfinite(rms) and math.isfinite(ref)
+            else math.nan)
+    done = done[:n_main]
     if reference:
         refs = {(g.request.scenario, g.request.seed, g.request.perception, g.request.estimator): g
                 for g in done if g.reference}

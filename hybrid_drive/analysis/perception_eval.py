@@ -21,7 +21,16 @@ a data set:
 - **Obstacles**: detection accuracy (the obstacle flag of a view that sees its lane), and for
   the correctly detected ones the error of the eq. 6 distance, relative and in metres, and of
   the contact row in pixels (the paper evaluates in pixels); their distributions as a
-  histogram (the paper's figure "Distributions of the distance errors").
+  histogram (the paper's figure "Distributions of the distance errors"). Also detection
+  within ``DETECTION_RANGE_M`` (of the views that see their lane and an obstacle that near),
+  false alarms (the share of obstacle-free views that report one) and the relative range
+  error by range (``RANGE_BINS_M``) beside what half a pixel of contact row allows there
+  (Stein, Mano & Shashua 2003: dZ / Z = Z dy / (f H)).
+- **Lane points**: the error of the predicted boundary lines [px] at the bottom row and at the
+  look-ahead row (where the boundary criterion measures them; rows 0 of X lie above the
+  horizon, extrapolations that eq. 2-6 only use through the line), and the **heading read**:
+  the slope of the middle view's eq. 5 heading on the true one (least squares through 0;
+  1 reads the heading in full, the paper's network read 0.42 of it).
 """
 
 from __future__ import annotations
@@ -36,12 +45,16 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import VIEWS, Camera
-from ..geometry import Percept, obstacle_depth
+from ..geometry import Percept, obstacle_depth, view_geometry
 
 #: Default thresholds of the lane-boundary criterion [px].
 BOUNDARY_THRESHOLDS_PX = (5.0, 10.0)
 LOOKAHEAD_M = 20.0
 MAX_RANGE_M = 250.0
+#: Obstacles nearer than this count for the detection rate [m].
+DETECTION_RANGE_M = 60.0
+#: Edges of the range bins of the range-error table [m].
+RANGE_BINS_M = (0.0, 20.0, 40.0, 60.0, 100.0, 250.0)
 
 
 def ground_row(camera: Camera, distance_m: float) -> float:
@@ -110,6 +123,11 @@ class _Group:
         self.obs_correct = 0
         self.obs_views = 0
         self.rel, self.abs_m, self.px = [], [], []
+        self.near_hits = self.near_total = 0  # obstacles within DETECTION_RANGE_M
+        self.false_alarms = self.clear_views = 0
+        self.point_errors = []                 # px, bottom and look-ahead rows
+        self.headings = []                     # (true, predicted) of the middle view [rad]
+        self.ranges = []                       # (true range [m], relative error)
 
     def summary(self, thresholds: tuple) -> dict:
         fs = np.array(self.fs) if self.fs else np.zeros((0, 3))
@@ -133,7 +151,31 @@ class _Group:
             v = np.array(values)
             out[f"{name}_median"] = float(np.median(v)) if len(v) else math.nan
             out[f"{name}_p90"] = float(np.percentile(v, 90)) if len(v) else math.nan
+        out["obstacle_detection_near"] = (self.near_hits / self.near_total if self.near_total
+                                          else math.nan)
+        out["obstacle_false_alarm_rate"] = (self.false_alarms / self.clear_views
+                                            if self.clear_views else math.nan)
+        out["lane_point_error_px_median"] = (float(np.median(self.point_errors))
+                                             if self.point_errors else math.nan)
+        h = np.array(self.headings) if self.headings else np.zeros((0, 2))
+        out["heading_read_slope"] = (float(h[:, 0] @ h[:, 1] / (h[:, 0] @ h[:, 0]))
+                                     if len(h) and h[:, 0] @ h[:, 0] > 0 else math.nan)
+        out["heading_error_rad_median"] = (float(np.median(np.abs(h[:, 1] - h[:, 0])))
+                                           if len(h) else math.nan)
         return out
+
+    def range_table(self, focal_px: float, height_m: float) -> list[dict]:
+        """Median relative range error per range bin, with the half-pixel floor."""
+        r = np.array(self.ranges) if self.ranges else np.zeros((0, 2))
+        rows = []
+        for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]):
+            sel = (r[:, 0] >= lo) & (r[:, 0] < hi) if len(r) else np.zeros(0, bool)
+            mid = 0.5 * (lo + hi)
+            rows.append({"range_m": [lo, hi], "detections": int(sel.sum()),
+                         "rel_error_median": float(np.median(r[sel, 1])) if sel.any()
+                         else math.nan,
+                         "half_pixel_floor_at_middle": mid * 0.5 / (focal_px * height_m)})
+        return rows
 
 
 def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLDS_PX,
@@ -212,6 +254,17 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
             if lane[v] and pred.lane[v]:
                 d = boundary_distance(pred.x[v], x[v], top_rows[v], height)
                 hits = np.array([sum(di < thr for di in d) for thr in thresholds], float)
+                errs = point_errors(pred.x[v], x[v], top_rows[v], height)
+                for g in rows:
+                    g.point_errors.extend(errs)
+            if v == 1 and lane[v] and pred.lane[v]:
+                h_true = view_geometry(cam, x[v], False, 0.0)
+                h_pred = view_geometry(cam, pred.x[v], False, 0.0)
+                pair = (np.nanmean([h_true.heading_left, h_true.heading_right]),
+                        np.nanmean([h_pred.heading_left, h_pred.heading_right]))
+                if np.isfinite(pair).all():
+                    for g in rows:
+                        g.headings.append(pair)
             for g in rows:
                 g.true += n_true
                 g.predicted += n_pred
@@ -219,12 +272,19 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
             if lane[v]:
                 correct = bool(pred.obstacle[v]) == bool(obstacle[v])
                 measured = bool(pred.obstacle[v]) and bool(obstacle[v])
+                o_true = obstacle_depth(cam, x[v, 4]) if obstacle[v] else math.inf
+                near = bool(obstacle[v]) and o_true <= DETECTION_RANGE_M
+                for g in rows:
+                    g.near_total += int(near)
+                    g.near_hits += int(near and bool(pred.obstacle[v]))
+                    g.clear_views += int(not obstacle[v])
+                    g.false_alarms += int(not obstacle[v] and bool(pred.obstacle[v]))
                 if measured:
-                    o_true = obstacle_depth(cam, x[v, 4])
                     o_pred = obstacle_depth(cam, pred.x[v, 4])
                     rel = abs(o_pred - o_true) / o_true if math.isfinite(o_pred) else math.inf
                     err = (rel, abs(o_pred - o_true), abs(pred.x[v, 4] - x[v, 4]))
                     errors_by_class[keys[1][1] if len(keys) > 1 else "all"].append(rel)
+                    rows[0].ranges.append((o_true, rel))
                 for g in rows:
                     g.obs_views += 1
                     g.obs_correct += int(correct)
@@ -247,7 +307,22 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
         rows = {k[1]: g.summary(thresholds) for k, g in sorted(groups.items()) if k[0] == col}
         report[f"by_{col}"] = rows
     report["errors"] = {k: [float(e) for e in v] for k, v in errors_by_class.items()}
+    report["range_errors"] = groups[("overall", "all")].range_table(
+        cams[1].intrinsics.f, cams[1].extrinsics.height_m)
     return report, samples
+
+
+def point_errors(pred: np.ndarray, truth: np.ndarray, top_row: float,
+                 height: int) -> list[float]:
+    """Horizontal errors [px] of the predicted left and right boundary lines at the bottom
+    row and at ``top_row`` (the look-ahead row)."""
+    t = np.array([top_row, height - 1.0]) / (height - 1.0)
+    out = []
+    for a, b in ((0, 1), (2, 3)):
+        up = pred[a] + (pred[b] - pred[a]) * t
+        ut = truth[a] + (truth[b] - truth[a]) * t
+        out.extend(np.abs(up - ut).tolist())
+    return out
 
 
 def markdown_tables(report: dict) -> str:
@@ -270,9 +345,11 @@ def markdown_tables(report: dict) -> str:
                  f"{thr[-1]} = {thr_m[-1]} m there)",
                  [f"boundary_{m}_{t}" for t in thr for m in ("precision", "recall")],
                  [f"{m} at {t}" for t in thr for m in ("precision", "recall")]),
-                ("Obstacles", ["obstacle_accuracy", "obstacle_rel_error_median",
+                ("Obstacles", ["obstacle_accuracy", "obstacle_detection_near",
+                               "obstacle_false_alarm_rate", "obstacle_rel_error_median",
                                "obstacle_rel_error_p90"],
-                 ["detection accuracy [%]", "median distance error [%]",
+                 ["detection accuracy [%]", f"detected within {DETECTION_RANGE_M:g} m [%]",
+                  "false alarms [%]", "median distance error [%]",
                   "90th pct distance error [%]"])]
     for title, keys, names in sections:
         lines += [f"**{title}**", "", "| rows | " + " | ".join(names) + " |",
@@ -286,6 +363,20 @@ def markdown_tables(report: dict) -> str:
     lines.append(f"Obstacle errors over {extra['obstacles_measured']} detections: median "
                  f"{extra['obstacle_error_m_median']:.2f} m, "
                  f"{extra['obstacle_error_px_median']:.2f} px of the contact row.")
+    lines.append("")
+    lines.append(f"Lane points: median error {extra['lane_point_error_px_median']:.2f} px "
+                 f"(boundary lines at the bottom row and {report['lookahead_m']:g} m ahead); "
+                 f"heading read at {extra['heading_read_slope']:.3f} of the true one (median "
+                 f"error {extra['heading_error_rad_median']:.4f} rad).")
+    if report.get("range_errors"):
+        lines += ["", "**Range error by range** (median relative error of the detected "
+                  "obstacles; floor: half a pixel of contact row at the bin's middle)", "",
+                  "| range [m] | detections | median error [%] | half-pixel floor [%] |",
+                  "|---|---|---|---|"]
+        for r in report["range_errors"]:
+            lines.append(f"| {r['range_m'][0]:g}-{r['range_m'][1]:g} | {r['detections']} | "
+                         f"{pct(r['rel_error_median'])} | "
+                         f"{pct(r['half_pixel_floor_at_middle'])} |")
     return "\n".join(lines) + "\n"
 
 

@@ -96,6 +96,7 @@ def safety_table(runs: list[GridRun], by_faults: bool) -> tuple[list[str], list[
 
 
 _SMOOTH = (("rms_lateral_error_m", "RMS error [m]"),
+           ("rms_error_ratio_to_baseline", "RMS error / baseline's"),
            ("steering_rate_rms_radps", "steering rate RMS [rad/s]"),
            ("lateral_jerk_rms_mps3", "lateral jerk RMS [m/s^3]"),
            ("max_lateral_accel_mps2", "max lateral accel [m/s^2]"),
@@ -106,10 +107,12 @@ _SMOOTH = (("rms_lateral_error_m", "RMS error [m]"),
 
 def tracking_table(runs: list[GridRun], by_faults: bool) -> tuple[list[str], list[list]]:
     """Header and rows of the tracking, smoothness and human-likeness table (medians)."""
-    head = ["controller"] + (["faults"] if by_faults else []) + [t for _, t in _SMOOTH]
+    shown = [(k, t) for k, t in _SMOOTH
+             if k != "rms_error_ratio_to_baseline" or any(k in g.metrics for g in runs)]
+    head = ["controller"] + (["faults"] if by_faults else []) + [t for _, t in shown]
     rows = []
     for key, gs in _groups(runs, by_faults).items():
-        rows.append(list(key) + [_median([g.metrics.get(k) for g in gs]) for k, _ in _SMOOTH])
+        rows.append(list(key) + [_median([g.metrics.get(k) for g in gs]) for k, _ in shown])
     return head, rows
 
 
@@ -171,6 +174,10 @@ def r79_table(runs: list[GridRun]) -> tuple[list[str], list[list]]:
 
 # --- figures --------------------------------------------------------------------------------
 
+#: Lateral room of the trajectory figure beyond the D_o lane centres the runs aim at [m].
+TRAJECTORY_MARGIN_M = 5.0
+
+
 def _figure_runs(runs: list[GridRun]) -> dict:
     """Per scenario, the first seed's run of every controller and the driver reference; with
     up to three fault specs each faulty run too, with more only the runs without faults."""
@@ -209,14 +216,17 @@ def write_figures(runs: list[GridRun], folder: Path, max_figures: int | None = N
             else f"scenario-{index:03d}"
         fig, axes = plt.subplots(5, 1, figsize=(10, 14))
         ideal_drawn = False
+        ideal_range = []
         for name, g in by_name.items():
             tr = g.trace
             dt = float(np.median(np.diff(tr["t"]))) if tr["t"].size > 1 else 0.05
             lw = 2.0 if "driver" in name else 1.2
             axes[0].plot(tr["s"], tr["d"], lw=lw, label=name)
+            ideal = tr["d"] - tr["lateral_error"]
+            if np.isfinite(ideal).any():
+                ideal_range += [float(np.nanmin(ideal)), float(np.nanmax(ideal))]
             if not ideal_drawn:
-                axes[0].plot(tr["s"], tr["d"] - tr["lateral_error"], "k--", lw=1,
-                             label="ideal (D_o lane centre)")
+                axes[0].plot(tr["s"], ideal, "k--", lw=1, label="ideal (D_o lane centre)")
                 ideal_drawn = True
             axes[1].plot(tr["t"], np.degrees(tr["steer"]), lw=1, label=name)
             axes[2].plot(tr["t"][1:], np.degrees(np.diff(tr["steer"]) / dt), lw=1, label=name)
@@ -225,7 +235,15 @@ def write_figures(runs: list[GridRun], folder: Path, max_figures: int | None = N
             if tr["steer"].size > 32:
                 f, p = signal.welch(tr["steer"], fs=1.0 / dt, nperseg=min(256, tr["steer"].size))
                 axes[4].semilogy(f, p + 1e-16, lw=1, label=name)
-        axes[0].set(xlabel="s [m]", ylabel="d [m]", title=f"{scenario}: trajectories")
+        title = f"{scenario}: trajectories"
+        if ideal_range:  # a trace that leaves the road must not squash the others flat
+            low, high = min(ideal_range) - TRAJECTORY_MARGIN_M, max(ideal_range) + \
+                TRAJECTORY_MARGIN_M
+            if any(np.nanmax(np.abs(np.clip(g.trace["d"], -1e6, 1e6) - 0.5 * (low + high)))
+                   > 0.5 * (high - low) for g in by_name.values()):
+                title += " (a trace runs off these axes)"
+            axes[0].set_ylim(low, high)
+        axes[0].set(xlabel="s [m]", ylabel="d [m]", title=title)
         axes[1].set(xlabel="t [s]", ylabel="road-wheel angle [deg]", title="steering")
         axes[2].set(xlabel="t [s]", ylabel="[deg/s]", title="steering rate")
         axes[3].set(xlabel="t [s]", ylabel="[m/s^2]",

@@ -13,6 +13,17 @@ limits) and the cognitive map the driver saw. ``augment_fraction`` of the frames
 views (sec. IV-B, V-A-1): the car displaced sideways and yawed, each view synthesised from the
 nearest camera by viewpoint transformation, its labels and masks transformed with the same
 homography; their actions are NaN (what the driver would do from that pose was not recorded).
+
+Perturbed poses: ``perturb_fraction`` of the recorded frames are rendered with the car moved
+to a random lateral position anywhere on the road (across the lane lines, as in a lane
+change) and yawed by up to ``perturb_yaw_rad``, with the exact labels of that pose (the
+renderer knows the scene, so nothing is warped); their actions are NaN too.
+
+Closed-loop mode (DAgger, Ross, Gordon & Bagnell 2011): with ``loop_controllers`` the drives
+are driven by those controllers (round robin) on ``--perception cnn`` with the lane filter,
+the network of ``loop_weights`` reading the rendered cameras, so the frames come from the
+states the loop with that network visits (its drifts, late lane changes and recoveries); every
+recorded frame is stored with the exact labels of the scene, not with what the network read.
 """
 
 from __future__ import annotations
@@ -65,6 +76,15 @@ class GenerateSettings:
     drive_s : float
         Longest recorded stretch of one drive [s]; a pair's frames come from as many drives as
         that takes.
+    perturb_fraction : float
+        Share of the recorded frames rendered at a perturbed pose, in [0, 1].
+    perturb_yaw_rad : float
+        Largest yaw of a perturbed pose [rad].
+    loop_controllers : tuple of str
+        Closed-loop mode: the registered controllers that drive (empty: the sampled driver
+        model on exact labels).
+    loop_weights : str, optional
+        Closed-loop mode: the perception weights in the loop (None: the committed ones).
     """
 
     frames: int
@@ -76,6 +96,10 @@ class GenerateSettings:
     max_yaw_rad: float = 0.12
     frame_interval_s: float = 0.5
     drive_s: float = 30.0
+    perturb_fraction: float = 0.0
+    perturb_yaw_rad: float = 0.15
+    loop_controllers: tuple = ()
+    loop_weights: str | None = None
     rig: CameraRig = field(default_factory=CameraRig)
 
     def __post_init__(self) -> None:
@@ -95,8 +119,19 @@ class GenerateSettings:
         if not (math.isfinite(self.augment_fraction) and 0 <= self.augment_fraction <= 0.9):
             raise ValueError(f"augment_fraction must be in [0, 0.9], got "
                              f"{self.augment_fraction!r}")
-        require_positive(self, ("max_lateral_m", "max_yaw_rad", "frame_interval_s", "drive_s"),
-                         "")
+        require_positive(self, ("max_lateral_m", "max_yaw_rad", "frame_interval_s", "drive_s",
+                                "perturb_yaw_rad"), "")
+        if not (math.isfinite(self.perturb_fraction) and 0 <= self.perturb_fraction <= 1):
+            raise ValueError(f"perturb_fraction must be in [0, 1], got "
+                             f"{self.perturb_fraction!r}")
+        if self.loop_controllers:
+            from ..controllers import controller_names
+
+            known = controller_names()
+            for name in self.loop_controllers:
+                if name not in known:
+                    raise ValueError(f"unknown loop controller {name!r}; choose from "
+                                     f"{', '.join(known)}")
 
 
 def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
@@ -186,9 +221,7 @@ def _plan(settings: GenerateSettings) -> list[tuple[str, str, int]]:
 
 def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
     from ..sim import SimSettings, simulate
-    from ..sim.driver import DriverModel, sample_driver
-    from ..sim.labels import free_space_masks
-    from ..sim.perception import TruthPerception
+    from ..sim.labels import exact_labels, free_space_masks
     from ..sim.render import Renderer
     from ..sim.scenery import make_scenery
 
@@ -219,26 +252,80 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
 
             scenario = _drive(scene_class, rng,
                               min(wanted - got, per_drive) * settings.frame_interval_s)
-            driver = DriverModel(vp.max_steer_rad, sample_driver(rng))
-            result = simulate(scenario, driver, seed=int(rng.integers(2**31)),
-                              settings=sim_settings, perception=TruthPerception(rig),
-                              observer=observe)
-            road = result.road
-            renderer = Renderer(rig, make_scenery(road, scene_class, condition, rng,
-                                                  traffic=False))
             sequence = len({r["sequence"] for r in rows})
+            driver, perception, estimator = _driving(settings, scene_class, condition, rng,
+                                                     sim_settings, sequence)
+            result = simulate(scenario, driver, seed=int(rng.integers(2**31)),
+                              settings=sim_settings, perception=perception,
+                              estimator=estimator, observer=observe)
+            road = result.road
+            if settings.loop_controllers:  # the scenery the network saw
+                render = perception.render
+            else:
+                renderer = Renderer(rig, make_scenery(road, scene_class, condition, rng,
+                                                      traffic=False))
+
+                def render(scene, renderer=renderer):
+                    return renderer.render(scene, rng)
             for record in records[:min(wanted - got, per_drive)]:
                 frame = len(rows)
-                images = renderer.render(record.scene, rng)
-                percept = record.percept  # the truth perception's exact labels of the tick
+                lateral = yaw = 0.0
+                if settings.perturb_fraction > 0 and rng.random() < settings.perturb_fraction:
+                    record, lateral, yaw = _perturbed(record, rng, settings.perturb_yaw_rad)
+                images = render(record.scene)
+                percept = exact_labels(record.scene, rig)
                 masks = free_space_masks(record.scene, rig)
                 row = _row(frame, sequence, scene_class, condition, record, percept, road, vp)
+                if lateral or yaw:
+                    row.update(augmented=True, augment_lateral_m=lateral, augment_yaw_rad=yaw,
+                               steering_wheel=math.nan, accelerator=math.nan, brake=math.nan)
+                    for name in MAP_COLUMNS[:6]:
+                        row[name] -= lateral
                 _write_frame(tmp, row, images, masks)
                 rows.append(row)
                 got += 1
                 bar.update(1)
     _augment(tmp, rows, n_aug, rig, settings, np.random.default_rng(seq.spawn(1)[0]), bar)
     return rows
+
+
+def _driving(settings: GenerateSettings, scene_class: str, condition: str,
+             rng: np.random.Generator, sim_settings, drive: int):
+    """The controller, perception and filter of a drive: a sampled driver on exact labels,
+    or (closed-loop mode) the next loop controller on the network's reading."""
+    from ..sim.driver import DriverModel, sample_driver
+    from ..sim.perception import TruthPerception
+
+    vp = sim_settings.vehicle
+    if not settings.loop_controllers:
+        return DriverModel(vp.max_steer_rad, sample_driver(rng)), TruthPerception(
+            settings.rig), None
+    from ..controllers import ControllerContext, make_controller
+    from ..models.cnn_perception import CNNPerception
+    from ..runs import make_estimator
+
+    name = settings.loop_controllers[drive % len(settings.loop_controllers)]
+    controller = make_controller(name, ControllerContext(vehicle=vp,
+                                                         control_dt_s=sim_settings.control_dt_s))
+    weights = Path(settings.loop_weights) if settings.loop_weights else None
+    perception = CNNPerception(settings.rig, weights, scene_class=scene_class,
+                               condition=condition)
+    return controller, perception, make_estimator(None, perception, vp)
+
+
+def _perturbed(record, rng: np.random.Generator, max_yaw: float):
+    """``record`` with the car moved to a random lateral position on the road and yawed by
+    up to ``max_yaw`` (perturbed poses, module notes); also the shift [m] and the yaw [rad]."""
+    import dataclasses
+
+    from ..sim.scene import Scene
+
+    scene = record.scene
+    road = scene.road
+    d = float(rng.uniform(0.3, road.lanes * road.lane_width - 0.3))
+    yaw = float(rng.uniform(-max_yaw, max_yaw))
+    moved = Scene.at(road, scene.s, d, scene.heading + yaw, scene.vehicles)
+    return dataclasses.replace(record, scene=moved), d - scene.d, yaw
 
 
 def _row(frame: int, sequence: int, scene_class: str, condition: str, record, percept, road,

@@ -265,3 +265,50 @@ def test_copy_without_meta_but_with_calibration_json_still_opens(dataset, tmp_pa
     (copy / "meta.json").unlink()
     (copy / "calibration.json").write_text(json.dumps(meta["calibration"]))
     assert len(open_dataset(copy)) == 52
+
+
+def test_perturbed_poses_cover_the_road_with_exact_labels(tmp_path):
+    """Frames rendered with the car moved across the road and yawed: their lateral offsets
+    span the lane lines (as in a lane change) and their recorded pose is the rendered one."""
+    out = tmp_path / "p"
+    generate_dataset(out, GenerateSettings(frames=42, seed=3, augment_fraction=0.0,
+                                           perturb_fraction=1.0), progress=False)
+    rec = open_dataset(out)
+    t = rec.table
+    assert t["augmented"].all() and (t["augment_lateral_m"] != 0).all()
+    assert np.abs(t["augment_yaw_rad"]).max() <= 0.15
+    assert np.abs(t["augment_yaw_rad"]).max() > 0.08
+    # the car sits anywhere in its lane, near the lines too (half a lane off the centre)
+    half = 0.5 * t["lane_width"]
+    assert (np.abs(t["lateral_offset"]) > 0.7 * half).any()
+    assert (np.abs(t["lateral_offset"]) <= half + 1e-9).all()
+    # the heading recorded is the yawed one, and the middle view's labels say so: eq. 5 of
+    # the middle camera reads the recorded heading back
+    from hybrid_drive.geometry import view_geometry
+
+    cam = rec.rig.cameras[1]
+    errors = []
+    for f in range(len(rec)):
+        x, lane, _ = rec.labels(f)
+        g = view_geometry(cam, x[1], False, 0.0)
+        errors.append(abs(np.nanmean([g.heading_left, g.heading_right]) - t["heading"][f]))
+    assert np.median(errors) < 0.01
+
+
+def test_closed_loop_mode_records_the_states_the_network_drives_into(tmp_path):
+    """DAgger frames: the drives are driven on the network's reading, the stored labels are
+    the exact ones of each visited pose, and which controller drives rotates."""
+    out = tmp_path / "loop"
+    generate_dataset(out, GenerateSettings(frames=12, seed=5, augment_fraction=0.0,
+                                           scene_classes=("highway",), conditions=("clear",),
+                                           drive_s=2.0, frame_interval_s=0.5,
+                                           loop_controllers=("driver", "lqr")),
+                     progress=False)
+    rec = open_dataset(out)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["settings"]["loop_controllers"] == ["driver", "lqr"]
+    assert len(rec) == 12 and rec.labelled
+    assert len(set(rec.table["sequence"])) >= 3  # 2 s drives: several drives, both drivers
+    for f in range(len(rec)):
+        x, lane, _ = rec.labels(f)
+        assert lane[1] and np.isfinite(x[1, :4]).all()  # the ego lane's exact lines

@@ -19,7 +19,7 @@ from hybrid_drive.analysis.perception_eval import (boundary_distance, evaluate_p
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.cli import main
 from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
-from hybrid_drive.models.perception_cnn import (CONV_LAYERS, DEFAULT_WEIGHTS, Architecture,
+from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, CONV_LAYERS, Architecture,
                                                 PerceptionError, PerceptionModel, PerceptionNet,
                                                 encode_targets, feature_map_size,
                                                 fold_batch_norm, load_perception,
@@ -352,8 +352,8 @@ def test_bad_input_on_the_command_line(tmp_path, capsys, small_data):
 
 # --- the committed weights ---------------------------------------------------------------
 
-needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(),
-                                   reason="no committed perception weights")
+needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["paper"].exists(),
+                                   reason="no committed weights of the paper's network")
 
 
 @needs_weights
@@ -362,8 +362,8 @@ def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     weights' held-out figures (README, 1050 frames: free-space F1 0.93, boundary precision at
     10 px 0.65, obstacle accuracy 0.78) with a margin, so that broken or swapped weights fail.
     They are below the issue's targets; see README "Perception CNN"."""
-    assert main(["evaluate", "perception", "--data", str(small_data), "--out",
-                 str(tmp_path / "ev"), "--quiet"]) == 0
+    assert main(["evaluate", "perception", "--data", str(small_data), "--arch", "paper",
+                 "--precision", "fp32", "--out", str(tmp_path / "ev"), "--quiet"]) == 0
     report = json.loads((tmp_path / "ev" / "perception.json").read_text())
     overall = report["overall"]
     assert overall["free_space_f1"] > 0.8
@@ -377,7 +377,7 @@ def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
 @needs_weights
 def test_the_bfloat16_forward_pass_reads_images_as_the_float32_one(small_data):
     recording = open_dataset(small_data)
-    model = load_perception(None, recording.rig)
+    model = load_perception(None, recording.rig, arch="paper")
     images = np.concatenate([recording.images(f) for f in range(6)])
     want = model.outputs(images)
     model.precision = "bf16"
@@ -396,12 +396,12 @@ def test_cnn_mode_reads_the_rendered_cameras():
     from hybrid_drive.sim.road import Road
     from hybrid_drive.sim.scene import Scene
 
-    perception = make_perception("cnn")
+    perception = make_perception("cnn", arch="paper")
     perception.reset(3)
     road = Road(BUILTIN_SCENARIOS["lane-keep-straight"].road)
     scene = Scene.at(road, 80.0, 0.5 * road.lane_width)
     percept = perception.perceive(scene)
-    twin = make_perception("cnn")
+    twin = make_perception("cnn", arch="paper")
     twin.reset(3)
     images = twin.render(scene)
     assert images.shape == (3, 240, 320, 3) and images.dtype == np.uint8
@@ -425,7 +425,7 @@ def test_closed_loop_on_cnn_perception():
     from hybrid_drive.sim.vehicle import VehicleParams
 
     vp = VehicleParams()
-    perception = make_perception("cnn", vehicle=vp)
+    perception = make_perception("cnn", vehicle=vp, arch="paper")
     sigma = validation_pixel_sigma(perception.model)
     assert 1.0 < sigma < 50.0  # recorded by the training, used as the filter's pixel noise
     kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m,

@@ -1,0 +1,276 @@
+"""The row-anchor perception network: exact read-out and line fit against closed-form lines,
+exact inference transforms (batch-norm folding, ONNX), its confidence, a tiny training whose
+loss falls, safe loading, and the committed weights on frames of a seed the training never saw.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybrid_drive.camera import CameraRig
+from hybrid_drive.cli import main
+from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
+from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, Architecture, PerceptionError,
+                                                PerceptionModel, build_network, fold_batch_norm,
+                                                load_perception, network_flops, save_weights)
+from hybrid_drive.models.row_anchor_cnn import (COLUMN_BINS, RowAnchorNet, anchor_targets,
+                                                row_anchor_loss)
+
+ARCH = Architecture(kind="rows")
+H, W = ARCH.height, ARCH.width
+
+
+def _random_net(seed: int = 0) -> RowAnchorNet:
+    torch.manual_seed(seed)
+    net = build_network(ARCH)
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.1, 0.1)
+    return net.eval()
+
+
+def _peaked_heads(net: RowAnchorNet, x: np.ndarray, obstacle_row: float) -> dict:
+    """Heads whose distributions are Gaussians about X's lines and the obstacle row."""
+    target, inside = anchor_targets(torch.tensor(x[None], dtype=torch.float32),
+                                    torch.tensor([True]), net.rows, W, H)
+    lanes = -0.5 * ((net.columns - target[..., None]) / 1.5) ** 2
+    absent = torch.where(inside, -50.0, 50.0)[..., None]
+    rows = -0.5 * ((net.obstacle_rows - obstacle_row) / 1.0) ** 2
+    return {"lanes": torch.cat([lanes, absent], dim=-1), "obstacle": rows[None],
+            "presence": torch.tensor([[5.0, 5.0]])}
+
+
+@settings(max_examples=40, deadline=None)
+@given(u=st.floats(130.0, 190.0), left=st.floats(-1.0, -0.2), right=st.floats(0.2, 1.0),
+       row=st.floats(125.0, 235.0))
+def test_the_read_out_and_line_fit_recover_lines_through_the_vanishing_point(u, left, right,
+                                                                             row):
+    """Lines through (u, horizon) with slopes ``left`` / ``right`` [px per row], inside the
+    image at every anchor row: the local soft-argmax and the joint fit give X back to a
+    fraction of a pixel, and the contact row."""
+    net = build_network(ARCH)
+    h = ARCH.horizon_rows[1]
+    x = np.array([u - left * h, u + left * (H - 1 - h), u - right * h, u + right * (H - 1 - h),
+                  row])
+    out = net.decode(_peaked_heads(net, x, row), torch.tensor([1]))[0].numpy()
+    assert out[:4] == pytest.approx(x[:4], abs=0.5)
+    assert out[4] == pytest.approx(row, abs=0.05)
+    assert out[5] > 0  # enough confident anchors on two lines through one point
+
+
+def test_a_view_with_no_confident_anchors_reports_no_lane():
+    net = build_network(ARCH)
+    h = ARCH.horizon_rows[1]
+    x = np.array([160 + h, 160 - (H - 1 - h), 160 - h, 160 + (H - 1 - h), 130.0])
+    heads = _peaked_heads(net, x, 130.0)
+    heads["lanes"][..., COLUMN_BINS] = 50.0  # every anchor "absent"
+    assert net.decode(heads, torch.tensor([1]))[0, 5] < 0
+    flat = _peaked_heads(net, x, 130.0)
+    flat["lanes"] = torch.zeros_like(flat["lanes"])  # no idea where: little mass near the peak
+    assert net.decode(flat, torch.tensor([1]))[0, 5] < 0
+
+
+def test_folded_batch_norm_gives_the_same_outputs():
+    net = _random_net(1)
+    images = torch.rand(6, 3, *ARCH.input_size)
+    views = torch.arange(6) % 3
+    with torch.no_grad():
+        want = net.heads(images, views)
+        got = fold_batch_norm(net).heads(images, views)
+    for key in want:
+        assert torch.allclose(got[key], want[key], atol=1e-4)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fold_batch_norm(net).modules())
+
+
+def test_flop_count_matches_the_convolutions_run():
+    net = fold_batch_norm(_random_net())
+    macs = []
+
+    def hook(module, inputs, output):
+        macs.append(output.numel() * module.in_channels * module.kernel_size[0]
+                    * module.kernel_size[1] / module.groups)
+
+    for m in net.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            m.register_forward_hook(hook)
+    with torch.no_grad():
+        net(torch.rand(1, 3, *ARCH.input_size), torch.tensor([1]))
+    assert network_flops(ARCH) == pytest.approx(2.0 * sum(macs), rel=1e-9)
+
+
+def test_saved_weights_load_back_and_other_networks_are_refused(tmp_path):
+    net = _random_net(2)
+    path = tmp_path / "rows.pt"
+    save_weights(net, path, {"history": []})
+    model = load_perception(path, CameraRig())
+    assert model.arch.kind == "rows"
+    images = np.random.default_rng(0).integers(0, 256, (3, H, W, 3), dtype=np.uint8)
+    want = PerceptionModel(net).outputs(images)
+    assert np.allclose(model.outputs(images), want, atol=0.6, rtol=0.01)  # float16 on disk
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["architecture"]["kind"] = "paper"  # a row-anchor state dict under the paper's name
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(PerceptionError, match="do not fit their architecture"):
+        load_perception(path)
+    meta["architecture"]["kind"] = "transformer"
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(PerceptionError, match="not a perception-weights description"):
+        load_perception(path)
+
+
+def test_onnx_export_runs_the_whole_read_out(tmp_path):
+    """Every operation of the read-out and the line fit exports. An untrained network's flat
+    distributions make the fit ill-conditioned (float rounding moves its points by up to a
+    pixel), so this random network is held to 1e-2; the committed weights to the export's
+    own 1e-4 (below)."""
+    from hybrid_drive.models.export import export_onnx
+
+    net = _random_net(3)
+    with torch.no_grad():
+        net.lanes.weight.mul_(40.0)
+        net.obstacle.weight.mul_(40.0)
+    assert export_onnx(PerceptionModel(net), tmp_path / "rows.onnx", tolerance=1e-2) < 1e-2
+
+
+@pytest.fixture(scope="module")
+def unseen(tmp_path_factory):
+    """A handful of frames of a seed no training used, every scene class and condition."""
+    out = tmp_path_factory.mktemp("rows") / "rvd"
+    generate_dataset(out, GenerateSettings(frames=42, seed=777, augment_fraction=0.0),
+                     progress=False)
+    return out
+
+
+def test_a_tiny_training_lowers_the_loss(unseen):
+    from hybrid_drive.models.train_perception import (PerceptionTrainSettings, _to_input,
+                                                      load_images)
+
+    data = load_images(open_dataset(unseen), np.arange(4), progress=False, stride=2)
+    torch.manual_seed(0)
+    net = build_network(ARCH).train()
+    images, views = _to_input(data.images), torch.from_numpy(data.views).long()
+    x, lane = torch.from_numpy(data.x).float(), torch.from_numpy(data.lane)
+    obstacle = torch.from_numpy(data.obstacle)
+    optimiser = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        loss = row_anchor_loss(net, net.heads(images, views), x, lane, obstacle, views)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+    assert PerceptionTrainSettings().arch == "rows"  # the default network
+    assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:3])
+
+
+needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["rows"].exists(),
+                                   reason="no committed row-anchor weights")
+
+
+@needs_weights
+def test_committed_weights_read_unseen_frames(unseen, tmp_path):
+    """The committed weights on 42 frames of an unseen seed: boundary precision, point error,
+    heading read and obstacles near the held-out figures of docs/perception.md, with a margin
+    for so few frames, so that broken or swapped weights fail."""
+    assert main(["evaluate", "perception", "--data", str(unseen), "--out", str(tmp_path / "ev"),
+                 "--quiet"]) == 0
+    overall = json.loads((tmp_path / "ev" / "perception.json").read_text())["overall"]
+    assert overall["boundary_precision_5px"] > 0.8
+    assert overall["lane_point_error_px_median"] < 2.5
+    assert 0.8 < overall["heading_read_slope"] < 1.2
+    assert overall["free_space_f1"] > 0.9
+    assert overall["obstacle_accuracy"] > 0.85
+
+
+@needs_weights
+def test_onnx_export_of_the_committed_weights_matches_pytorch(tmp_path):
+    from hybrid_drive.models.export import export_onnx
+
+    assert export_onnx(load_perception(), tmp_path / "rows.onnx") < 1e-4
+
+
+@needs_weights
+@pytest.mark.parametrize("kind", ["black", "white", "noise"])
+def test_a_camera_that_sees_nothing_is_a_dropout_from_the_first_tick(kind):
+    """Three blank images through the car-side API: no lane is invented, the pipeline is not
+    healthy on the first tick, and it stays so."""
+    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.estimators import LaneKalmanFilter
+    from hybrid_drive.pipeline import Pipeline
+
+    rng = np.random.default_rng(0)
+    blank = {"black": np.zeros((3, H, W, 3), np.uint8),
+             "white": np.full((3, H, W, 3), 255, np.uint8),
+             "noise": rng.integers(0, 256, (3, H, W, 3), dtype=np.uint8)}[kind]
+    model = load_perception(None, CameraRig())
+    assert not model.perceive_images(blank).lane.any()
+    for estimator in (None, LaneKalmanFilter(CameraRig(), 2.6, 1.3)):
+        pipe = Pipeline(make_controller("arbiter"), perception_model=model, estimator=estimator)
+        for tick in range(6):
+            frames = blank if kind != "noise" else rng.integers(0, 256, blank.shape, np.uint8)
+            out = pipe.step(0.05 * tick, images=frames, speed=11.0, yaw_rate=0.0, steer=0.0)
+            assert not out.healthy and out.source != "lstm"
+
+
+@needs_weights
+def test_frozen_frames_lose_health():
+    """A camera rig that delivers the same bytes every tick: healthy while the frames are
+    fresh, not healthy once the hold has run out."""
+    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.pipeline import Pipeline
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, make_perception
+    from hybrid_drive.sim.road import Road
+    from hybrid_drive.sim.scene import Scene
+
+    perception = make_perception("cnn")
+    perception.reset(0)
+    road = Road(BUILTIN_SCENARIOS["lane-keep-straight"].road)
+    pipe = Pipeline(make_controller("nmpc"), perception_model=perception.model)
+    healthy, frames = [], None
+    for tick in range(12):
+        if tick < 3:  # fresh frames, then the third one over and over
+            frames = perception.render(Scene.at(road, 60.0 + tick, 0.5 * road.lane_width))
+        healthy.append(pipe.step(0.05 * tick, images=frames, speed=11.0, yaw_rate=0.0,
+                                 steer=0.0).healthy)
+    assert all(healthy[:3]) and not any(healthy[-3:])
+
+
+def test_the_pipeline_refuses_images_of_the_wrong_count_or_shape():
+    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.pipeline import Pipeline
+
+    pipe = Pipeline(make_controller("nmpc"), perception_model=PerceptionModel(_random_net()))
+    for bad in (np.zeros((2, H, W, 3), np.uint8), np.zeros((3, 120, 160, 3), np.uint8),
+                np.zeros((3, H, W, 3), np.float32)):
+        with pytest.raises(ValueError, match="images must be three 240 x 320"):
+            pipe.step(0.0, images=bad, speed=10.0, yaw_rate=0.0, steer=0.0)
+
+
+def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen):
+    truncated = tmp_path / "cut.pt"
+    save_weights(_random_net(), truncated)
+    truncated.write_bytes(truncated.read_bytes()[:200])
+    for argv, message in (
+            (["evaluate", "perception", "--data", str(unseen), "--weights", str(truncated)],
+             "cannot be read"),
+            (["train", "perception", "--data", str(unseen), "--out", str(tmp_path / "w.pt"),
+              "--init", str(truncated), "--quiet"], "cannot be read"),
+            (["train", "perception-loop", "--work", str(tmp_path / "w"), "--out",
+              str(tmp_path / "w.bin")], "must end in .pt"),
+            (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
+              "--loop-controllers", "pilot"], "unknown loop controller"),
+            (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
+              "--perturb-fraction", "2"], "perturb_fraction")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "w.pt").exists() and not (tmp_path / "d").exists()
