@@ -230,6 +230,7 @@ class LaneKalmanFilter:
         self._initialised = False
         self._last_input: tuple[float, float, float] | None = None
         self.restarts = 0
+        self._kept_curvature = 0.0  # carried through a restart (lines alone give none)
         self._since_accept_s = math.inf
         self._relock: tuple[np.ndarray, int] | None = None  # (last candidate state, ticks)
         self._window: deque[tuple[int, int]] = deque(maxlen=self.settings.window_ticks)
@@ -296,6 +297,7 @@ class LaneKalmanFilter:
                                             or self._rejecting()):
             if self._relocks(lines, speed, dt):
                 self._initialised = False  # stale or locked out: start again from them
+                self._kept_curvature = float(kf.x[3])
                 self._window.clear()
                 self.restarts += 1
         else:
@@ -373,14 +375,17 @@ class LaneKalmanFilter:
 
     def _initial_state(self, lines: list[_Line]) -> np.ndarray:
         """The state the lines alone give: width from a pair of the middle camera, else
-        assumed; offset and heading their medians; curvature 0."""
+        assumed; offset and heading their medians; curvature the estimate before a restart
+        (the road bends on as before: lines give none, and 0 would steer a car in a curve
+        straight), else 0."""
         s = self.settings
         by_k = {line.boundary: line.z for line in lines}
         width = by_k[1][0] - by_k[0][0] if 0 in by_k and 1 in by_k else s.initial_width_m
         if not 2.0 <= width <= 6.0:
             width = s.initial_width_m
         offsets = [(k - 0.5) * width - z[0] for k, z in by_k.items()]
-        return np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width, 0.0])
+        return np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width,
+                         self._kept_curvature if self.settings.curvature else 0.0])
 
     def _relocks(self, lines: list[_Line], speed: float, dt: float) -> bool:
         """Whether the lines have agreed with themselves for ``relock_ticks`` ticks (the

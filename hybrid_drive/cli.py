@@ -227,14 +227,10 @@ def _cmd_demo(args) -> int:
               f"{m['time_on_learned_fraction']:.0%} of ticks on the LSTM, "
               f"{m['arbiter_switches']} switches, {m['minimal_risk_activations']} minimal-risk "
               f"manoeuvres")
-        if r.perception == "cnn" and m["collisions"]:
-            print("    the perception CNN saw the stopped car too late: its obstacle detection "
-                  "is the open weakness (README, 'Perception CNN'); the arbiter cannot avoid "
-                  "what perception does not report")
-        elif r.perception == "cnn" and m["lane_departures"]:
-            print("    the perception CNN lost the lane: it under-reads the heading in a lane "
-                  "change (README, 'Perception CNN'); the arbiter checks paths against the "
-                  "lanes perception reports")
+        if r.perception == "cnn" and (m["collisions"] or m["lane_departures"]):
+            print("    the perception network misread the scene (its accuracy and closed-loop "
+                  "figures: docs/perception.md); the arbiter checks paths against the lanes "
+                  "and obstacles perception reports, and cannot avoid what it does not")
     if report.exists() and any(report.iterdir()):
         import shutil
 

@@ -5,7 +5,7 @@ The exported graph is the inference network (batch norms folded into the convolu
 (:attr:`~.perception_cnn.Architecture.input_size`: the camera image, or for the row-anchor
 network its 2 x 2 average) and ``views`` int64 (N,) (0 left, 1 middle,
 2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
-dynamic batch size. After writing, the file is run by ONNX Runtime on random images of every
+dynamic batch size. After writing, the file is run by ONNX Runtime on camera images of every
 view and its outputs must match PyTorch's within ``tolerance`` (relative to the output's
 magnitude, and to at least half the image width for the lane points and 1 for the rest:
 :func:`output_difference`).
@@ -69,9 +69,7 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     out.parent.mkdir(parents=True, exist_ok=True)
     arch = model.arch
     net = model.net.eval()
-    rng = np.random.default_rng(seed)
-    height, width = arch.input_size
-    images = torch.from_numpy(rng.random((batch, 3, height, width), np.float32))
+    images = check_images(model, batch, seed)
     views = torch.arange(batch, dtype=torch.long) % len(VIEWS)
     tmp = out.with_name(f".{out.stem}.tmp.onnx")
     try:
@@ -94,6 +92,33 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     finally:
         tmp.unlink(missing_ok=True)
     return diff
+
+
+def check_images(model: PerceptionModel, batch: int, seed: int = 0) -> torch.Tensor:
+    """``batch`` network inputs to check an export on: rendered camera views (left, middle,
+    right in turn) of a straight and a curved road at seeded poses, as the network meets
+    them. Uniform noise would not do for the row-anchor network: on it every distribution is
+    flat, and its argmax and inlier tests sit on a knife's edge that float rounding tips."""
+    from hybrid_drive.camera import CameraRig
+    from hybrid_drive.sim import BUILTIN_SCENARIOS
+    from hybrid_drive.sim.render import Renderer
+    from hybrid_drive.sim.road import Road
+    from hybrid_drive.sim.scene import Scene
+    from hybrid_drive.sim.scenery import make_scenery
+
+    from .perception_cnn import images_to_tensor
+
+    rng = np.random.default_rng(seed)
+    rig = CameraRig()
+    frames = []
+    for k in range(-(-batch // len(VIEWS))):
+        road = Road(BUILTIN_SCENARIOS["curved-highway" if k % 2 else "lane-keep-straight"].road)
+        scenery = make_scenery(road, "highway", "clear", rng, traffic=False)
+        scene = Scene.at(road, float(rng.uniform(60.0, 400.0)),
+                         (0.5 + float(rng.uniform(-0.3, 0.3))) * road.lane_width,
+                         float(rng.uniform(-0.05, 0.05)))
+        frames.append(Renderer(rig, scenery).render(scene, rng))
+    return images_to_tensor(np.concatenate(frames)[:batch], model.arch)
 
 
 def use_onnx_runtime(model: PerceptionModel, threads: int | None = None) -> PerceptionModel:

@@ -118,7 +118,12 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
             done.append(_run(*item))
             bar.update()
     else:
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+        from ..sweep.execute import single_threaded
+
+        # one thread per worker: the workers share the cores (two torch pools on two cores
+        # slow the network by an order of magnitude)
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"),
+                                 initializer=single_threaded) as pool:
             done = []
             for out in pool.map(_run_packed, work):
                 done.append(out)

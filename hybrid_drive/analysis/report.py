@@ -276,12 +276,37 @@ def _html_table(head, rows) -> str:
     return f"<table><thead><tr>{cells}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def scenario_table(runs: list[GridRun]) -> tuple[list[str], list[list]]:
+    """Header and rows of the per-scenario safety table (runs without the references)."""
+    head = ["scenario", "controller", "runs", "collisions", "lane departures", "completed",
+            "lane changes done / begun", "time on learned", "RMS error [m]",
+            "RMS error / baseline's"]
+    groups: dict = defaultdict(list)
+    for g in runs:
+        if not g.reference:
+            groups[(g.request.scenario, label(g, runs), g.request.faults)].append(g)
+    rows = []
+    for (scenario, name, faults), gs in groups.items():
+        m = [g.metrics for g in gs]
+        rows.append([scenario, name + (f", {faults}" if faults else ""), len(gs),
+                     sum(x["collisions"] for x in m), sum(x["lane_departures"] for x in m),
+                     f"{np.mean([x['completed'] for x in m]):.0%}",
+                     f"{sum(x['lane_changes'] for x in m)} / "
+                     f"{sum(x['lane_changes_started'] for x in m)}",
+                     f"{np.mean([x['time_on_learned_fraction'] for x in m]):.1%}",
+                     _median([x.get("rms_lateral_error_m") for x in m]),
+                     _median([x.get("rms_error_ratio_to_baseline") for x in m])])
+    return head, rows
+
+
 def sections(runs: list[GridRun]) -> list[tuple[str, str, tuple]]:
     """(title, note, (header, rows)) of the report's tables."""
     by_faults = any(g.request.faults for g in runs)
     return [
         ("Safety", "Sums over seeds; time on learned is the mean share of ticks.",
          safety_table(runs, by_faults)),
+        ("Safety by scenario", "Sums over seeds; RMS errors are medians over seeds (the "
+         "baseline's ratio only with compare --baseline-perception).", scenario_table(runs)),
         ("Tracking, smoothness and human-likeness", "Medians over seeds.",
          tracking_table(runs, by_faults)),
         ("Ranking", "Mean rank over the runs without faults; 1 is best.", ranking_table(runs)),
