@@ -12,6 +12,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from network_helpers import randomise_batch_norm
 
 from hybrid_drive.analysis.perception_eval import (boundary_distance, evaluate_perception,
                                                    free_space_mask, ground_row, line_mask,
@@ -28,14 +29,7 @@ from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, CONV_LAYERS, 
 
 def _random_net(seed: int = 0, shared: bool = True) -> PerceptionNet:
     torch.manual_seed(seed)
-    net = PerceptionNet(Architecture(shared=shared))
-    for m in net.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.2, 0.2)
-            m.running_var.uniform_(0.5, 2.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.1, 0.1)
-    return net.eval()
+    return randomise_batch_norm(PerceptionNet(Architecture(shared=shared)))
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from network_helpers import randomise_batch_norm
 
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.cli import main
@@ -28,14 +29,7 @@ H, W = ARCH.height, ARCH.width
 
 def _random_net(seed: int = 0) -> RowAnchorNet:
     torch.manual_seed(seed)
-    net = build_network(ARCH)
-    for m in net.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.2, 0.2)
-            m.running_var.uniform_(0.5, 2.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.1, 0.1)
-    return net.eval()
+    return randomise_batch_norm(build_network(ARCH))
 
 
 def _peaked_heads(net: RowAnchorNet, x: np.ndarray, obstacle_row: float) -> dict:
