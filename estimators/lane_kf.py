@@ -49,6 +49,8 @@ with themselves: the state they give (as at the first tick) must stay within
 model, for ``relock_ticks`` ticks in a row. Until then the filter dead-reckons with the vehicle
 states (P grows, the estimate is unhealthy): a camera delivering garbage cannot restart it onto
 garbage, and a lane change in progress keeps a target that moves with the car.
+A restart keeps the curvature estimate (the lines give none; the road bends on as it did,
+and a curvature of 0 would hand a car in a curve a straight road).
 """
 
 from __future__ import annotations

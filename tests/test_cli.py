@@ -102,6 +102,9 @@ def test_demo_runs_the_whole_pipeline_and_says_where_its_report_is(tmp_path, cap
     assert runs == {("arbiter", "cnn", ""), ("arbiter", "truth", ""), ("arbiter", "truth", fault),
                     ("arbiter-learned-only", "truth", fault)}
     by = {(r["controller"], r["perception"], r["faults"]): r for r in rows}
+    cnn = by[("arbiter", "cnn", "")]  # the network drives the scenario (docs/perception.md)
+    assert cnn["collisions"] == "0" and cnn["lane_departures"] == "0"
+    assert cnn["completed"] == "True"
     guarded, alone = by[("arbiter", "truth", fault)], by[("arbiter-learned-only", "truth", fault)]
     assert guarded["collisions"] == "0" and guarded["lane_departures"] == "0"
     assert int(alone["lane_departures"]) + int(alone["collisions"]) > 0
