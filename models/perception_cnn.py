@@ -318,6 +318,12 @@ def images_to_tensor(images: np.ndarray, arch: Architecture) -> torch.Tensor:
                               f"{images.shape}")
     if arch.input_stride != 1:
         images = downsample(images, arch.input_stride)
+    return bgr_to_input(images)
+
+
+def bgr_to_input(images: np.ndarray) -> torch.Tensor:
+    """BGR uint8 images (N, h, w, 3), already at the network's input size, as its input
+    (N, 3, h, w): RGB in [0, 1], channels-last. No checks (:func:`images_to_tensor` has them)."""
     t = torch.from_numpy(np.ascontiguousarray(images[..., ::-1])).permute(0, 3, 1, 2)
     return t.float().div_(255.0).contiguous(memory_format=torch.channels_last)
 
@@ -457,7 +463,8 @@ def save_weights(net: nn.Module, path: Path, extra: dict | None = None) -> None:
     temporary name."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if v.is_floating_point() and k in _half_precision_keys(net) else v)
+    half = _half_precision_keys(net)
+    state = {k: (v.half() if v.is_floating_point() and k in half else v)
              for k, v in net.state_dict().items()}
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(state, tmp)

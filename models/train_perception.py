@@ -60,7 +60,7 @@ from hybrid_drive.camera import VIEWS
 
 from .fitting import cosine_factor, fit
 from .perception_cnn import (ARCHITECTURES, Architecture, PerceptionError, bf16_kernels,
-                             build_network, downsample, encode_targets, images_to_tensor,
+                             bgr_to_input, build_network, downsample, encode_targets,
                              load_perception, save_weights)
 
 
@@ -230,7 +230,7 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
     images = batch.images.copy()
     x = batch.x.copy()
     if arch.kind == "rows":
-        return photometric(_to_input(images), settings, rng), x
+        return photometric(bgr_to_input(images), settings, rng), x
     for i in np.flatnonzero(rng.random(len(batch)) < settings.viewpoint_p):
         camera = rig.cameras[int(batch.views[i])]
         target = displaced_camera(camera, rng.uniform(-1, 1) * settings.viewpoint_lateral_m,
@@ -239,13 +239,7 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
                                                camera, target)
         if batch.lane[i]:
             x[i] = xt
-    return photometric(images_to_tensor(images, arch), settings, rng), x
-
-
-def _to_input(images: np.ndarray) -> torch.Tensor:
-    """BGR uint8 images already at the network's input size as its input (RGB in [0, 1])."""
-    t = torch.from_numpy(np.ascontiguousarray(images[..., ::-1])).permute(0, 3, 1, 2)
-    return t.float().div_(255.0).contiguous(memory_format=torch.channels_last)
+    return photometric(bgr_to_input(images), settings, rng), x
 
 
 def photometric(t: torch.Tensor, settings: PerceptionTrainSettings,
@@ -397,26 +391,24 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
                            torch.from_numpy(train.obstacle), torch.from_numpy(train.views).long())
     net = net.to(memory_format=torch.channels_last)
     optimiser = torch.optim.Adam(net.parameters(), lr=settings.learning_rate)
-    val_images = (_to_input(val.images) if stride != 1 else images_to_tensor(val.images, arch))
+    val_images = bgr_to_input(val.images)  # loaded at the network's input size
     val_views = torch.from_numpy(val.views).long()
     val_x = torch.from_numpy(val.x).float()
     val_lane, val_obs = torch.from_numpy(val.lane), torch.from_numpy(val.obstacle)
     precision = resolve_precision(settings.precision)
 
     def loss_of(images, views, x, lane, obstacle):
-        """The loss and the network's (N, 7) outputs."""
+        """The loss and the network's (N, 7) outputs (decoded on demand)."""
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-            if arch.kind == "rows":
-                heads = net.heads(images, views)
-            else:
-                raw = net.raw(images, views).float()
+            raw = net.heads(images, views) if arch.kind == "rows" else \
+                net.raw(images, views).float()
         if arch.kind == "rows":
             from .row_anchor_cnn import row_anchor_loss
 
-            loss = row_anchor_loss(net, heads, x, lane, obstacle, views)
-            return loss, lambda: net.decode(heads, views)
-        return (perception_loss(raw, x, lane, obstacle, views, arch, settings),
-                lambda: net.decode(raw, views))
+            loss = row_anchor_loss(net, raw, x, lane, obstacle, views)
+        else:
+            loss = perception_loss(raw, x, lane, obstacle, views, arch, settings)
+        return loss, lambda: net.decode(raw, views)
 
     def train_step(indices: torch.Tensor, generator: torch.Generator) -> float:
         rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=generator)))

@@ -98,17 +98,23 @@ def mask_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, floa
     return precision, recall, f1
 
 
+def _line_errors(pred: np.ndarray, truth: np.ndarray, top_row: float,
+                 height: int) -> np.ndarray:
+    """(2, 2) horizontal distances [px] of the predicted left and right boundary lines to the
+    true ones, at ``top_row`` and at the bottom row (NaN where either is missing)."""
+    t = np.array([top_row, height - 1.0]) / (height - 1.0)
+    return np.array([np.abs(pred[a] + (pred[b] - pred[a]) * t
+                            - (truth[a] + (truth[b] - truth[a]) * t))
+                     for a, b in ((0, 1), (2, 3))])
+
+
 def boundary_distance(pred: np.ndarray, truth: np.ndarray, top_row: float,
                       height: int) -> tuple[float, float]:
     """Largest horizontal distance [px] between predicted and true left and right boundary
-    lines over the rows from ``top_row`` to the bottom (NaN where either is missing)."""
-    out = []
-    for a, b in ((0, 1), (2, 3)):
-        t = np.array([top_row, height - 1.0]) / (height - 1.0)
-        up = pred[a] + (pred[b] - pred[a]) * t
-        ut = truth[a] + (truth[b] - truth[a]) * t
-        out.append(float(np.max(np.abs(up - ut))))
-    return out[0], out[1]
+    lines over the rows from ``top_row`` to the bottom (NaN where either is missing); lines
+    are straight, so the largest is at one of the two rows."""
+    left, right = _line_errors(pred, truth, top_row, height).max(axis=1)
+    return float(left), float(right)
 
 
 class _Group:
@@ -316,13 +322,7 @@ def point_errors(pred: np.ndarray, truth: np.ndarray, top_row: float,
                  height: int) -> list[float]:
     """Horizontal errors [px] of the predicted left and right boundary lines at the bottom
     row and at ``top_row`` (the look-ahead row)."""
-    t = np.array([top_row, height - 1.0]) / (height - 1.0)
-    out = []
-    for a, b in ((0, 1), (2, 3)):
-        up = pred[a] + (pred[b] - pred[a]) * t
-        ut = truth[a] + (truth[b] - truth[a]) * t
-        out.extend(np.abs(up - ut).tolist())
-    return out
+    return _line_errors(pred, truth, top_row, height).ravel().tolist()
 
 
 def markdown_tables(report: dict) -> str:

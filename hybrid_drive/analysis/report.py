@@ -86,13 +86,18 @@ def safety_table(runs: list[GridRun], by_faults: bool) -> tuple[list[str], list[
                 reasons[k] += v
         top = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:4])
         m = [g.metrics for g in gs]
-        rows.append(list(key) + [len(gs), sum(x["collisions"] for x in m),
-                                 sum(x["lane_departures"] for x in m),
-                                 f"{np.mean([x['completed'] for x in m]):.0%}",
-                                 f"{np.mean([x['time_on_learned_fraction'] for x in m]):.1%}",
-                                 _median([x["arbiter_switches"] for x in m]),
-                                 sum(x["minimal_risk_activations"] for x in m), top or "-"])
+        rows.append(list(key) + _safety_sums(m) + [
+            f"{np.mean([x['time_on_learned_fraction'] for x in m]):.1%}",
+            _median([x["arbiter_switches"] for x in m]),
+            sum(x["minimal_risk_activations"] for x in m), top or "-"])
     return head, rows
+
+
+def _safety_sums(metrics: list[dict]) -> list:
+    """Runs, collisions, lane departures (sums) and the share completed of a group's runs."""
+    return [len(metrics), sum(x["collisions"] for x in metrics),
+            sum(x["lane_departures"] for x in metrics),
+            f"{np.mean([x['completed'] for x in metrics]):.0%}"]
 
 
 _SMOOTH = (("rms_lateral_error_m", "RMS error [m]"),
@@ -288,9 +293,7 @@ def scenario_table(runs: list[GridRun]) -> tuple[list[str], list[list]]:
     rows = []
     for (scenario, name, faults), gs in groups.items():
         m = [g.metrics for g in gs]
-        rows.append([scenario, name + (f", {faults}" if faults else ""), len(gs),
-                     sum(x["collisions"] for x in m), sum(x["lane_departures"] for x in m),
-                     f"{np.mean([x['completed'] for x in m]):.0%}",
+        rows.append([scenario, name + (f", {faults}" if faults else ""), *_safety_sums(m),
                      f"{sum(x['lane_changes'] for x in m)} / "
                      f"{sum(x['lane_changes_started'] for x in m)}",
                      f"{np.mean([x['time_on_learned_fraction'] for x in m]):.1%}",

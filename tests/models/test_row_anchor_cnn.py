@@ -131,13 +131,13 @@ def unseen(tmp_path_factory):
 
 
 def test_a_tiny_training_lowers_the_loss(unseen):
-    from hybrid_drive.models.train_perception import (PerceptionTrainSettings, _to_input,
-                                                      load_images)
+    from hybrid_drive.models.perception_cnn import bgr_to_input
+    from hybrid_drive.models.train_perception import PerceptionTrainSettings, load_images
 
     data = load_images(open_dataset(unseen), np.arange(4), progress=False, stride=2)
     torch.manual_seed(0)
     net = build_network(ARCH).train()
-    images, views = _to_input(data.images), torch.from_numpy(data.views).long()
+    images, views = bgr_to_input(data.images), torch.from_numpy(data.views).long()
     x, lane = torch.from_numpy(data.x).float(), torch.from_numpy(data.lane)
     obstacle = torch.from_numpy(data.obstacle)
     optimiser = torch.optim.Adam(net.parameters(), lr=3e-3)
