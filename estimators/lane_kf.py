@@ -18,7 +18,8 @@ each the mean of its values at the two ends of the tick)::
 
 i.e. ``x' = F x + B u`` with u = [r, beta]; Q is diagonal per tick (documented in
 :class:`LaneFilterSettings`). Curvature is in the state because on curves the heading would
-otherwise carry a bias of v kappa / (dt gain); the README quotes the measured difference.
+otherwise carry a bias of v kappa / (dt gain); docs/lane-filter.md quotes the measured
+difference.
 
 Measurements: every boundary line a camera reports (the paper's p_lt, p_lb or p_rt, p_rb) gives
 its distance d (eq. 4, signed) and the heading V_a it implies (eq. 5), in the vehicle frame:
@@ -85,7 +86,7 @@ class LaneFilterSettings:
         [1/m]: what the model leaves out (steering and yaw rate changing within the tick,
         tyre slip of a dynamic car, curvature changing on clothoids: 1/250 m over 60 m at
         22 m/s is 7e-5 a tick). Tuned on the built-in scenarios with ``noisy`` perception so
-        that the normalised errors stay near 1 without being overconfident (README).
+        that the normalised errors stay near 1 without being overconfident (docs/lane-filter.md).
     gate : float
         Per-line chi-square gate (2 degrees of freedom) [-].
     initial_width_m : float

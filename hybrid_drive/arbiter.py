@@ -112,7 +112,7 @@ class ArbiterSettings:
     emergency : bool
         Use the emergency NMPC at all (default True): it clears the stopped car that the
         comfort envelope hits under a wrong-sign policy. Sound only on confirmed obstacles:
-        fed raw readings it swerved at the ``wrong`` fault's phantoms (README, "Arbiter").
+        fed raw readings it swerved at the ``wrong`` fault's phantoms (docs/arbiter-and-faults.md).
     recovery_speed_mps : float
         While the car is outside the comfort envelope (the emergency NMPC drives, or the
         heading to the lane exceeds the comfort NMPC's bound), the speed command is held at

@@ -559,7 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "where the CPU has bfloat16 kernels, else fp32)")
     p.add_argument("--faults", action="append", metavar="SPEC",
                    help="inject faults, e.g. 'dropout:views=left,start=10,duration=2' "
-                        "(kinds and keys: README, 'Fault injection'); repeatable")
+                        "(kinds and keys: docs/arbiter-and-faults.md); repeatable")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
@@ -595,7 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "controllers x seeds) on this machine or a Ray cluster, "
                                      "into a resumable Parquet data set and a report")
     p.add_argument("--spec", type=Path, required=True,
-                   help="sweep file (.toml or .json; keys: README, 'Sweeps')")
+                   help="sweep file (.toml or .json; keys: docs/sweeps.md)")
     p.add_argument("--out", type=Path, required=True,
                    help="new (or empty) folder; with --resume, the sweep's folder")
     p.add_argument("--backend", choices=["local", "ray"], default="local",

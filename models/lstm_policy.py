@@ -14,7 +14,7 @@ mean and standard deviation, which are saved with the weights (buffers of the mo
 
 In the loop the controller keeps a ring buffer of the last 20 maps and runs the sequence mode
 on it each tick, so its output is by construction the sequence mode's (a stateful mode that
-carries the hidden state from tick to tick is faster but sees more than 20 maps; the README
+carries the hidden state from tick to tick is faster but sees more than 20 maps; docs/lstm.md
 quotes the measured difference).
 """
 
@@ -37,7 +37,7 @@ FEATURES = ("d_m_left", "d_m_right", "d_l_left", "d_l_right", "d_r_left", "d_r_r
 N_FEATURES = len(FEATURES)
 D_O_FEATURE = FEATURES.index("d_o")
 OBSTACLE_CLIP_M = 100.0
-#: Default weights, produced by ``hybrid-drive train policy`` (README has the command).
+#: Default weights, produced by ``hybrid-drive train policy`` (docs/lstm.md has the command).
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "lstm_policy.pt"
 
 

@@ -36,7 +36,7 @@ Documented choices where the paper is silent or contradicts itself:
   of the eq. 6 distance); ``forward`` turns both back into pixels.
 - **One network per view or one shared network.** ``shared=True`` gives one network whose
   first fully connected layer also takes the one-hot view; ``shared=False`` the paper's
-  "multiple CNNs", one per camera. README quotes the comparison.
+  "multiple CNNs", one per camera. docs/decisions.md quotes the comparison.
 
 Weights are a ``torch.save`` of the state dict (loaded with ``weights_only=True``: loading runs
 no code from the file) with a JSON file beside them holding the architecture and the camera rig
@@ -393,7 +393,7 @@ class PerceptionModel:
         Arithmetic of the forward pass: float32, or the convolutions and dense layers in
         bfloat16 under ``torch.autocast`` (weights stay float32; outputs are float32);
         ``"auto"`` is bf16 where oneDNN has bfloat16 kernels (:func:`bf16_kernels`). bf16
-        pays where oneDNN has bfloat16 kernels (AMX, AVX512-BF16); README "Perception CNN"
+        pays where oneDNN has bfloat16 kernels (AMX, AVX512-BF16); docs/perception.md
         quotes its speed and accuracy against float32.
     """
 

@@ -31,7 +31,7 @@ bfloat16 kernels, e.g. AMX or AVX512-BF16 CPUs) the forward pass runs under
 ``torch.autocast`` in bfloat16; the weights, the optimiser, the anchors and the loss stay in
 float32, and the weights are saved as always (:func:`~.perception_cnn.save_weights`: float16
 on disk, loaded as float32). On this project's AMX machine a step with its augmentation takes
-100 images per second in bfloat16 against 58 in float32 (README "Perception CNN").
+100 images per second in bfloat16 against 58 in float32 (docs/decisions.md).
 
 Loss of the row-anchor network: :func:`~.row_anchor_cnn.row_anchor_loss`. Loss of the
 paper's network: Huber loss of the lane points in units of ``lane_scale_px`` where the lane

@@ -7,7 +7,7 @@ with noisy perception and the lane-state filter (the loop the policy will drive 
 disjoint from the evaluation's (from 1000). Recovery data: in ``recovery_fraction`` of the
 runs an Ornstein-Uhlenbeck disturbance is added to the executed steering while the label stays
 the driver's own command, so the data hold the driver's corrections from states a clean
-demonstration never visits (a policy trained without it drifts: README quotes the
+demonstration never visits (a policy trained without it drifts: docs/lstm.md quotes the
 measurement). Each tick gives C^t (:func:`~hybrid_drive.models.lstm_policy.features`) and the
 driver's command; a sample is the window of the 20 maps up to a tick (the first map repeated
 before the start, as in the loop).

@@ -41,7 +41,8 @@ def test_transformed_labels_equal_the_exact_labels_of_the_new_pose(lateral, yaw,
 
 @pytest.mark.parametrize("lateral, yaw", [(0.5, 0.0), (-0.8, 0.05), (0.3, -0.1)])
 def test_synthesised_view_agrees_with_the_rendered_view_on_the_road(lateral, yaw):
-    """README: 97-99 % of road pixels within 10 grey levels (edges of markings differ)."""
+    """docs/cameras-and-data.md: 97-99 % of road pixels within 10 grey levels (edges of
+    markings differ)."""
     scenery = make_scenery(ROAD, "highway", "clear", np.random.default_rng(0), traffic=False)
     images = Renderer(RIG, scenery, noise_sigma=0.0).render(SCENE, np.random.default_rng(1))
     target = displaced_camera(RIG.middle, lateral, yaw)

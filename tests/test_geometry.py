@@ -83,8 +83,9 @@ def test_curved_road_offsets_and_heading_stay_exact(radius):
 
 
 def test_curved_road_obstacle_distance_error_is_as_documented():
-    """README: on R = 250 m the middle camera's gap error is below 0.1 m at 20 m, 0.8 m at 50 m
-    (flat-ground straight-lane geometry of eq. 6 against the arc length along the lane)."""
+    """docs/cameras-and-data.md: on R = 250 m the middle camera's gap error is below 0.1 m
+    at 20 m, 0.8 m at 50 m (flat-ground straight-lane geometry of eq. 6 against the arc length
+    along the lane)."""
     radius = 250.0
     road = Road(RoadSpec(lanes=3, lane_width_m=3.5, segments=(Segment("arc", 600.0, 1 / radius),)))
     rig = CameraRig()

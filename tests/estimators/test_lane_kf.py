@@ -81,8 +81,9 @@ def _normalised_errors(log):
 @pytest.mark.parametrize("name", ["curved-highway", "paper-c"])
 def test_consistency_on_long_noisy_runs(name):
     """NIS inside its two-sided 95 % bounds on >= 90 % of the ticks (measured 0.96-0.97);
-    NEES (Monte Carlo mean over 6 runs, per state) never overconfident: at most 1.5 (README
-    has the measured values and why a constant Q is conservative on straight roads)."""
+    NEES (Monte Carlo mean over 6 runs, per state) never overconfident: at most 1.5
+    (docs/lane-filter.md has the measured values and why a constant Q is conservative on
+    straight roads)."""
     from hybrid_drive.analysis.metrics import estimation_metrics
 
     results = _runs(name, range(6))

@@ -353,9 +353,9 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["paper"].exists(),
 @needs_weights
 def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     """A freshly generated set (a seed the training never saw), 21 frames: the committed
-    weights' held-out figures (README, 1050 frames: free-space F1 0.93, boundary precision at
-    10 px 0.65, obstacle accuracy 0.78) with a margin, so that broken or swapped weights fail.
-    They are below the issue's targets; see README "Perception CNN"."""
+    weights' held-out figures (docs/perception.md, 1050 frames: free-space F1 0.93, boundary
+    precision at 10 px 0.65, obstacle accuracy 0.78) with a margin, so that broken or swapped
+    weights fail. They are below the issue's targets; see docs/perception.md."""
     assert main(["evaluate", "perception", "--data", str(small_data), "--arch", "paper",
                  "--precision", "fp32", "--out", str(tmp_path / "ev"), "--quiet"]) == 0
     report = json.loads((tmp_path / "ev" / "perception.json").read_text())
@@ -409,7 +409,7 @@ def test_cnn_mode_reads_the_rendered_cameras():
 def test_closed_loop_on_cnn_perception():
     """The driver on the network's perception (rendered every tick) through the lane filter:
     the loop runs and the perceived offset follows the truth to the network's accuracy (the
-    committed weights: 0.06 m RMS on lane-keep-straight, README)."""
+    committed weights: 0.06 m RMS on lane-keep-straight, docs/decisions.md)."""
     import dataclasses
 
     from hybrid_drive.controllers import make_controller
