@@ -423,6 +423,13 @@ def _cmd_train_perception(args) -> int:
     return 0
 
 
+def _loop_recipe_defaults():
+    """The recipe's defaults, for the help texts (the module imports no torch)."""
+    from .models.perception_loop import LoopRecipe
+
+    return LoopRecipe()
+
+
 def _cmd_train_perception_loop(args) -> int:
     from .dataset import DatasetError
     from .models.perception_cnn import PerceptionError
@@ -430,7 +437,8 @@ def _cmd_train_perception_loop(args) -> int:
 
     try:
         recipe = LoopRecipe(base_frames=args.base_frames, loop_frames=args.loop_frames,
-                            rounds=args.rounds, base_minutes=args.base_minutes,
+                            rounds=args.rounds, base_epochs=args.base_epochs,
+                            round_epochs=args.round_epochs, base_minutes=args.base_minutes,
                             round_minutes=args.round_minutes, seed=args.seed)
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -696,17 +704,23 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--work", type=Path, required=True,
                     help="folder of the stages (data sets, round weights); kept for --resume")
     tl.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    tl.add_argument("--base-frames", type=_positive_int, default=8000,
-                    help="frames of the base data set (default 8000)")
-    tl.add_argument("--loop-frames", type=_positive_int, default=1500,
-                    help="frames of each closed-loop round (default 1500)")
-    tl.add_argument("--rounds", type=_non_negative_int, default=2,
-                    help="DAgger rounds after the first training (default 2)")
-    tl.add_argument("--base-minutes", type=float, default=18.0,
-                    help="training budget of round 0 (default 18)")
-    tl.add_argument("--round-minutes", type=float, default=7.0,
-                    help="training budget of each later round (default 7)")
-    tl.add_argument("--seed", type=_non_negative_int, default=21)
+    recipe = _loop_recipe_defaults()
+    tl.add_argument("--base-frames", type=_positive_int, default=recipe.base_frames,
+                    help=f"frames of the base data set (default {recipe.base_frames})")
+    tl.add_argument("--loop-frames", type=_positive_int, default=recipe.loop_frames,
+                    help=f"frames of each closed-loop round (default {recipe.loop_frames})")
+    tl.add_argument("--rounds", type=_non_negative_int, default=recipe.rounds,
+                    help=f"DAgger rounds after the first training (default {recipe.rounds})")
+    tl.add_argument("--base-epochs", type=_positive_int, default=recipe.base_epochs,
+                    help=f"epochs of round 0 (default {recipe.base_epochs})")
+    tl.add_argument("--round-epochs", type=_positive_int, default=recipe.round_epochs,
+                    help=f"epochs of each later round (default {recipe.round_epochs})")
+    tl.add_argument("--base-minutes", type=float, default=recipe.base_minutes,
+                    help=f"training budget of round 0 (default {recipe.base_minutes:g})")
+    tl.add_argument("--round-minutes", type=float, default=recipe.round_minutes,
+                    help=f"training budget of each later round (default "
+                         f"{recipe.round_minutes:g})")
+    tl.add_argument("--seed", type=_non_negative_int, default=recipe.seed)
     tl.add_argument("--quiet", action="store_true", help="no progress bars")
     tl.set_defaults(func=_cmd_train_perception_loop)
 

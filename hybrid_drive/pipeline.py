@@ -261,6 +261,7 @@ class Pipeline:
         """Forget all state (planner, hold, filter, controller) before a new drive."""
         self._planner = LaneChangePlanner(self.cognitive.straddle_margin_m)
         self._width = math.nan  # last measured lane width, for ticks without a measurement
+        self._ego = (math.nan, 0)  # perception's last ego-lane offset [m]; filter's lane
         self._fresh = _Freshness(int(round(self.hold_s / self.control_dt_s)), self.control_dt_s,
                                  self.max_reading_age_s)
         if self.estimator is not None:
@@ -290,10 +291,31 @@ class Pipeline:
         self._fresh.images(images)
         return self.perception_model.perceive_images(images)
 
+    def _ego_lane_shift(self, view: LaneView, est) -> int:
+        """+1 / -1 when perception's ego lane became the one to its left / right this tick.
+
+        With a filter, from its crossing and its association of perception's lanes; without,
+        from a jump of the perceived offset by more than half a lane width (the offset is
+        continuous but at a crossing, where it changes sign by a lane width)."""
+        if est is not None:
+            shift = est.lane_shift + est.perception_lane - self._ego[1]
+            self._ego = (math.nan, est.perception_lane)
+            return int(shift)
+        offset = -0.5 * (view.d_m_left + view.d_m_right)
+        last, _ = self._ego
+        if not math.isfinite(offset):
+            return 0
+        self._ego = (offset, 0)
+        width = view.d_m_left - view.d_m_right
+        if not (math.isfinite(last) and math.isfinite(width)) or abs(offset - last) < 0.5 * width:
+            return 0
+        return 1 if offset < last else -1
+
     def _tracked(self, view: LaneView, percept: Percept, est, travelled_m: float) -> LaneView:
         """``view`` with the tracker's confirmed obstacle gaps: a camera's reading is trusted
         when it is fresh (not held, frozen or late) and, with a filter, its lines passed the
-        filter's gate."""
+        filter's gate; the tracks move with a lane crossing."""
+        self.tracker.shift(self._ego_lane_shift(view, est))
         consistent = est.views_consistent if est is not None else (True, True, True)
         trusted = tuple(not np.isnan(percept.x[i]).all() and consistent[i] for i in range(3))
         o_l, o_c, o_r = self.tracker.step((view.o_l, view.o_c, view.o_r), trusted,

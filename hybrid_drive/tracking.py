@@ -9,8 +9,11 @@ confirmation: per camera view (the obstacle of the left, ego and right lane),
   frames whose gaps agree with a stopped or slower obstacle ahead: between the last gap minus
   the distance travelled, less a tolerance, and the last gap plus the tolerance, with the
   tolerance ``gate_m + gate_fraction * gap`` (perception's error grows with distance: eq. 6);
-* a **confirmed obstacle** follows every consistent trusted detection; a trusted frame that
-  sees no obstacle in that lane ends it at once (the car passed it, or changed lanes);
+* a **confirmed obstacle** follows every consistent trusted detection; ``delete_ticks``
+  trusted frames in a row that see no obstacle in that lane end it (the car passed it, or it
+  drove away), and until then it is dead-reckoned as stopped: one missed detection of the
+  car beside the car (a network sees a near obstacle in most frames, not in all) must not
+  free the lane for Algorithm 1's change into it, which Algorithm 2 then carries through;
 * an **untrusted frame** (the camera held after a dropout, a frozen or late frame, or, with the
   lane filter, a frame whose lane lines the filter's gate rejected) changes nothing that is
   confirmed: a confirmed obstacle is dead-reckoned as stopped (its gap shrinks by the distance
@@ -19,7 +22,9 @@ confirmation: per camera view (the obstacle of the left, ego and right lane),
   confirmed it replaces the old (another car cut in, or the first was passed and a farther
   one is seen).
 
-A view whose lane does not exist (gap 0 from eq. 2-6) passes through unchanged.
+A view whose lane does not exist (gap 0 from eq. 2-6) passes through unchanged. The tracks are
+per lane relative to perception's ego lane, so when the car crosses into another lane they move
+one view over with it (``lane_shift``): the obstacle that was ahead is now beside.
 """
 
 from __future__ import annotations
@@ -44,27 +49,34 @@ class TrackerSettings:
     gate_fraction : float
         Part of the tolerance proportional to the gap [-] (an obstacle row error of 1 px is
         about 17 % of the distance at 40 m, eq. 6).
+    delete_ticks : int
+        Consecutive trusted frames without the obstacle before a confirmed one ends [ticks]. 4
+        at 20 Hz holds a passed obstacle 0.2 s longer (the return to its lane waits 2.2 m at
+        40 km/h); a network that misses a near obstacle in a quarter of its frames misses it
+        4 frames in a row in 0.4 % of them, if the misses were independent.
     """
 
     confirm_ticks: int = 3
     gate_m: float = 2.0
     gate_fraction: float = 0.25
+    delete_ticks: int = 4
 
     def __post_init__(self) -> None:
-        require_int_at_least(self, ("confirm_ticks",), 1, "tracker ")
+        require_int_at_least(self, ("confirm_ticks", "delete_ticks"), 1, "tracker ")
         require_positive(self, ("gate_m", "gate_fraction"), "tracker ")
 
 
 class _Track:
-    """One lane's obstacle: the confirmed gap (``inf``: none) and the candidate."""
+    """One lane's obstacle: the confirmed gap (``inf``: none), the candidate, and the trusted
+    frames in a row that have not seen the confirmed one."""
 
-    __slots__ = ("gap", "candidate", "count")
+    __slots__ = ("gap", "candidate", "count", "misses")
 
     def __init__(self) -> None:
         self.clear()
 
     def clear(self) -> None:
-        self.gap, self.candidate, self.count = math.inf, math.inf, 0
+        self.gap, self.candidate, self.count, self.misses = math.inf, math.inf, 0, 0
 
 
 class ObstacleTracker:
@@ -86,6 +98,17 @@ class ObstacleTracker:
     def _agrees(self, previous: float, gap: float, travelled: float) -> bool:
         tol = self.settings.gate_m + self.settings.gate_fraction * previous
         return previous - travelled - tol <= gap <= previous + tol
+
+    def shift(self, lanes: int) -> None:
+        """Move the tracks with a lane crossing: ``lanes`` +1 / -1 when perception's ego lane
+        became the one to its left / right (the left view's obstacle is now ahead, the one
+        ahead beside on the right), 0 for none."""
+        if lanes == 1:
+            self._tracks = [_Track(), self._tracks[0], self._tracks[1]]
+        elif lanes == -1:
+            self._tracks = [self._tracks[1], self._tracks[2], _Track()]
+        elif lanes:
+            self.reset()
 
     def step(self, gaps: tuple[float, float, float], trusted: tuple[bool, bool, bool],
              exists: tuple[bool, bool, bool], travelled_m: float) -> tuple[float, float, float]:
@@ -119,9 +142,13 @@ class ObstacleTracker:
             if not ok or math.isnan(gap):
                 track.gap, track.candidate, track.count = coasted, math.inf, 0
             elif math.isinf(gap):
-                track.clear()
+                track.misses += 1
+                if not math.isfinite(coasted) or track.misses >= self.settings.delete_ticks:
+                    track.clear()
+                else:
+                    track.gap, track.candidate, track.count = coasted, math.inf, 0
             elif math.isfinite(track.gap) and self._agrees(track.gap, gap, travelled):
-                track.gap, track.candidate, track.count = gap, math.inf, 0
+                track.gap, track.candidate, track.count, track.misses = gap, math.inf, 0, 0
             else:
                 if track.count and self._agrees(track.candidate, gap, travelled):
                     track.count += 1
@@ -130,7 +157,7 @@ class ObstacleTracker:
                 track.candidate = gap
                 track.gap = coasted
                 if track.count >= self.settings.confirm_ticks:
-                    track.gap, track.candidate, track.count = gap, math.inf, 0
+                    track.gap, track.candidate, track.count, track.misses = gap, math.inf, 0, 0
             out.append(track.gap)
         return out[0], out[1], out[2]
 

@@ -61,10 +61,10 @@ class LoopRecipe:
     base_frames: int = 8000
     loop_frames: int = 1500
     rounds: int = 2
-    base_epochs: int = 10
-    round_epochs: int = 3
-    base_minutes: float = 18.0
-    round_minutes: float = 7.0
+    base_epochs: int = 14
+    round_epochs: int = 4
+    base_minutes: float = 22.0
+    round_minutes: float = 9.0
     loop_controllers: tuple = ("driver", "lstm", "arbiter")
     perturb_fraction: float = 0.3
     augment_fraction: float = 0.1

@@ -27,11 +27,47 @@ def test_a_stopped_car_is_confirmed_after_confirm_ticks_and_followed():
     assert out[n - 1:] == gaps[n - 1:]
 
 
-def test_a_trusted_clear_reading_ends_an_obstacle_at_once():
+def test_delete_ticks_trusted_clear_readings_end_an_obstacle_and_fewer_do_not():
+    """Missed detections of a confirmed obstacle dead-reckon it as stopped; ``delete_ticks``
+    clear frames in a row end it."""
+    n = TrackerSettings().delete_ticks
     tracker = ObstacleTracker()
     for k in range(5):
-        _ego(tracker, 30.0 - V * DT * k)
-    assert _ego(tracker, INF) == INF
+        gap = _ego(tracker, 30.0 - V * DT * k)
+    out = [_ego(tracker, INF) for _ in range(n)]
+    assert out[:-1] == pytest.approx([gap - V * DT * k for k in range(1, n)])
+    assert out[-1] == INF
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.booleans(), min_size=20, max_size=80))
+def test_a_car_beside_missed_in_fewer_than_delete_ticks_frames_in_a_row_stays(seen):
+    """A stopped car alongside (gap about 1 m), detected in some frames only: unless
+    ``delete_ticks`` frames in a row miss it, the lane stays blocked (never ``inf``)."""
+    s = TrackerSettings()
+    tracker = ObstacleTracker(s)
+    for _ in range(s.confirm_ticks):
+        tracker.step((INF, INF, 1.0), ALL, ALL, 0.0)
+    run = 0
+    for hit in seen:
+        run = 0 if hit else run + 1
+        o_r = tracker.step((INF, INF, 1.0 if hit else INF), ALL, ALL, V * DT)[2]
+        assert (o_r == INF) == (run >= s.delete_ticks)
+        if run >= s.delete_ticks:
+            break
+
+
+def test_tracks_move_one_view_over_with_a_lane_crossing():
+    """The car ahead becomes the car on the right when the car crosses into the left lane,
+    and the left lane's car the one ahead; back again on the crossing to the right."""
+    tracker = ObstacleTracker()
+    for k in range(TrackerSettings().confirm_ticks):
+        out = tracker.step((40.0, 20.0, INF), ALL, ALL, 0.0)
+    assert out == (40.0, 20.0, INF)
+    tracker.shift(1)
+    assert tracker.step((INF, 40.0, 20.0), ALL, ALL, 0.0) == (INF, 40.0, 20.0)
+    tracker.shift(-1)
+    assert tracker.step((40.0, 20.0, INF), ALL, ALL, 0.0) == (40.0, 20.0, INF)
 
 
 def test_untrusted_frames_dead_reckon_a_confirmed_obstacle_and_confirm_nothing():
@@ -80,7 +116,8 @@ def test_detections_that_never_agree_for_confirm_ticks_in_a_row_never_count(tick
 
 @pytest.mark.parametrize("kwargs, match", [({"confirm_ticks": 0}, "confirm_ticks"),
                                            ({"gate_m": -1.0}, "gate_m"),
-                                           ({"gate_fraction": math.nan}, "gate_fraction")])
+                                           ({"gate_fraction": math.nan}, "gate_fraction"),
+                                           ({"delete_ticks": 0}, "delete_ticks")])
 def test_settings_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TrackerSettings(**kwargs)

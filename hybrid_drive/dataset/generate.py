@@ -135,7 +135,15 @@ class GenerateSettings:
 
 
 def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
-    """A random scenario of ``scene_class`` that lasts at least ``seconds`` of driving."""
+    """A random scenario of ``scene_class`` that lasts at least ``seconds`` of driving.
+
+    Slower traffic in any lane (a quarter of it trucks of 10-18 m), half the time a stopped
+    car revealed ahead in the car's lane, and in a third of the drives a stopped block of
+    15-60 m in a lane beside the car's (road works, the cone lines of a lane-change course):
+    the car drives past its flank, which a side camera sees with the contact row clipped to
+    the visible ground for the block's whole length (an obstacle beside the car must not
+    vanish from the map while the car is next to it).
+    """
     from ..sim import NavEvent, ObstacleSpec, RoadSpec, Scenario, Segment
 
     highway = scene_class == "highway"
@@ -155,10 +163,17 @@ def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
     obstacles = []
     traffic = {"highway": 1, "moderate_urban": 2, "heavy_urban": 4}[scene_class]
     for _ in range(int(rng.integers(0, traffic + 1))):
+        length = float(rng.uniform(10.0, 18.0) if rng.random() < 0.25 else rng.uniform(4.0, 5.0))
         obstacles.append(ObstacleSpec(lane=int(rng.integers(0, lanes)),
-                                      distance_m=float(rng.uniform(25.0, 120.0)),
+                                      distance_m=float(rng.uniform(25.0, 120.0)) + length,
                                       speed_mps=float(speed * rng.uniform(0.7, 0.95)),
-                                      length_m=float(rng.uniform(4.0, 5.0))))
+                                      length_m=length))
+    if rng.random() < 0.35:  # a stopped block beside the car's lane, passed along its length
+        beside = [lane for lane in (start_lane - 1, start_lane + 1) if 0 <= lane < lanes]
+        length = float(rng.uniform(15.0, 60.0))
+        obstacles.append(ObstacleSpec(lane=int(rng.choice(beside)),
+                                      distance_m=float(rng.uniform(20.0, 100.0)) + length,
+                                      length_m=length))
     if rng.random() < 0.5:
         t0 = float(rng.uniform(0.0, max(seconds - 4.0, 0.5)))
         obstacles.append(ObstacleSpec(lane=start_lane, distance_m=float(rng.uniform(60.0, 150.0)),
