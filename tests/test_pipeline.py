@@ -16,7 +16,7 @@ from hybrid_drive.sim import BUILTIN_SCENARIOS, Road
 from hybrid_drive.sim.road import RoadSpec
 from hybrid_drive.sim.labels import exact_labels
 from hybrid_drive.sim.render import Renderer
-from hybrid_drive.sim.scene import Scene
+from hybrid_drive.sim.scene import Scene, SceneVehicle
 from hybrid_drive.sim.scenery import make_scenery
 from hybrid_drive.tracking import ObstacleTracker
 from hybrid_drive.types import Intention
@@ -132,3 +132,39 @@ def test_no_lane_change_begins_on_an_unhealthy_map():
     out = pipe.step(1.65, percept=Percept(dark, blocked.lane, blocked.obstacle), **reading)
     assert out.view.o_c < 20.0 and out.started_change is None
     assert out.plan.intention == Intention.BRAKE_STAY
+
+
+@pytest.mark.parametrize("with_filter", [False, True])
+def test_the_car_ahead_is_the_car_on_the_right_after_a_change_to_the_left(with_filter):
+    """A stopped car 40 m ahead in the middle lane; the car slides into the left lane. From
+    the tick perception's ego lane switches, the tracker reports that car on the right (not a
+    phantom ahead for delete_ticks, nor a right lane free until it is confirmed again)."""
+    road = Road(RoadSpec(lanes=3, lane_width_m=3.5))
+    stopped = (SceneVehicle(190.0, road.lane_centre_d(1), lane=1),)
+    vp = default_vehicle()
+    kf = LaneKalmanFilter(CameraRig(), vp.wheelbase_m, vp.cg_to_rear_m) if with_filter else None
+    pipe = Pipeline(make_controller("nmpc"), estimator=kf)
+    d0, width, v, dt = road.lane_centre_d(1), 3.5, 10.0, 0.05
+    length = 40.0  # a cosine lane change over 40 m: heading up to 0.14 rad
+
+    def pose(s):
+        """(d, heading, yaw rate) of the change beginning at s = 110 m."""
+        u = min(1.0, max(0.0, (s - 110.0) / length))
+        inside = 0.0 < u < 1.0
+        slope = 0.5 * width * math.pi / length * math.sin(math.pi * u) * inside
+        bend = 0.5 * width * (math.pi / length) ** 2 * math.cos(math.pi * u) * inside
+        return d0 + 0.5 * width * (1 - math.cos(math.pi * u)), math.atan(slope), v * bend
+
+    crossing = None
+    for k in range(100):
+        s = 100.0 + v * dt * k
+        d, heading, yaw_rate = pose(s)
+        percept = exact_labels(Scene.at(road, s, d, heading, stopped), pipe.rig)
+        out = pipe.step(dt * k, percept=percept, speed=v, yaw_rate=yaw_rate, steer=0.0)
+        if k >= 5 and d < d0 + 0.5 * width:
+            assert math.isfinite(out.view.o_c) and out.view.o_r == math.inf, k
+        if d > d0 + 0.5 * width and crossing is None:
+            crossing = k
+        if crossing is not None and k > crossing:  # the filter may see it a tick late
+            assert out.view.o_c == math.inf and math.isfinite(out.view.o_r), k
+    assert crossing is not None
