@@ -23,8 +23,9 @@ a data set:
   the contact row in pixels (the paper evaluates in pixels); their distributions as a
   histogram (the paper's figure "Distributions of the distance errors"). Also detection
   within ``DETECTION_RANGE_M`` (of the views that see their lane and an obstacle that near),
-  false alarms (the share of obstacle-free views that report one) and the relative range
-  error by range (``RANGE_BINS_M``) beside what half a pixel of contact row allows there
+  false alarms (the share of obstacle-free views that report one), and by range
+  (``RANGE_BINS_M``; its first bin holds the vehicles beside the car) the share detected and
+  the relative range error beside what half a pixel of contact row allows there
   (Stein, Mano & Shashua 2003: dZ / Z = Z dy / (f H)).
 - **Lane points**: the error of the predicted boundary lines [px] at the bottom row and at the
   look-ahead row (where the boundary criterion measures them; rows 0 of X lie above the
@@ -54,7 +55,7 @@ MAX_RANGE_M = 250.0
 #: Obstacles nearer than this count for the detection rate [m].
 DETECTION_RANGE_M = 60.0
 #: Edges of the range bins of the range-error table [m].
-RANGE_BINS_M = (0.0, 20.0, 40.0, 60.0, 100.0, 250.0)
+RANGE_BINS_M = (0.0, 10.0, 20.0, 40.0, 60.0, 100.0, 250.0)
 
 
 def ground_row(camera: Camera, distance_m: float) -> float:
@@ -134,6 +135,7 @@ class _Group:
         self.point_errors = []                 # px, bottom and look-ahead rows
         self.headings = []                     # (true, predicted) of the middle view [rad]
         self.ranges = []                       # (true range [m], relative error)
+        self.sightings = []                    # (true range [m], detected) of every obstacle
 
     def summary(self, thresholds: tuple) -> dict:
         fs = np.array(self.fs) if self.fs else np.zeros((0, 3))
@@ -171,13 +173,19 @@ class _Group:
         return out
 
     def range_table(self, focal_px: float, height_m: float) -> list[dict]:
-        """Median relative range error per range bin, with the half-pixel floor."""
+        """Per range bin: the share of the obstacles detected, and the median relative range
+        error of the detections, with the half-pixel floor."""
         r = np.array(self.ranges) if self.ranges else np.zeros((0, 2))
+        seen = np.array(self.sightings) if self.sightings else np.zeros((0, 2))
         rows = []
         for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]):
             sel = (r[:, 0] >= lo) & (r[:, 0] < hi) if len(r) else np.zeros(0, bool)
+            there = (seen[:, 0] >= lo) & (seen[:, 0] < hi) if len(seen) else np.zeros(0, bool)
             mid = 0.5 * (lo + hi)
-            rows.append({"range_m": [lo, hi], "detections": int(sel.sum()),
+            rows.append({"range_m": [lo, hi], "obstacles": int(there.sum()),
+                         "detection_rate": float(seen[there, 1].mean()) if there.any()
+                         else math.nan,
+                         "detections": int(sel.sum()),
                          "rel_error_median": float(np.median(r[sel, 1])) if sel.any()
                          else math.nan,
                          "half_pixel_floor_at_middle": mid * 0.5 / (focal_px * height_m)})
@@ -285,6 +293,8 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                     g.near_hits += int(near and bool(pred.obstacle[v]))
                     g.clear_views += int(not obstacle[v])
                     g.false_alarms += int(not obstacle[v] and bool(pred.obstacle[v]))
+                if obstacle[v]:
+                    rows[0].sightings.append((o_true, float(bool(pred.obstacle[v]))))
                 if measured:
                     o_pred = obstacle_depth(cam, pred.x[v, 4])
                     rel = abs(o_pred - o_true) / o_true if math.isfinite(o_pred) else math.inf
@@ -369,12 +379,15 @@ def markdown_tables(report: dict) -> str:
                  f"heading read at {extra['heading_read_slope']:.3f} of the true one (median "
                  f"error {extra['heading_error_rad_median']:.4f} rad).")
     if report.get("range_errors"):
-        lines += ["", "**Range error by range** (median relative error of the detected "
-                  "obstacles; floor: half a pixel of contact row at the bin's middle)", "",
-                  "| range [m] | detections | median error [%] | half-pixel floor [%] |",
-                  "|---|---|---|---|"]
+        lines += ["", "**Obstacles by range** (true obstacles in views that see their lane, the "
+                  "share detected; median relative range error of the detections; floor: half "
+                  "a pixel of contact row at the bin's middle; 0-10 m holds the vehicles beside "
+                  "the car, contact row clipped to the visible ground)", "",
+                  "| range [m] | obstacles | detected [%] | detections | median error [%] | "
+                  "half-pixel floor [%] |", "|---|---|---|---|---|---|"]
         for r in report["range_errors"]:
-            lines.append(f"| {r['range_m'][0]:g}-{r['range_m'][1]:g} | {r['detections']} | "
+            lines.append(f"| {r['range_m'][0]:g}-{r['range_m'][1]:g} | {r['obstacles']} | "
+                         f"{pct(r['detection_rate'])} | {r['detections']} | "
                          f"{pct(r['rel_error_median'])} | "
                          f"{pct(r['half_pixel_floor_at_middle'])} |")
     return "\n".join(lines) + "\n"
