@@ -28,8 +28,9 @@ The NMPC drives with R79's comfort envelope (0.8 m/s^2, approach angle 0.18 rad)
 arbiter has given it the car and its own plan of the tick fails the same path check (an
 obstacle too close for that envelope, typically after a learned command drifted the wrong way),
 an emergency NMPC with a wider envelope (``emergency_lateral_accel_mps2``,
-``emergency_heading_rad``; stepped every tick beside it, so it is warm and plans from the
-command sent) drives instead, for as long as the comfort plan fails (``diag_emergency``).
+``emergency_heading_rad``; solved from the first tick of a conflict on, cold from a rollout
+and warm after, so it has converged by the time it may drive; its delay compensation follows
+the commands sent on every tick) drives instead, for as long as the comfort plan fails (``diag_emergency``).
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
 the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents
@@ -375,12 +376,18 @@ class Arbiter:
         mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
         mpc_failed = injected or (mpc_status != 0 and x_act is not None) \
             or not math.isfinite(mpc_cmd.steer)
-        emergency_cmd = None
-        if self.emergency is not None and not injected:
-            emergency_cmd = self.emergency.step(mpc_obs)
-            if int(emergency_cmd.diagnostics.get("status", 0)) != 0 \
-                    or not math.isfinite(emergency_cmd.steer):
-                emergency_cmd = None
+        # the emergency NMPC solves only from the first tick of a conflict on (it cannot drive
+        # before emergency_ticks of them) and while it drives: a third solve less on most ticks
+        emergency_cmd, stepped = None, False
+
+        def solve_emergency():
+            cmd = self.emergency.step(mpc_obs)
+            ok = int(cmd.diagnostics.get("status", 0)) == 0 and math.isfinite(cmd.steer)
+            return cmd if ok else None
+
+        can_swerve = self.emergency is not None and not injected
+        if can_swerve and (self._emergency or self._conflict_ticks > 0):
+            emergency_cmd, stepped = solve_emergency(), True
         if mpc_failed and self._emergency and emergency_cmd is not None:
             mpc_failed = False  # outside its envelope the comfort solve may fail: no matter
 
@@ -423,7 +430,8 @@ class Arbiter:
         # obstacles, wrong lanes) a swerve does more harm than the comfort plan. Once engaged
         # it drives until the comfort plan is clean again (any violation keeps it): it has
         # taken the car outside the comfort envelope, and must bring it back
-        planning = state == MPC and not health and emergency_cmd is not None
+        planning = state == MPC and not health and can_swerve \
+            and (emergency_cmd is not None or not stepped)
         violation = self.plan_violation(self.mpc, obs) if planning else ""
         if self._emergency:
             self._emergency = bool(violation)
@@ -431,6 +439,9 @@ class Arbiter:
         else:
             self._conflict_ticks = self._conflict_ticks + 1 if violation == "obstacle" else 0
             self._emergency = self._conflict_ticks >= s.emergency_ticks
+        if self._emergency and not stepped:  # emergency_ticks 1: the conflict's first tick
+            emergency_cmd, stepped = solve_emergency(), True
+        self._emergency = self._emergency and emergency_cmd is not None
         emergency = self._emergency
         if emergency:
             mpc_cmd = emergency_cmd
@@ -456,8 +467,10 @@ class Arbiter:
         self._state = state
         self._last_sent = u
         self.mpc.sent_instead(u)
-        if self.emergency is not None:
+        if stepped:
             self.emergency.sent_instead(u)
+        elif self.emergency is not None:
+            self.emergency.idle(obs, u)
         diag = {"learned_steer": u_learned, "mpc_steer": float(mpc_cmd.steer),
                 "emergency": int(emergency),
                 "arbiter_state": state, "reason": reason, "learned_safe": int(not unsafe),

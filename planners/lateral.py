@@ -286,6 +286,18 @@ class RecedingHorizon:
             self._last_u = u
             self.in_flight.replace_last(u)
 
+    def idle(self, obs: ControlObservation, u: float) -> None:
+        """A tick without a solve (an arbiter that needs no plan of this controller now): ``u``
+        went to the car. The delay compensation goes on from it; the plan and the warm start
+        are dropped, so the next solve starts cold (from a rollout that meets the dynamics)."""
+        if self._last_u is None:
+            self.in_flight.reset(obs.steer)
+        self.in_flight.sent(u)
+        self._last_u = u
+        self._plan_u = None
+        self.plan = None
+        self._reset_solver()
+
     def hold_plan(self, obs: ControlObservation, reason: str) -> SteeringCommand:
         """The tick's command without a solve, as after a failed one (``status`` 1): the last
         good plan's next command, else the curve's feed-forward."""
