@@ -30,7 +30,8 @@ obstacle too close for that envelope, typically after a learned command drifted 
 an emergency NMPC with a wider envelope (``emergency_lateral_accel_mps2``,
 ``emergency_heading_rad``; solved from the first tick of a conflict on, cold from a rollout
 and warm after, so it has converged by the time it may drive; its delay compensation follows
-the commands sent on every tick) drives instead, for as long as the comfort plan fails (``diag_emergency``).
+the commands sent on every tick) drives instead, for as long as the comfort plan fails
+(``diag_emergency``).
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
 the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents

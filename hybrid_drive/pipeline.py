@@ -261,7 +261,9 @@ class Pipeline:
         """Forget all state (planner, hold, filter, controller) before a new drive."""
         self._planner = LaneChangePlanner(self.cognitive.straddle_margin_m)
         self._width = math.nan  # last measured lane width, for ticks without a measurement
-        self._ego = (math.nan, 0)  # perception's last ego-lane offset [m]; filter's lane
+        # without a filter, perception's last ego-lane offset [m]; with one, perception's lane
+        # relative to the filter's after the last tick (LaneEstimate.perception_lane)
+        self._ego = (math.nan, 0)
         self._fresh = _Freshness(int(round(self.hold_s / self.control_dt_s)), self.control_dt_s,
                                  self.max_reading_age_s)
         if self.estimator is not None:
