@@ -296,31 +296,22 @@ class Pipeline:
     def _ego_lane_shift(self, view: LaneView, est) -> int:
         """+1 / -1 when perception's ego lane became the one to its left / right this tick.
 
-        The perceived offset must change sign (from the left of the lane's centre to the right
-        of the next one's, or back) and, with a filter, the filter must see the same crossing
-        (its own, or its association of perception's lanes); without one, the offset must
-        jump by more than half a lane width. The filter alone is not enough: while it is
-        mislocked during a crossing its association can swing back and forth, and each swing
-        would move the obstacles between the views."""
-        offset = -0.5 * (view.d_m_left + view.d_m_right)
-        last, lane = self._ego
+        With a filter, from its crossing and its association of perception's lanes; without,
+        from a jump of the perceived offset by more than half a lane width (the offset is
+        continuous but at a crossing, where it changes sign by a lane width)."""
         if est is not None:
-            seen = est.lane_shift + est.perception_lane - lane
-            lane = est.perception_lane
-        else:
-            width = view.d_m_left - view.d_m_right
-            seen = 0
-            if math.isfinite(width) and abs(offset - last) > 0.5 * width:
-                seen = 1 if offset < last else -1
+            shift = est.lane_shift + est.perception_lane - self._ego[1]
+            self._ego = (math.nan, est.perception_lane)
+            return int(shift)
+        offset = -0.5 * (view.d_m_left + view.d_m_right)
+        last, _ = self._ego
         if not math.isfinite(offset):
-            self._ego = (last, lane)
             return 0
-        self._ego = (offset, lane)
-        if seen == 1 and last > 0.0 > offset:
-            return 1
-        if seen == -1 and last < 0.0 < offset:
-            return -1
-        return 0
+        self._ego = (offset, 0)
+        width = view.d_m_left - view.d_m_right
+        if not (math.isfinite(last) and math.isfinite(width)) or abs(offset - last) < 0.5 * width:
+            return 0
+        return 1 if offset < last else -1
 
     def _tracked(self, view: LaneView, percept: Percept, est, travelled_m: float) -> LaneView:
         """``view`` with the tracker's confirmed obstacle gaps: a camera's reading is trusted
