@@ -160,8 +160,8 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["rows"].exists(),
 def test_committed_weights_read_unseen_frames(unseen, tmp_path):
     """The committed weights on 42 frames of an unseen seed: boundary precision, point error,
     heading read and obstacles near the held-out figures of docs/perception.md (1,050 frames:
-    boundary precision 0.78 at 5 px, 1.5 px, heading 1.03, free-space F1 0.94, obstacle flag
-    0.77), with a margin for so few frames, so that broken or swapped weights fail (the
+    boundary precision 0.77 at 5 px, 1.5 px, heading 1.02, free-space F1 0.94, obstacle flag
+    0.75), with a margin for so few frames, so that broken or swapped weights fail (the
     paper's network reads the heading at 0.31 and the points to 3.4 px)."""
     assert main(["evaluate", "perception", "--data", str(unseen), "--out", str(tmp_path / "ev"),
                  "--quiet"]) == 0
