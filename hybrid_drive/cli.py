@@ -705,21 +705,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder of the stages (data sets, round weights); kept for --resume")
     tl.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
     recipe = _loop_recipe_defaults()
-    tl.add_argument("--base-frames", type=_positive_int, default=recipe.base_frames,
-                    help=f"frames of the base data set (default {recipe.base_frames})")
-    tl.add_argument("--loop-frames", type=_positive_int, default=recipe.loop_frames,
-                    help=f"frames of each closed-loop round (default {recipe.loop_frames})")
-    tl.add_argument("--rounds", type=_non_negative_int, default=recipe.rounds,
-                    help=f"DAgger rounds after the first training (default {recipe.rounds})")
-    tl.add_argument("--base-epochs", type=_positive_int, default=recipe.base_epochs,
-                    help=f"epochs of round 0 (default {recipe.base_epochs})")
-    tl.add_argument("--round-epochs", type=_positive_int, default=recipe.round_epochs,
-                    help=f"epochs of each later round (default {recipe.round_epochs})")
-    tl.add_argument("--base-minutes", type=float, default=recipe.base_minutes,
-                    help=f"training budget of round 0 (default {recipe.base_minutes:g})")
-    tl.add_argument("--round-minutes", type=float, default=recipe.round_minutes,
-                    help=f"training budget of each later round (default "
-                         f"{recipe.round_minutes:g})")
+    for flag, kind, what in (
+            ("base-frames", _positive_int, "frames of the base data set"),
+            ("loop-frames", _positive_int, "frames of each closed-loop round"),
+            ("rounds", _non_negative_int, "DAgger rounds after the first training"),
+            ("base-epochs", _positive_int, "epochs of round 0"),
+            ("round-epochs", _positive_int, "epochs of each later round"),
+            ("base-minutes", float, "training budget of round 0"),
+            ("round-minutes", float, "training budget of each later round")):
+        default = getattr(recipe, flag.replace("-", "_"))
+        tl.add_argument(f"--{flag}", type=kind, default=default,
+                        help=f"{what} (default {default:g})")
     tl.add_argument("--seed", type=_non_negative_int, default=recipe.seed)
     tl.add_argument("--quiet", action="store_true", help="no progress bars")
     tl.set_defaults(func=_cmd_train_perception_loop)
