@@ -354,7 +354,7 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["paper"].exists(),
 def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
     """A freshly generated set (a seed the training never saw), 21 frames: the committed
     weights' held-out figures (docs/perception.md, 1050 frames: free-space F1 0.93, boundary
-    precision at 10 px 0.65, obstacle accuracy 0.78) with a margin, so that broken or swapped
+    precision at 10 px 0.65, obstacle accuracy 0.73) with a margin, so that broken or swapped
     weights fail. They are below the issue's targets; see docs/perception.md."""
     assert main(["evaluate", "perception", "--data", str(small_data), "--arch", "paper",
                  "--precision", "fp32", "--out", str(tmp_path / "ev"), "--quiet"]) == 0
