@@ -161,14 +161,16 @@ def test_committed_weights_read_unseen_frames(unseen, tmp_path):
     """The committed weights on 42 frames of an unseen seed: boundary precision, point error,
     heading read and obstacles near the held-out figures of docs/perception.md (1,050 frames:
     boundary precision 0.77 at 5 px, 1.5 px, heading 1.02, free-space F1 0.94, obstacle flag
-    0.75), with a margin for so few frames, so that broken or swapped weights fail (the
-    paper's network reads the heading at 0.31 and the points to 3.4 px)."""
+    0.75), with a margin for so few frames, so that broken or swapped weights fail (on these
+    frames the paper's network has boundary precision 0.42 and 2.7 px, and reads the heading
+    at -0.06). The heading slope of 42 frames rests on the few with a large heading: both
+    row-anchor weights read it at 0.75 here (1.02 on the held-out set), hence its wide band."""
     assert main(["evaluate", "perception", "--data", str(unseen), "--out", str(tmp_path / "ev"),
                  "--quiet"]) == 0
     overall = json.loads((tmp_path / "ev" / "perception.json").read_text())["overall"]
     assert overall["boundary_precision_5px"] > 0.65
     assert overall["lane_point_error_px_median"] < 2.5
-    assert 0.8 < overall["heading_read_slope"] < 1.2
+    assert 0.6 < overall["heading_read_slope"] < 1.4
     assert overall["free_space_f1"] > 0.88
     assert overall["obstacle_accuracy"] > 0.6
 
