@@ -45,8 +45,9 @@ unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corru
 can send Algorithm 2's target off the road), also trigger the minimal-risk manoeuvre: neither
 controller can be given the target then. Its steering is the NMPC on the ego lane's centre
 (the LQR law if the NMPC failed), within ``minimal_risk_steer_rad`` of the curve's
-feed-forward, and the speed command is capped at 0. Switching back to the learned policy needs ``return_ticks`` consecutive
-safe ticks (hysteresis); the switch to the NMPC is immediate. Hand-over without a steering
+feed-forward, and the speed command is capped at 0. Switching back to the learned policy
+needs ``return_ticks`` consecutive safe ticks (hysteresis); the switch to the NMPC is
+immediate. Hand-over without a steering
 jerk: the NMPC always plans from the command actually sent, within its rate limit
 (:meth:`~hybrid_drive.planners.lateral.RecedingHorizon.sent_instead`); a hand-back to the
 learned policy moves at ``handover_rate_radps`` until it meets the learned command.
