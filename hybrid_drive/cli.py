@@ -423,13 +423,6 @@ def _cmd_train_perception(args) -> int:
     return 0
 
 
-def _loop_recipe_defaults():
-    """The recipe's defaults, for the help texts (the module imports no torch)."""
-    from .models.perception_loop import LoopRecipe
-
-    return LoopRecipe()
-
-
 def _cmd_train_perception_loop(args) -> int:
     from .dataset import DatasetError
     from .models.perception_cnn import PerceptionError
@@ -704,7 +697,9 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--work", type=Path, required=True,
                     help="folder of the stages (data sets, round weights); kept for --resume")
     tl.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    recipe = _loop_recipe_defaults()
+    from .models.perception_loop import LoopRecipe  # its defaults, for the help (no torch)
+
+    recipe = LoopRecipe()
     for flag, kind, what in (
             ("base-frames", _positive_int, "frames of the base data set"),
             ("loop-frames", _positive_int, "frames of each closed-loop round"),

@@ -227,10 +227,10 @@ def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: Perception
     """Augmented images as the network's input and their labels (see the module notes)."""
     from hybrid_drive.augment import displaced_camera, viewpoint_transform
 
-    images = batch.images.copy()
     x = batch.x.copy()
-    if arch.kind == "rows":
-        return photometric(bgr_to_input(images), settings, rng), x
+    if arch.kind == "rows":  # bgr_to_input makes its own copy: the batch stays as it was
+        return photometric(bgr_to_input(batch.images), settings, rng), x
+    images = batch.images.copy()  # the viewpoint transform writes into it
     for i in np.flatnonzero(rng.random(len(batch)) < settings.viewpoint_p):
         camera = rig.cameras[int(batch.views[i])]
         target = displaced_camera(camera, rng.uniform(-1, 1) * settings.viewpoint_lateral_m,
