@@ -67,7 +67,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._checks import require_int_at_least, require_non_negative, require_positive
-from .controllers import register
 from .types import ControlObservation, SteeringCommand
 
 MODES = ("simplex", "learned-only", "mpc-only")
@@ -503,36 +502,35 @@ class Arbiter:
         return float(u_ff - k @ x)
 
 
-def make_arbiter(context, mode: str = "simplex") -> Arbiter:
-    """The arbiter of ``mode`` for a :class:`~hybrid_drive.controllers.ControllerContext`;
-    options: ``arbiter_settings``, ``policy_weights``, ``nmpc_settings``, ``faults``."""
-    from .controllers import make_controller
-    from .planners.lqr import LQR
-    from .planners.nmpc import NMPCSettings, NonlinearMPC
+def make_arbiter(learned, vehicle, control_dt_s: float,
+                 settings: ArbiterSettings | None = None, nmpc_settings=None,
+                 faults=None) -> Arbiter:
+    """The arbiter around ``learned``, with its NMPC fallback, recovery and emergency NMPCs
+    and the LQR lane hold built from ``nmpc_settings``.
 
-    opts = context.options
-    settings = replace(opts.get("arbiter_settings", ArbiterSettings()), mode=mode)
-    nmpc_settings = opts.get("nmpc_settings", NMPCSettings())
-    learned = make_controller("lstm", context)
-    mpc = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
-    recovery = NonlinearMPC(context.vehicle, context.control_dt_s, nmpc_settings)
-    emergency = NonlinearMPC(context.vehicle, context.control_dt_s, replace(
+    Parameters
+    ----------
+    learned : SteeringController
+        The learned policy the arbiter passes while it is safe.
+    vehicle : VehicleParams
+    control_dt_s : float
+        Control period [s].
+    settings : ArbiterSettings, optional
+        Its ``mode`` picks simplex, learned-only or mpc-only.
+    nmpc_settings : NMPCSettings, optional
+    faults : FaultPlan, optional
+        The run's fault plan (the policy and NMPC faults act here).
+    """
+    from .planners.lqr import LQR
+    from .planners.nmpc import NonlinearMPC
+    from .planners.settings import NMPCSettings
+
+    settings = settings or ArbiterSettings()
+    nmpc_settings = nmpc_settings or NMPCSettings()
+    mpc = NonlinearMPC(vehicle, control_dt_s, nmpc_settings)
+    recovery = NonlinearMPC(vehicle, control_dt_s, nmpc_settings)
+    emergency = NonlinearMPC(vehicle, control_dt_s, replace(
         nmpc_settings, max_lateral_accel_mps2=settings.emergency_lateral_accel_mps2,
         max_heading_rad=settings.emergency_heading_rad)) if settings.emergency else None
-    return Arbiter(learned, mpc, recovery, LQR(context.vehicle, context.control_dt_s),
-                   context.vehicle, settings, opts.get("faults"), emergency)
-
-
-@register("arbiter")
-def _simplex(context):
-    return make_arbiter(context, "simplex")
-
-
-@register("arbiter-learned-only")
-def _learned_only(context):
-    return make_arbiter(context, "learned-only")
-
-
-@register("arbiter-mpc-only")
-def _mpc_only(context):
-    return make_arbiter(context, "mpc-only")
+    return Arbiter(learned, mpc, recovery, LQR(vehicle, control_dt_s), vehicle, settings,
+                   faults, emergency)

@@ -100,12 +100,12 @@ def run_bench(repeats: int = 5) -> dict:
         The same figures with the network in bfloat16 on PyTorch (None without bfloat16
         kernels).
     """
-    from .controllers import make_controller
+    from .registry import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
     from .sim.road import Road
     from .types import SPEED, STATE_SIZE
 
-    from .sim.perception import make_perception
+    from .registry import make_perception
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
     controller = make_controller("driver")
@@ -178,9 +178,9 @@ def _control_tick(repeats: int) -> dict:
     """``control_tick_ms_*``, ``control_tick_ms_*_bf16`` and ``control_tick_ms_*_onnx`` (see
     :func:`run_bench`): the drive is recorded and its images rendered once, then replayed with
     the network on PyTorch (float32, then bfloat16) and on ONNX Runtime."""
-    from .controllers import make_controller
+    from .registry import make_controller
     from .models.export import use_onnx_runtime
-    from .models.perception_cnn import bf16_kernels
+    from .models.perception_cnn import bf16_kernels, load_perception
     from .pipeline import Pipeline
     from .sim import BUILTIN_SCENARIOS, simulate
     from .sim.render import Renderer
@@ -190,7 +190,7 @@ def _control_tick(repeats: int) -> dict:
     records = []
     result = simulate(scenario, make_controller("arbiter"), seed=0,
                       observer=records.append)
-    pipe = Pipeline(make_controller("arbiter"), perception_model="default")
+    pipe = Pipeline(make_controller("arbiter"), perception_model=load_perception())
     renderer = Renderer(pipe.rig, make_scenery(result.road, "highway", "clear",
                                                np.random.default_rng(0), traffic=False))
     rng = np.random.default_rng(0)
@@ -325,17 +325,18 @@ def _kf_step_us(repeats: int) -> float:
 
 
 def _mpc_solve_ms() -> dict:
-    from .controllers import ControllerContext, make_controller
+    from .config import RunConfig
+    from .registry import ControllerContext, make_controller
     from .sim import BUILTIN_SCENARIOS, simulate
-    from .planners.nmpc import NMPCSettings
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
     times = {}
-    for key, name, options in (
+    for key, name, settings in (
             ("nmpc", "nmpc", {}),
-            ("nmpc_ipopt", "nmpc", {"nmpc_settings": NMPCSettings(solver="ipopt")}),
+            ("nmpc_ipopt", "nmpc", {"nmpc.solver": "ipopt"}),
             ("lmpc", "lmpc", {})):
-        controller = make_controller(name, ControllerContext(options=options))
+        controller = make_controller(name, ControllerContext(
+            config=RunConfig().with_values(settings)))
         log = simulate(scenario, controller, seed=0).log
         times[key] = log["diag_solve_time_s"] * 1e3
     out = {"nmpc_solve_ms_median": round(float(np.median(times["nmpc"])), 4),

@@ -1,4 +1,4 @@
-"""The ``hybrid-drive`` command line (the contract of DESIGN.md).
+"""The ``hybrid-drive`` command line (its contract: docs/design.md, "The command line").
 
 Bad input (unknown names, malformed files, impossible values) ends with one line on stderr that
 names the problem and exit code 2, before anything is written.
@@ -37,11 +37,13 @@ def _summary(metrics: dict, out_dir: Path | None) -> str:
 
 def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path | None,
              perception_name: str = "truth", estimator_name: str | None = None,
-             perception_options: dict | None = None, faults: str = ""):
+             config=None, faults: str = ""):
     """Load, simulate and (optionally) write one run; returns its metrics.
 
-    ``perception_options`` go to :func:`~hybrid_drive.sim.perception.make_perception`
-    (``cnn``: weights, scene class, condition); ``faults`` is a ``--faults`` spec."""
+    ``config`` is the run's :class:`~hybrid_drive.config.RunConfig`; ``faults`` is a
+    ``--faults`` spec."""
+    from .config import RunConfig
+
     from .analysis.metrics import driver_similarity, run_metrics
     from .outputs import write_run
     from .runs import RunRequest, run_by_name, run_settings
@@ -49,7 +51,7 @@ def _run_one(scenario_name: str, controller_name: str, seed: int, out_dir: Path 
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} exists and is not a folder")
     request = RunRequest(scenario_name, controller_name, seed, perception_name, estimator_name,
-                         faults, perception_options or {})
+                         faults, config or RunConfig())
     try:
         run = run_by_name(request)
         metrics = run_metrics(run.result)
@@ -76,7 +78,7 @@ DEFAULT_COMPARE_CONTROLLERS = ("driver", "deepdriving", "lqr", "lmpc", "nmpc", "
 def _cmd_compare(args) -> int:
     from .analysis.compare import grid_requests, run_grid
     from .analysis.report import write_report
-    from .controllers import controller_names
+    from .registry import controller_names
     from .faults import FaultSpecError, check_controller, parse_faults
     from .sim import ScenarioError, load_scenario
 
@@ -101,7 +103,7 @@ def _cmd_compare(args) -> int:
     if args.perception == "state" and any(faults):
         raise InputError("--faults needs camera perception (truth, noisy or cnn)")
     requests = grid_requests(args.scenarios, args.controllers, args.seeds, faults,
-                             args.perception, args.estimator)
+                             args.perception, args.estimator, _config(args))
     try:
         runs = run_grid(requests, jobs=args.jobs, reference=not args.no_reference,
                         progress=not args.quiet, baseline=args.baseline_perception)
@@ -168,24 +170,32 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
-def _cnn_options(args) -> dict:
-    """``make_perception`` options of ``--perception cnn`` from the command line."""
-    if args.perception != "cnn":
-        for flag, value in (("--weights", args.weights), ("--scene-class", args.scene_class),
-                            ("--condition", args.condition), ("--arch", args.arch),
-                            ("--cnn-precision", args.cnn_precision)):
+def _config(args):
+    """The run's :class:`~hybrid_drive.config.RunConfig`: ``--config FILE``, then the
+    perception flags of ``simulate`` (``cnn.*`` keys), then every ``--set`` in order."""
+    from .config import ConfigError, RunConfig, load_config, parse_assignment
+
+    try:
+        config = load_config(args.config) if args.config is not None else RunConfig()
+        flags = {}
+        for flag, key in (("weights", "cnn.weights"), ("scene_class", "cnn.scene_class"),
+                          ("condition", "cnn.condition"), ("arch", "cnn.arch"),
+                          ("cnn_precision", "cnn.precision")):
+            value = getattr(args, flag, None)
             if value is not None:
-                raise InputError(f"{flag} applies to --perception cnn only")
-        return {}
-    return {k: v for k, v in (("weights", args.weights), ("scene_class", args.scene_class),
-                              ("condition", args.condition), ("precision", args.cnn_precision),
-                              ("arch", args.arch))
-            if v is not None}
+                if args.perception != "cnn":
+                    raise InputError(f"--{flag.replace('_', '-')} applies to --perception cnn "
+                                     f"only")
+                flags[key] = str(value)
+        config = config.with_values(flags)
+        return config.with_values(dict(parse_assignment(a) for a in args.set or ()))
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
 
 
 def _cmd_simulate(args) -> int:
     metrics = _run_one(args.scenario, args.controller, args.seed, args.out, args.perception,
-                       args.estimator, _cnn_options(args), "; ".join(args.faults or ()))
+                       args.estimator, _config(args), "; ".join(args.faults or ()))
     print(_summary(metrics, args.out))
     return 0
 
@@ -210,11 +220,12 @@ def _cmd_demo(args) -> int:
           "eq. 2-6 -> Kalman filter -> Algorithms 1-2 -> LSTM and NMPC side by side -> "
           "Simplex arbiter; then the same on exact camera labels, and with a fault injected "
           f"into the learned policy ({DEMO_FAULT}), guarded and unguarded.")
-    seed = args.seed
-    requests = [RunRequest("paper-a", "arbiter", seed, "cnn", "kf"),
-                RunRequest("paper-a", "arbiter", seed, "truth", "kf"),
-                RunRequest("paper-a", "arbiter", seed, "truth", "kf", DEMO_FAULT),
-                RunRequest("paper-a", "arbiter-learned-only", seed, "truth", "kf", DEMO_FAULT)]
+    seed, config = args.seed, _config(args)
+    requests = [RunRequest("paper-a", "arbiter", seed, "cnn", "kf", "", config),
+                RunRequest("paper-a", "arbiter", seed, "truth", "kf", "", config),
+                RunRequest("paper-a", "arbiter", seed, "truth", "kf", DEMO_FAULT, config),
+                RunRequest("paper-a", "arbiter-learned-only", seed, "truth", "kf", DEMO_FAULT,
+                           config)]
     runs = run_grid(requests, jobs=2, progress=not args.quiet)
     for g in runs:
         if g.reference:
@@ -252,7 +263,7 @@ def _demo_cameras(seed: int, out: Path, model) -> None:
     import numpy as np
 
     from .analysis.perception_eval import draw_prediction
-    from .controllers import make_controller
+    from .registry import make_controller
     from .models.perception_cnn import outputs_to_percepts
     from .sim import BUILTIN_SCENARIOS, simulate
     from .sim.labels import exact_labels
@@ -517,6 +528,22 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _add_config_flags(p) -> None:
+    p.add_argument("--config", type=Path, default=None, metavar="FILE",
+                   help="run settings from a TOML file, one table per section ([nmpc], "
+                        "[arbiter], ...; keys: hybrid-drive config, docs/design.md)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="set one run setting, e.g. nmpc.horizon_steps=30 (after --config; "
+                        "repeatable)")
+
+
+def _cmd_config(args) -> int:
+    from .config import to_toml
+
+    print(to_toml(_config(args)), end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``hybrid-drive``."""
     parser = _Parser(prog="hybrid-drive",
@@ -528,7 +555,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default: ./hybrid-drive-demo)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config_flags(p)
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("config", help="the resolved run configuration (every section.key and "
+                                      "its value) as TOML")
+    _add_config_flags(p)
+    p.set_defaults(func=_cmd_config)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -564,6 +597,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", type=Path, default=None,
                    help="folder for metrics.json, log.parquet, trajectory.png, settings.json")
+    _add_config_flags(p)
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("compare", help="a grid of runs and the report comparing the "
@@ -590,6 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no driver-model reference runs (no DTW / Frechet)")
     p.add_argument("--out", type=Path, required=True, help="new (or empty) folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config_flags(p)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("sweep", help="a sweep file's runs (scenarios x parameters x faults x "

@@ -29,9 +29,11 @@ One tick (paper sec. III):
 
 Example
 -------
->>> from hybrid_drive.controllers import make_controller
+>>> from hybrid_drive.models.perception_cnn import load_perception
 >>> from hybrid_drive.pipeline import Pipeline
->>> pipe = Pipeline(make_controller("arbiter"), perception_model="default")  # doctest: +SKIP
+>>> from hybrid_drive.registry import make_controller
+>>> pipe = Pipeline(make_controller("arbiter"),
+...                 perception_model=load_perception())                 # doctest: +SKIP
 >>> out = pipe.step(t, images=frames, speed=v, yaw_rate=r, steer=delta)      # doctest: +SKIP
 >>> out.steer, out.speed, out.source, out.reason, out.healthy                # doctest: +SKIP
 """
@@ -40,21 +42,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .camera import CameraRig
 from .cognitive import (CognitiveSettings, LaneChangePlanner, PlanStep, driving_intention,
                         speed_command)
-from .controllers import SteeringController, default_vehicle
+from .controllers import SteeringController
 from .geometry import LaneView, Percept, basic_cognitive_map
 from .tracking import ObstacleTracker
 from .types import (CognitiveMap, ControlObservation, Intention, LaneState, NavCommand,
                     SteeringCommand)
-
-if TYPE_CHECKING:
-    from .sim.vehicle import VehicleParams
+from .vehicle_params import VehicleParams
 
 
 @dataclass(slots=True)
@@ -213,9 +212,9 @@ class Pipeline:
         Settings of Algorithms 1-2 and of the speed command.
     estimator : LaneKalmanFilter, optional
         Lane-state filter between perception and control.
-    perception_model : PerceptionModel or "default", optional
-        The perception network for :meth:`step` with ``images``; ``"default"`` loads the
-        committed weights.
+    perception_model : PerceptionModel, optional
+        The perception network for :meth:`step` with ``images``
+        (:func:`hybrid_drive.models.load_perception` loads the committed weights).
     control_dt_s : float
         Control period [s].
     hold_s : float
@@ -231,7 +230,7 @@ class Pipeline:
     """
 
     controller: SteeringController
-    vehicle: VehicleParams = field(default_factory=default_vehicle)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
     rig: CameraRig = field(default_factory=CameraRig)
     cognitive: CognitiveSettings = field(default_factory=CognitiveSettings)
     estimator: object | None = None
@@ -244,13 +243,6 @@ class Pipeline:
 
     def __post_init__(self) -> None:
         self.front_m = 0.5 * self.vehicle.length_m + self.vehicle.footprint_offset_m
-        if isinstance(self.perception_model, str):
-            if self.perception_model != "default":
-                raise ValueError(f"perception_model must be a PerceptionModel or 'default', "
-                                 f"got {self.perception_model!r}")
-            from .models.perception_cnn import load_perception
-
-            self.perception_model = load_perception(None, self.rig)
         for name in ("max_reading_age_s", "max_perception_age_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):

@@ -1,25 +1,41 @@
-"""One closed-loop run from names: what ``simulate``, ``compare`` and ``demo`` share.
+"""One closed-loop run from names: what ``simulate``, ``compare``, ``demo`` and ``sweep`` share.
 
-:func:`run_by_name` loads the scenario, builds the controller (with the fault plan for the
-arbiter), the perception mode, the lane filter and runs :func:`~hybrid_drive.sim.simulate`.
+This is the run's composition: :func:`run_by_name` loads the scenario and, from the run's
+:class:`~hybrid_drive.config.RunConfig`, builds the controller (with the fault plan for the
+arbiter), the perception mode, the lane filter and the car-side
+:class:`~hybrid_drive.pipeline.Pipeline` with its obstacle tracker, and hands them to
+:func:`~hybrid_drive.sim.simulate`. The simulator itself builds none of them.
 Every bad name or value raises ``ValueError`` with a message that names it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 
+from .config import RunConfig
 
-def make_estimator(name: str | None, perception, vehicle):
+
+def single_threaded() -> None:
+    """One thread per worker for BLAS and torch: workers share the cores, and a thread count
+    must not change a result. Call before torch is imported (Ray sets it for its tasks)."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
+def make_estimator(name: str | None, perception, config: RunConfig | None = None):
     """The lane-state filter by name (``kf`` or ``none``); the default is ``kf`` for noisy and
-    cnn perception, ``none`` otherwise.
+    cnn perception, ``none`` otherwise. Its settings are ``config.kf``; with ``cnn``
+    perception the pixel error it assumes is the network's own validation error unless
+    ``kf.pixel_sigma_px`` is set.
 
     Raises
     ------
     ValueError
         ``kf`` with the camera-less ``state`` perception, or an unknown name.
     """
+    config = config or RunConfig()
     if name is None:
         name = "kf" if perception.name in ("noisy", "cnn") else "none"
     if name == "none":
@@ -29,13 +45,15 @@ def make_estimator(name: str | None, perception, vehicle):
     if perception.name == "state":
         raise ValueError("--estimator kf needs camera perception (truth, noisy or cnn); "
                          "--perception state has no labels to filter")
-    from .estimators import LaneFilterSettings, LaneKalmanFilter
+    from .estimators import LaneKalmanFilter
 
-    settings = LaneFilterSettings()
-    if perception.name == "cnn":  # the network's own measured pixel error as R
+    settings = config.kf
+    if perception.renders and "kf.pixel_sigma_px" not in config.explicit:
         from .models.perception_cnn import validation_pixel_sigma
 
-        settings = LaneFilterSettings(pixel_sigma_px=validation_pixel_sigma(perception.model))
+        settings = dataclasses.replace(
+            settings, pixel_sigma_px=validation_pixel_sigma(perception.model))
+    vehicle = config.vehicle
     return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m,
                             settings)
 
@@ -57,12 +75,8 @@ class RunRequest:
         ``kf``, ``none`` or None (the default of the perception mode).
     faults : str
         A ``--faults`` spec (empty: none).
-    perception_options : dict
-        ``make_perception`` options (``cnn``: weights, scene class, condition; ``noisy``:
-        noise).
-    driver : dict
-        :class:`~hybrid_drive.sim.driver.DriverParams` fields set on the driver model (the
-        ``driver`` controller and the driver reference); empty: the seed's driver as drawn.
+    config : RunConfig
+        Every setting of the run (:mod:`hybrid_drive.config`).
     """
 
     scenario: object
@@ -71,8 +85,7 @@ class RunRequest:
     perception: str = "truth"
     estimator: str | None = None
     faults: str = ""
-    perception_options: dict = field(default_factory=dict)
-    driver: dict = field(default_factory=dict)
+    config: RunConfig = field(default_factory=RunConfig)
 
 
 @dataclass
@@ -87,36 +100,78 @@ class Run:
     faults: object | None
 
 
-def run_by_name(request: RunRequest) -> Run:
-    """Build everything ``request`` names and simulate it.
+@dataclass
+class Composition:
+    """Everything a run is built from, before it is simulated.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    settings : SimSettings
+        The configuration's simulation settings (with its vehicle and cognitive settings).
+    controller : SteeringController
+    perception : Perception
+    estimator : LaneKalmanFilter or None
+    pipeline : Pipeline
+        The car-side pipeline around the controller, the filter and the obstacle tracker.
+    faults : FaultPlan or None
+    """
+
+    scenario: object
+    settings: object
+    controller: object
+    perception: object
+    estimator: object | None
+    pipeline: object
+    faults: object | None
+
+
+def compose(request: RunRequest) -> Composition:
+    """Build everything ``request`` names, from its configuration.
 
     Raises
     ------
     ValueError
         A bad scenario, controller, perception, estimator or fault spec (the message names it).
     """
-    from .controllers import ControllerContext, make_controller
     from .faults import FaultPlan, check_controller
-    from .sim import Scenario, SimSettings, load_scenario, simulate
-    from .sim.perception import make_perception
+    from .pipeline import Pipeline
+    from .registry import ControllerContext, make_controller, make_perception
+    from .sim import Scenario, load_scenario
+    from .tracking import ObstacleTracker
 
+    config = request.config
     scenario = (request.scenario if isinstance(request.scenario, Scenario)
                 else load_scenario(request.scenario))
-    settings = SimSettings()
+    settings = config.sim
     faults = FaultPlan.parse(request.faults) if request.faults else None
     if faults is not None:
         check_controller(faults.faults, request.controller)
-    options = {"faults": faults} if faults is not None else {}
-    if request.controller == "driver" and request.driver:
-        options["driver_overrides"] = request.driver
-    controller = make_controller(request.controller, ControllerContext(
-        vehicle=settings.vehicle, control_dt_s=settings.control_dt_s, options=options))
-    perception = make_perception(request.perception, vehicle=settings.vehicle,
-                                 **request.perception_options)
-    estimator = make_estimator(request.estimator, perception, settings.vehicle)
-    result = simulate(scenario, controller, seed=request.seed, settings=settings,
-                      perception=perception, estimator=estimator, faults=faults)
-    return Run(request, result, controller, perception, estimator, faults)
+    controller = make_controller(request.controller, ControllerContext(config=config,
+                                                                       faults=faults))
+    perception = make_perception(request.perception, config)
+    estimator = make_estimator(request.estimator, perception, config)
+    pipeline = Pipeline(controller, settings.vehicle, perception.rig, settings.cognitive,
+                        estimator, perception.model if perception.renders else None,
+                        settings.control_dt_s, settings.hold_s,
+                        tracker=ObstacleTracker(config.tracker))
+    return Composition(scenario, settings, controller, perception, estimator, pipeline, faults)
+
+
+def run_by_name(request: RunRequest) -> Run:
+    """Build everything ``request`` names (:func:`compose`) and simulate it.
+
+    Raises
+    ------
+    ValueError
+        A bad scenario, controller, perception, estimator or fault spec (the message names it).
+    """
+    from .sim import simulate
+
+    c = compose(request)
+    result = simulate(c.scenario, seed=request.seed, settings=c.settings,
+                      perception=c.perception, faults=c.faults, pipeline=c.pipeline)
+    return Run(request, result, c.controller, c.perception, c.estimator, c.faults)
 
 
 def run_settings(run: Run) -> dict:
@@ -134,4 +189,5 @@ def run_settings(run: Run) -> dict:
                           if run.estimator is not None else {"name": "none"})
     extra["faults"] = {"spec": run.request.faults,
                        "resolved": list(getattr(run.faults, "resolved", ()))}
+    extra["config"] = run.request.config.to_dict()
     return extra

@@ -1,6 +1,6 @@
 """Shared types and conventions: state layout, the cognitive map, controller inputs and outputs.
 
-Conventions (DESIGN.md): SI units, angles in radians, axes as ISO 8855 (x forward, y left,
+Conventions (docs/design.md): SI units, angles in radians, axes as ISO 8855 (x forward, y left,
 z up). A positive lateral offset is to the left, a positive steering angle turns left, a positive
 heading error means the car points to the left of the lane direction.
 

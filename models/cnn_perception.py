@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -34,7 +35,8 @@ class CNNPerception:
         paper's.
     scene_class, condition : str
         Scenery laid along the scenario's road
-        (:data:`~hybrid_drive.sim.scenery.SCENE_CLASSES`, :data:`~hybrid_drive.sim.scenery.CONDITIONS`).
+        (:data:`~hybrid_drive.sim.scenery.SCENE_CLASSES`,
+        :data:`~hybrid_drive.sim.scenery.CONDITIONS`).
     noise_sigma : float
         Sensor noise of the renderer [grey levels].
     precision : {"auto", "fp32", "bf16"}
@@ -51,6 +53,8 @@ class CNNPerception:
     noise_sigma: float = 3.0
     precision: str = "auto"
     name: str = "cnn"
+    #: The simulator renders the cameras for this mode's network (the Perception protocol).
+    renders: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES

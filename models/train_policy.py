@@ -131,7 +131,7 @@ def drive_data(runs: int, seed_base: int, settings: PolicyTrainSettings, rng,
                progress=None) -> list[tuple[np.ndarray, np.ndarray]]:
     """(C^t sequence (T, 21), the driver's commands (T,)) of ``runs`` drives per scenario."""
     from hybrid_drive.estimators import LaneKalmanFilter
-    from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, make_perception, simulate
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, NoisyPerception, SimSettings, simulate
     from hybrid_drive.sim.driver import DriverModel, DriverParams, sample_driver
 
     sim = SimSettings()
@@ -145,7 +145,7 @@ def drive_data(runs: int, seed_base: int, settings: PolicyTrainSettings, rng,
             driver = DriverModel(vp.max_steer_rad, params)
             recorder = _Recorder(driver, settings.recovery_sigma_rad if noisy else 0.0,
                                  settings.recovery_time_s, sim.control_dt_s, rng)
-            perception = make_perception("noisy", vehicle=vp)
+            perception = NoisyPerception()
             kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m)
             simulate(BUILTIN_SCENARIOS[name], recorder, seed=seed_base + k, settings=sim,
                      perception=perception, estimator=kf)

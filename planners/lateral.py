@@ -35,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from hybrid_drive._checks import require_non_negative, require_positive
 from hybrid_drive.sim.vehicle import VehicleParams
 from hybrid_drive.types import ControlObservation, SteeringCommand
+
+from .settings import MPCSettings
 
 #: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
 MIN_MODEL_SPEED_MPS = 0.5
@@ -184,44 +185,6 @@ def clip_command(u: float, last_u: float, vehicle: VehicleParams, dt: float,
     rate = vehicle.max_steer_rate_radps * dt
     return min(max(u, lo, last_u - rate, -vehicle.max_steer_rad), hi, last_u + rate,
                vehicle.max_steer_rad)
-
-
-@dataclass(frozen=True)
-class MPCSettings:
-    """What the two MPCs share (see :mod:`~hybrid_drive.planners.nmpc` for the problem).
-
-    Attributes
-    ----------
-    horizon_steps : int
-        N, >= 2.
-    step_s : float
-        h [s]; the horizon is N h (default 20 x 0.1 = 2 s).
-    weight_offset, weight_heading, weight_steer, weight_rate : float
-        w_y (at ``reference_speed_mps``) [1/m^2], w_psi [1/rad^2], w_u [1/rad^2],
-        w_du [s^2/rad^2].
-    reference_speed_mps : float
-        Speed at which ``weight_offset`` applies unscaled [m/s].
-    max_lateral_accel_mps2 : float
-        Lateral acceleration the plan may add to the curve's [m/s^2].
-    """
-
-    horizon_steps: int = 20
-    step_s: float = 0.1
-    weight_offset: float = 1.0
-    weight_heading: float = 2.0
-    weight_steer: float = 1.0
-    weight_rate: float = 0.3
-    reference_speed_mps: float = 11.0
-    max_lateral_accel_mps2: float = 2.5
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
-            raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
-                             f"[2, 200], got {self.horizon_steps!r}")
-        prefix = f"{type(self).__name__} "
-        require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset"), prefix)
-        require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 
 class RecedingHorizon:

@@ -15,24 +15,18 @@ dual solution.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import osqp
 from scipy import sparse
 
-from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
+from .lateral import RecedingHorizon, lateral_steer_bound, speed_weight
+from .settings import LMPCSettings
 
 
 #: The QP's matrices (model and speed-scheduled weights) are updated when the speed has moved
 #: by more than this since they were last set [m/s]; q, l and u are updated every tick.
 _RELINEARISE_MPS = 0.01
-
-
-@dataclass(frozen=True)
-class LMPCSettings(MPCSettings):
-    """Settings of :class:`LinearMPC`: those of
-    :class:`~hybrid_drive.planners.lateral.MPCSettings`."""
 
 
 class LinearMPC(RecedingHorizon):

@@ -15,49 +15,17 @@ the steering command.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import control
 import numpy as np
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
-from hybrid_drive._checks import require_non_negative, require_positive
-
 from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound, speed_weight,
                       tracking_state)
+from .settings import LQRSettings
 
 _SPEED_GRID_MPS = 0.25
-
-
-@dataclass(frozen=True)
-class LQRSettings:
-    """Weights of :class:`LQR`: Q = diag(w_y(v), w_psi, w_delta), R = w_u.
-
-    Attributes
-    ----------
-    weight_offset, weight_heading, weight_delta, weight_steer : float
-        [1/m^2], [1/rad^2], [1/rad^2], [1/rad^2]; ``weight_offset`` at ``reference_speed_mps``.
-    reference_speed_mps : float
-    max_lateral_accel_mps2 : float
-        The command saturates where the lateral acceleration beyond the curve's would exceed
-        this, as the MPCs' constraint [m/s^2].
-    max_offset_m : float
-        The offset error the gain sees is limited to this [m].
-    """
-
-    weight_offset: float = 1.0
-    weight_heading: float = 2.0
-    weight_delta: float = 0.0
-    weight_steer: float = 2.0
-    reference_speed_mps: float = 11.0
-    max_lateral_accel_mps2: float = 2.5
-    max_offset_m: float = 0.5
-
-    def __post_init__(self) -> None:
-        require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
-                                "max_lateral_accel_mps2", "max_offset_m"), "LQRSettings ")
-        require_non_negative(self, ("weight_heading", "weight_delta"), "LQRSettings ")
 
 
 def lateral_statespace(vehicle, speed: float, dt: float | None = None) -> control.StateSpace:

@@ -15,64 +15,26 @@ beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``.
 
 Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
 Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
-real-time iteration), warm-started from the shifted last solution and multipliers (the first solve starts cold from a rollout
-of the feed-forward, which meets the dynamics, with up to :data:`COLD_ITERATIONS` times the
-iterations; a warm solve that fails is repeated so at once);
-``ipopt``
-is the reference (solved to convergence, also warm-started). A failed or non-finite solve
-falls back to the next command of the last good plan (or the feed-forward) and says so in the
-diagnostics (``status`` 0 = ok, 1 = fallback).
+real-time iteration), warm-started from the shifted last solution and multipliers. The first
+solve starts cold from a rollout of the feed-forward, which meets the dynamics, with up to
+:data:`COLD_ITERATIONS` times the iterations; a warm solve that fails is repeated so at once.
+``ipopt`` is the reference (solved to convergence, also warm-started). A failed or non-finite
+solve falls back to the next command of the last good plan (or the feed-forward) and says so in
+the diagnostics (``status`` 0 = ok, 1 = fallback).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from hybrid_drive._checks import require_int_at_least, require_positive
+from .lateral import RecedingHorizon, lateral_steer_bound, speed_weight
+from .settings import NMPCSettings
 
-from .lateral import MPCSettings, RecedingHorizon, lateral_steer_bound, speed_weight
-
-SOLVERS = ("sqp", "ipopt")
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
-
-
-@dataclass(frozen=True)
-class NMPCSettings(MPCSettings):
-    """Settings of :class:`NonlinearMPC`: those of
-    :class:`~hybrid_drive.planners.lateral.MPCSettings` and
-
-    Attributes
-    ----------
-    solver : str
-        ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
-    max_sqp_iter : int
-        SQP iterations per tick for ``sqp``.
-    max_lateral_accel_mps2 : float
-        As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
-        automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
-    max_heading_rad : float
-        Bound on the planned heading to the lane about the curve's e_psi_ref [rad] (the
-        approach angle of a lane change); widened to the current heading when that is larger.
-        Without it a change begun slowly (behind a blocked lane) builds a heading that the
-        lateral-acceleration limit cannot take back once the car has sped up.
-    """
-
-    solver: str = "sqp"
-    max_sqp_iter: int = 1
-    max_lateral_accel_mps2: float = 0.8
-    max_heading_rad: float = 0.18
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
-        require_positive(self, ("max_heading_rad",), "NMPCSettings ")
-        if self.solver not in SOLVERS:
-            raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
 
 
 class NonlinearMPC(RecedingHorizon):

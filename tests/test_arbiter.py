@@ -9,7 +9,8 @@ from hypothesis import given, settings, strategies as st
 
 from hybrid_drive.analysis.metrics import arbiter_metrics, run_metrics
 from hybrid_drive.arbiter import ArbiterSettings, path_violation
-from hybrid_drive.controllers import ControllerContext, make_controller
+from hybrid_drive.config import RunConfig
+from hybrid_drive.registry import ControllerContext, make_controller
 from hybrid_drive.estimators import LaneKalmanFilter
 from hybrid_drive.faults import FaultPlan
 from hybrid_drive.planners.nmpc import NMPCSettings
@@ -88,10 +89,8 @@ def test_settings_are_validated(kwargs, match):
 
 def _run(controller, scenario="paper-a", seed=0, faults=None, arbiter_settings=None):
     plan = FaultPlan.parse(faults) if faults else None
-    options = {"faults": plan} if plan else {}
-    if arbiter_settings is not None:
-        options["arbiter_settings"] = arbiter_settings
-    c = make_controller(controller, ControllerContext(options=options))
+    config = RunConfig(arbiter=arbiter_settings or ArbiterSettings())
+    c = make_controller(controller, ControllerContext(config=config, faults=plan))
     perception = TruthPerception()
     kf = LaneKalmanFilter(perception.rig, VP.wheelbase_m, VP.cg_to_rear_m)
     return simulate(BUILTIN_SCENARIOS[scenario], c, seed=seed, perception=perception,

@@ -14,7 +14,7 @@ from hybrid_drive.camera import Camera, CameraRig, Extrinsics, Intrinsics
 
 def test_focal_length_from_the_papers_field_of_view():
     k = Intrinsics()
-    assert k.f == pytest.approx(162.8, abs=0.05)  # 160 / tan(44.5 deg), REFERENCES.md
+    assert k.f == pytest.approx(162.8, abs=0.05)  # 160 / tan(44.5 deg): the paper's 89.0 deg
     hfov, vfov = k.fov_deg
     assert hfov == pytest.approx(89.0)
     assert vfov == pytest.approx(72.8, abs=0.05)  # square pixels; the paper states 73.8

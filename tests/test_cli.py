@@ -274,3 +274,49 @@ def test_compare_against_a_baseline_perception(tmp_path, capsys):
     assert ratio == pytest.approx(float(rows[0]["rms_lateral_error_m"]) / base)
     assert 0.5 < ratio < 2.0  # noisy labels through the filter track about as truth does
     assert "RMS error / baseline's" in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "--scenario", "paper-a", "--controller", "nmpc", "--set", "nmpc.horizn=3"],
+     "unknown configuration key 'nmpc.horizn'"),
+    (["simulate", "--scenario", "paper-a", "--controller", "nmpc", "--set",
+      "nmpc.horizon_steps=1"], "nmpc.horizon_steps = 1"),
+    (["compare", "--scenarios", "paper-a", "--set", "arbiter.emergency=perhaps"],
+     "arbiter.emergency=perhaps: expected true or false"),
+    (["demo", "--set", "vehicle.mass_kg=heavy"], "vehicle.mass_kg=heavy: expected a number"),
+    (["simulate", "--scenario", "paper-a", "--controller", "nmpc", "--config", "nowhere.toml"],
+     "config file not found: nowhere.toml"),
+])
+def test_bad_settings_are_one_line_exit_2_and_write_nothing(tmp_path, args, message):
+    out = tmp_path / "out"
+    proc = _run(*args, "--out", str(out))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_settings_from_a_file_and_set_reach_the_run_and_its_settings_json(tmp_path, capsys):
+    config = tmp_path / "run.toml"
+    config.write_text("[nmpc]\nhorizon_steps = 12\n[tracker]\nconfirm_ticks = 4\n")
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "lane-keep-straight", "--controller", "nmpc",
+                 "--config", str(config), "--set", "nmpc.horizon_steps=15",
+                 "--set", "vehicle.mass_kg=1700", "--out", str(out)]) == 0
+    recorded = json.loads((out / "settings.json").read_text())["config"]
+    assert recorded["nmpc"]["horizon_steps"] == 15  # --set after --config
+    assert recorded["tracker"]["confirm_ticks"] == 4 and recorded["vehicle"]["mass_kg"] == 1700
+    assert set(recorded["explicit"]) == {"nmpc.horizon_steps", "tracker.confirm_ticks",
+                                         "vehicle.mass_kg"}
+    log = pq.read_table(out / "log.parquet").to_pydict()
+    assert len(log["diag_predicted_offset_m"][5]) == 15 + 1  # the plan has the set horizon
+
+
+def test_config_prints_toml_that_reads_back(tmp_path, capsys):
+    assert main(["config", "--set", "lqr.max_offset_m=0.7"]) == 0
+    text = capsys.readouterr().out
+    assert "[lqr]\n" in text and "max_offset_m = 0.7\n" in text
+    path = tmp_path / "again.toml"
+    path.write_text(text)
+    assert main(["config", "--config", str(path)]) == 0
+    assert capsys.readouterr().out == text

@@ -6,7 +6,8 @@ import sys
 
 import pytest
 
-from hybrid_drive.controllers import SteeringController, controller_names, make_controller
+from hybrid_drive.controllers import SteeringController
+from hybrid_drive.registry import controller_names, make_controller
 
 
 def test_import_is_light():

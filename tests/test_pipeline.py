@@ -9,7 +9,9 @@ import pytest
 
 from hybrid_drive import Pipeline
 from hybrid_drive.camera import CameraRig
-from hybrid_drive.controllers import default_vehicle, make_controller
+from hybrid_drive.models.perception_cnn import load_perception
+from hybrid_drive.registry import make_controller
+from hybrid_drive.vehicle_params import VehicleParams
 from hybrid_drive.estimators import LaneKalmanFilter
 from hybrid_drive.geometry import P_O, Percept
 from hybrid_drive.sim import BUILTIN_SCENARIOS, Road
@@ -38,7 +40,7 @@ def frames():
 
 def test_images_and_their_percept_give_the_same_commands(frames):
     _, images = frames
-    a = Pipeline(make_controller("nmpc"), perception_model="default")
+    a = Pipeline(make_controller("nmpc"), perception_model=load_perception())
     b = Pipeline(make_controller("nmpc"), perception_model=a.perception_model)
     reading = dict(speed=16.7, yaw_rate=0.0, steer=0.0)
     for k, frame in enumerate(images):
@@ -50,7 +52,7 @@ def test_images_and_their_percept_give_the_same_commands(frames):
 
 def test_a_frozen_camera_is_seen_and_ages(frames):
     _, images = frames
-    pipe = Pipeline(make_controller("nmpc"), perception_model="default")
+    pipe = Pipeline(make_controller("nmpc"), perception_model=load_perception())
     ages = [pipe.step(0.05 * k, images=images[0], speed=16.7, yaw_rate=0.0,
                       steer=0.0).perception_age_s for k in range(8)]
     # the same bytes again and again: no fresh reading after the first tick
@@ -116,7 +118,7 @@ def test_no_lane_change_begins_on_an_unhealthy_map():
     """An obstacle ahead while the filter has had no line for 0.65 s (unhealthy): brake and
     stay in lane instead of a change."""
     reading = dict(speed=11.1, yaw_rate=0.0, steer=0.0)
-    vp = default_vehicle()
+    vp = VehicleParams()
     kf = LaneKalmanFilter(CameraRig(), vp.wheelbase_m, vp.cg_to_rear_m)
     pipe = Pipeline(make_controller("nmpc"), estimator=kf, tracker=None)
     clear = _middle_lane_labels(pipe.rig)
@@ -141,7 +143,7 @@ def test_the_car_ahead_is_the_car_on_the_right_after_a_change_to_the_left(with_f
     phantom ahead for delete_ticks, nor a right lane free until it is confirmed again)."""
     road = Road(RoadSpec(lanes=3, lane_width_m=3.5))
     stopped = (SceneVehicle(190.0, road.lane_centre_d(1), lane=1),)
-    vp = default_vehicle()
+    vp = VehicleParams()
     kf = LaneKalmanFilter(CameraRig(), vp.wheelbase_m, vp.cg_to_rear_m) if with_filter else None
     pipe = Pipeline(make_controller("nmpc"), estimator=kf)
     d0, width, v, dt = road.lane_centre_d(1), 3.5, 10.0, 0.05

@@ -35,9 +35,13 @@ class GridRun:
 
 
 def grid_requests(scenarios, controllers, seeds: int, faults=("",), perception: str = "truth",
-                  estimator: str | None = None) -> list[RunRequest]:
-    """The requests of the grid, scenario-major."""
-    return [RunRequest(sc, c, seed, perception, estimator, f)
+                  estimator: str | None = None, config=None) -> list[RunRequest]:
+    """The requests of the grid, scenario-major, every one with the settings ``config``
+    (a :class:`~hybrid_drive.config.RunConfig`; None: the defaults)."""
+    from ..config import RunConfig
+
+    config = config or RunConfig()
+    return [RunRequest(sc, c, seed, perception, estimator, f, config)
             for sc in scenarios for f in faults for c in controllers for seed in range(seeds)]
 
 
@@ -109,8 +113,8 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
         work += [(r, True) for r in keys.values()]
     n_main = len(work)
     if baseline is not None:
-        work += [(dataclasses.replace(r, perception=baseline, estimator=None,
-                                      perception_options={}), False) for r in requests]
+        work += [(dataclasses.replace(r, perception=baseline, estimator=None), False)
+                 for r in requests]
     bar = tqdm(total=len(work), desc="compare", unit="run", disable=not progress)
     if jobs <= 1:
         done = []
@@ -118,7 +122,7 @@ def run_grid(requests: list[RunRequest], jobs: int = 1, reference: bool = True,
             done.append(_run(*item))
             bar.update()
     else:
-        from ..sweep.execute import single_threaded
+        from ..runs import single_threaded
 
         # one thread per worker: the workers share the cores (two torch pools on two cores
         # slow the network by an order of magnitude)

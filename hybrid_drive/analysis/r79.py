@@ -1,7 +1,8 @@
 """UN Regulation 79's lane-change test for automatically commanded steering (ACSF category C),
 applied to every lane change of a run.
 
-Pass conditions (REFERENCES.md, "Human driving and comfort"):
+Pass conditions (UN Regulation No. 79, ACSF category C lane-change test, and its measurement
+annex):
 
 - lateral acceleration at the centre of gravity, beyond the lane curvature's v^2 kappa, after a
   4th-order Butterworth low-pass at 0.5 Hz on data at 100 Hz or more, not above 1 m/s^2;

@@ -125,7 +125,7 @@ class GenerateSettings:
             raise ValueError(f"perturb_fraction must be in [0, 1], got "
                              f"{self.perturb_fraction!r}")
         if self.loop_controllers:
-            from ..controllers import controller_names
+            from ..registry import controller_names
 
             known = controller_names()
             for name in self.loop_controllers:
@@ -315,17 +315,18 @@ def _driving(settings: GenerateSettings, scene_class: str, condition: str,
     if not settings.loop_controllers:
         return DriverModel(vp.max_steer_rad, sample_driver(rng)), TruthPerception(
             settings.rig), None
-    from ..controllers import ControllerContext, make_controller
+    from ..config import RunConfig
     from ..models.cnn_perception import CNNPerception
+    from ..registry import ControllerContext, make_controller
     from ..runs import make_estimator
 
+    config = RunConfig(sim=sim_settings)
     name = settings.loop_controllers[drive % len(settings.loop_controllers)]
-    controller = make_controller(name, ControllerContext(vehicle=vp,
-                                                         control_dt_s=sim_settings.control_dt_s))
+    controller = make_controller(name, ControllerContext(config=config))
     weights = Path(settings.loop_weights) if settings.loop_weights else None
     perception = CNNPerception(settings.rig, weights, scene_class=scene_class,
                                condition=condition)
-    return controller, perception, make_estimator(None, perception, vp)
+    return controller, perception, make_estimator(None, perception, config)
 
 
 def _perturbed(record, rng: np.random.Generator, max_yaw: float):

@@ -8,8 +8,8 @@ and road circumstance").
 from .driver import DriverModel, DriverParams, sample_driver
 from .labels import LabelSettings, exact_labels, free_space_masks
 from .obstacles import Obstacle, ObstacleSpec
-from .perception import (PERCEPTION_MODES, NoiseModel, NoisyPerception, Perception,
-                         TruthPerception, make_perception)
+from .perception import (NoiseModel, NoisyPerception, Perception, StatePerception,
+                         TruthPerception)
 from .render import Renderer
 from .road import Road, RoadSpec, Segment
 from .scenario import BUILTIN_SCENARIOS, NavEvent, Scenario, ScenarioError, load_scenario
@@ -20,8 +20,8 @@ from .vehicle import VEHICLE_MODELS, Vehicle, VehicleParams
 
 __all__ = ["BUILTIN_SCENARIOS", "CONDITIONS", "DriverModel", "DriverParams", "LOG_COLUMNS",
            "LabelSettings", "LaneChange", "NavEvent", "NoiseModel", "NoisyPerception", "Obstacle",
-           "ObstacleSpec", "PERCEPTION_MODES", "Perception", "Renderer", "Road", "RoadSpec",
+           "ObstacleSpec", "Perception", "Renderer", "Road", "RoadSpec",
            "RunResult", "SCENE_CLASSES", "Scenario", "ScenarioError", "Scene", "SceneVehicle",
-           "Scenery", "Segment", "SimSettings", "TickRecord", "TruthPerception",
+           "Scenery", "Segment", "SimSettings", "StatePerception", "TickRecord", "TruthPerception",
            "VEHICLE_MODELS", "Vehicle", "VehicleParams", "exact_labels", "free_space_masks",
-           "load_scenario", "make_perception", "make_scenery", "sample_driver", "simulate"]
+           "load_scenario", "make_scenery", "sample_driver", "simulate"]

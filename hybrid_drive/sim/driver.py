@@ -52,7 +52,6 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from .._checks import require_positive
-from ..controllers import ControllerContext, register
 from ..types import ControlObservation, SteeringCommand
 
 #: Speed at which the nominal gains apply [m/s] (40 km/h, the paper's test speed).
@@ -230,18 +229,3 @@ class DriverModel:
         alpha = 1.0 - math.exp(-dt / p.neuromuscular_tau_s) if p.neuromuscular_tau_s > 0 else 1.0
         self._applied += alpha * (self._intended - self._applied)
         return SteeringCommand(self._applied, self.name)
-
-
-@register("driver")
-def _make_driver(context: ControllerContext) -> DriverModel:
-    return DriverModel(context.vehicle.max_steer_rad, context.options.get("driver_params"),
-                       context.options.get("driver_overrides"))
-
-
-@register("driver-nominal")
-def _make_nominal_driver(context: ControllerContext) -> DriverModel:
-    """The nominal driver without motor noise, the same at every seed: the population's typical
-    driver as a deterministic controller. Against the ``driver`` reference (the seed's own
-    driver, with its motor noise) it measures how close any controller that does not know that
-    driver can come in DTW and Frechet distance."""
-    return DriverModel(context.vehicle.max_steer_rad, DriverParams(noise_radps=0.0))

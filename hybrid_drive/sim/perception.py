@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -43,6 +43,10 @@ class Perception(Protocol):
 
     name: str
     rig: CameraRig
+    #: True for a mode that renders the cameras' images (``render(scene)``) for its network
+    #: (``model``, whose ``perceive_images`` the car-side pipeline calls), as ``cnn`` does;
+    #: False for the label modes, whose ``perceive`` gives the reading itself.
+    renders: bool
 
     def reset(self, seed: int | None = None) -> None:
         """Start a run; ``seed`` seeds the mode's randomness."""
@@ -69,6 +73,7 @@ class StatePerception:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     rig: CameraRig = field(default_factory=CameraRig)
     name: str = "state"
+    renders: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         half, offset = 0.5 * self.vehicle.length_m, self.vehicle.footprint_offset_m
@@ -96,6 +101,7 @@ class TruthPerception:
     rig: CameraRig = field(default_factory=CameraRig)
     labels: LabelSettings = field(default_factory=LabelSettings)
     name: str = "truth"
+    renders: ClassVar[bool] = False
 
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset: the mode is deterministic."""
@@ -182,6 +188,7 @@ class NoisyPerception:
     noise: NoiseModel = field(default_factory=NoiseModel)
     labels: LabelSettings = field(default_factory=LabelSettings)
     name: str = "noisy"
+    renders: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(0)
@@ -193,40 +200,6 @@ class NoisyPerception:
     def perceive(self, scene: Scene) -> Percept:
         """Exact labels of ``scene`` with errors drawn from the noise model."""
         return self.noise.apply(exact_labels(scene, self.rig, self.labels), self.rig, self._rng)
-
-
-#: Perception modes; ``cnn`` (rendered cameras through the network) is
-#: :class:`~hybrid_drive.models.cnn_perception.CNNPerception`.
-PERCEPTION_MODES = ("state", "truth", "noisy", "cnn")
-
-
-def make_perception(name: str, rig: CameraRig | None = None,
-                    vehicle: VehicleParams | None = None, **options) -> Perception:
-    """Build a perception mode by name; ``ValueError`` for an unknown name.
-
-    Parameters
-    ----------
-    name : str
-        One of :data:`PERCEPTION_MODES`.
-    rig : CameraRig, optional
-    vehicle : VehicleParams, optional
-        The car (its bumpers, for the ``state`` mode).
-    **options
-        For ``cnn``: ``weights``, ``scene_class``, ``condition`` (imports torch); for
-        ``noisy``: ``noise`` (a :class:`NoiseModel`).
-    """
-    rig = rig or CameraRig()
-    if name == "cnn":
-        from ..models.cnn_perception import CNNPerception
-
-        return CNNPerception(rig, **options)
-    if name == "state":
-        return StatePerception(vehicle or VehicleParams(), rig)
-    if name == "truth":
-        return TruthPerception(rig)
-    if name == "noisy":
-        return NoisyPerception(rig, noise=options.get("noise") or NoiseModel())
-    raise ValueError(f"unknown perception mode {name!r}; choose one of {PERCEPTION_MODES}")
 
 
 def free_distance(lane: int, s: float, front: float, rear: float, lanes: int,

@@ -257,7 +257,8 @@ def _check_keys(table, allowed: set[str], where: str) -> None:
         raise ScenarioError(f"{where.rstrip('.') or 'scenario'} must be a table")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ScenarioError(f"unknown key {where}{unknown[0]} (allowed: {', '.join(sorted(allowed))})")
+        raise ScenarioError(f"unknown key {where}{unknown[0]} "
+                            f"(allowed: {', '.join(sorted(allowed))})")
 
 
 def _segment(table: dict, where: str) -> Segment:

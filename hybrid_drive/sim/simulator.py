@@ -35,7 +35,8 @@ from ..controllers import SteeringController
 from ..geometry import LaneView, Percept
 from ..faults import PERCEPTION_KINDS
 from ..pipeline import Pipeline
-from ..types import SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap, Intention, NavCommand
+from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap, Intention,
+                     NavCommand)
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
 from .obstacles import Obstacle
 from .perception import Perception, TruthPerception
@@ -44,8 +45,7 @@ from .scenario import NavEvent, Scenario
 from .scene import Scene, obstacle_vehicles
 from .vehicle import Vehicle, VehicleParams
 
-if TYPE_CHECKING:  # filterpy loads only where the filter is used
-    from ..estimators import LaneKalmanFilter
+if TYPE_CHECKING:
     from ..faults import FaultPlan
 
 
@@ -236,19 +236,21 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
+def simulate(scenario: Scenario, controller: SteeringController | None = None, seed: int = 0,
              settings: SimSettings | None = None,
              perception: Perception | None = None,
              observer: Callable[[TickRecord], None] | None = None,
-             estimator: LaneKalmanFilter | None = None,
-             faults: FaultPlan | None = None) -> RunResult:
+             estimator=None,
+             faults: FaultPlan | None = None,
+             pipeline: Pipeline | None = None) -> RunResult:
     """Run ``controller`` through ``scenario`` in closed loop.
 
     Parameters
     ----------
     scenario : Scenario
-    controller : SteeringController
-        Reset with a seed derived from ``seed`` before the run.
+    controller : SteeringController, optional
+        Reset with a seed derived from ``seed`` before the run; leave it out when giving
+        ``pipeline`` (whose controller it is).
     seed : int
         Seed of all randomness of the run (reveal moments, the controller's and the
         perception's own randomness).
@@ -259,15 +261,21 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     observer : callable, optional
         Called every control tick with a :class:`TickRecord` (the data-set generator uses it
         to render the drive).
-    estimator : hybrid_drive.estimators.LaneKalmanFilter, optional
-        Lane-state filter between perception and the paper's algorithms and controllers; it
-        reads the raw labels (dropouts as NaN, no hold) and its estimate replaces the
-        perceived lane distances, heading and lane state (obstacle distances stay perceived).
+    estimator : LaneKalmanFilter, optional
+        Lane-state filter (:mod:`hybrid_drive.estimators`) between perception and the paper's
+        algorithms and controllers; it reads the raw labels (dropouts as NaN, no hold) and its
+        estimate replaces the perceived lane distances, heading and lane state (obstacle
+        distances stay perceived).
     faults : hybrid_drive.faults.FaultPlan, optional
         Injected faults: perception faults act between perception and the pipeline, the
         actuator lag on the simulated car (the controllers keep the nominal model); policy
         and NMPC faults act in the arbiter that holds the same plan. Reset with a seed
         derived from ``seed``.
+    pipeline : Pipeline, optional
+        The car-side pipeline, as the run's composition built it
+        (:func:`hybrid_drive.runs.run_by_name`: tracker, cognitive settings, filter); without
+        it, one is built from ``controller``, ``estimator``, the perception's network (a mode
+        that renders) and ``settings``.
 
     Returns
     -------
@@ -281,10 +289,18 @@ def simulate(scenario: Scenario, controller: SteeringController, seed: int = 0,
     controller_seed = int(seq.generate_state(1)[0])
     perception = perception or TruthPerception()
     perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
-    renders = hasattr(perception, "render") and hasattr(perception, "model")
-    pipeline = Pipeline(controller, vp, perception.rig, cog, estimator,
-                        perception.model if renders else None, settings.control_dt_s,
-                        settings.hold_s)
+    renders = bool(perception.renders)
+    if pipeline is None:
+        if controller is None:
+            raise ValueError("simulate needs a controller or a pipeline")
+        pipeline = Pipeline(controller, vp, perception.rig, cog, estimator,
+                            perception.model if renders else None, settings.control_dt_s,
+                            settings.hold_s)
+    elif (controller is not None and controller is not pipeline.controller) \
+            or estimator is not None:
+        raise ValueError("give the controller and the estimator inside the pipeline, not "
+                         "beside it")
+    controller, estimator = pipeline.controller, pipeline.estimator
     pipeline.reset(controller_seed)
     if faults is not None:
         faults.reset(int(seq.spawn(1)[0].generate_state(1)[0]))

@@ -27,7 +27,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 
-from .execute import single_threaded
+from ..runs import single_threaded
 
 #: Tries of a run whose worker died before it is left for ``--resume``.
 MAX_ATTEMPTS = 3

@@ -10,23 +10,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 
 import numpy as np
 
+from ..runs import single_threaded
 from .store import TIMING_COLUMNS
 
 #: Driver-reference traces this worker has computed, by what defines them (a worker that runs
 #: several controllers on one scenario and seed drives the reference once).
 _REFERENCES: dict[str, dict] = {}
 _MAX_REFERENCES = 32
-
-
-def single_threaded() -> None:
-    """One thread per worker for BLAS and torch: workers share the cores, and a thread count
-    must not change a result. Call before torch is imported (Ray sets it for its tasks)."""
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(name, "1")
 
 
 def settings_columns(task) -> dict:
@@ -38,8 +31,11 @@ def settings_columns(task) -> dict:
            "faults": r.faults}
     for key, value in task.parameters.items():
         # windows [earliest, latest] as text, so one column has one type
-        row[f"param.{key}"] = json.dumps(value) if key.endswith("reveal_time_s") else \
-            float(value)
+        if key.endswith("reveal_time_s"):
+            value = json.dumps(value)
+        elif isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        row[f"param.{key}"] = value
     return row
 
 
@@ -69,8 +65,8 @@ def execute_run(task) -> dict:
     single_threaded()
     row = settings_columns(task)
     request_json = {"scenario": to_jsonable(task.request.scenario),
-                    **{k: to_jsonable(v) for k, v in vars(task.request).items()
-                       if k != "scenario"}}
+                    **{k: v.to_dict() if k == "config" else to_jsonable(v)
+                       for k, v in vars(task.request).items() if k != "scenario"}}
     try:
         run = run_by_name(task.request)
         metrics, r79, trace = summarize(run)

@@ -30,10 +30,13 @@ Parameters (:data:`PARAMETERS`; every combination of their values is run, the gr
 - ``speed_kmh``: the desired speed [km/h] (duration and road length stay the scenario's);
 - ``obstacles.distance_m``, ``obstacles.reveal_time_s``, ``obstacles.speed_mps``: every
   obstacle of the scenario; ``obstacles[N].KEY``: obstacle N only;
-- ``driver.FIELD``: a :class:`~hybrid_drive.sim.driver.DriverParams` field set on the driver
-  model (the ``driver`` controller and the driver reference) on top of the seed's driver;
-- ``noise.FIELD``: a :class:`~hybrid_drive.sim.perception.NoiseModel` field of
-  ``perception = "noisy"``.
+- any run setting ``section.key`` of :mod:`hybrid_drive.config` (``nmpc.horizon_steps``,
+  ``arbiter.emergency``, ``kf.q_curvature_per_m``, ``vehicle.mass_kg``, ``driver.k_far``,
+  ``noise.line_sigma_px`` with ``perception = "noisy"``, ...; ``hybrid-drive config`` lists
+  them), its values of the key's type.
+
+The optional ``[config]`` table holds settings for every run, in the shape of a
+``--config`` file (``[config.nmpc]`` ``horizon_steps = 30``); parameters override it.
 
 Runs are ordered scenario, parameter combination, fault, controller, seed; each has an index
 and a key (a hash of everything that defines it) that the result store and ``--resume`` use.
@@ -56,9 +59,9 @@ from pathlib import Path
 from ..runs import RunRequest
 
 SPEC_KEYS = ("name", "scenarios", "controllers", "seeds", "perception", "estimator", "faults",
-             "reference", "parameters")
+             "reference", "parameters", "config")
 
-#: Sweepable parameters (``obstacles[N].KEY``, ``driver.FIELD`` and ``noise.FIELD`` besides).
+#: Sweepable scenario parameters (``obstacles[N].KEY`` and every run setting besides).
 PARAMETERS = {
     "road.lane_width_m": "width of every lane [m]",
     "road.curvature_1pm": "curvature of the road's straights and arcs [1/m, positive left]",
@@ -124,6 +127,8 @@ class SweepSpec:
     reference : bool
     parameters : dict
         Key -> list of values.
+    config : dict
+        ``section.key`` -> value: the settings of every run (the ``[config]`` table).
     source : dict
         The parsed file, for the record.
     """
@@ -137,6 +142,7 @@ class SweepSpec:
     faults: list = field(default_factory=lambda: [""])
     reference: bool = True
     parameters: dict = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
     source: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -160,8 +166,10 @@ class SweepSpec:
         SpecError
             A variant that is not a valid scenario, naming the parameters that made it.
         """
+        from ..config import RunConfig
         from ..sim import load_scenario
 
+        base_config = RunConfig().with_values(self.config)
         keys = list(self.parameters)
         combos = list(itertools.product(*(self.parameters[k] for k in keys)))
         out = []
@@ -171,21 +179,15 @@ class SweepSpec:
                 params = dict(zip(keys, combo))
                 scenario = apply_parameters(base, params)
                 variant = variant_name(base.name, params)
-                driver = {k.split(".", 1)[1]: v for k, v in params.items()
-                          if k.startswith("driver.")}
-                options = {}
-                if any(k.startswith("noise.") for k in params):
-                    from ..sim.perception import NoiseModel
-
-                    options["noise"] = NoiseModel(**{k.split(".", 1)[1]: float(v)
-                                                     for k, v in params.items()
-                                                     if k.startswith("noise.")})
+                config = base_config.with_values({k: v for k, v in params.items()
+                                                  if _is_setting(k)})
                 for faults in self.faults:
                     for controller in self.controllers:
                         for seed in self.seeds:
                             request = RunRequest(scenario, controller, seed, self.perception,
-                                                 self.estimator, faults, options, driver)
+                                                 self.estimator, faults, config)
                             key = _hash({"scenario": scenario_name, "parameters": params,
+                                         "config": self.config,
                                          "controller": controller, "seed": seed,
                                          "perception": self.perception,
                                          "estimator": self.estimator, "faults": faults,
@@ -205,7 +207,17 @@ def variant_name(name: str, params: dict) -> str:
 def _value_text(value) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(f"{v:g}" for v in value) + "]"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return value
     return f"{value:g}"
+
+
+def _is_setting(key: str) -> bool:
+    """A run setting (``section.key`` of :mod:`hybrid_drive.config`), not a scenario
+    parameter."""
+    return key not in PARAMETERS and _OBSTACLE_KEY.match(key) is None
 
 
 def _hash(data) -> str:
@@ -220,7 +232,7 @@ _OBSTACLE_KEY = re.compile(r"^obstacles(?:\[(\d+)\])?\.(distance_m|reveal_time_s
 
 def apply_parameters(scenario, params: dict):
     """The scenario with the road, speed and obstacle parameters of ``params`` applied
-    (``driver.*`` and ``noise.*`` act elsewhere).
+    (the run settings act elsewhere).
 
     Raises
     ------
@@ -303,10 +315,10 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
     ------
     SpecError
     """
-    from ..controllers import controller_names
+    from ..registry import controller_names
     from ..faults import FaultSpecError, check_controller, parse_faults
     from ..sim import BUILTIN_SCENARIOS, ScenarioError, load_scenario
-    from ..sim.perception import PERCEPTION_MODES
+    from ..registry import PERCEPTION_MODES
 
     if not isinstance(data, dict):
         raise SpecError("a sweep file must be a table of keys")
@@ -374,9 +386,10 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
     if not isinstance(reference, bool):
         raise SpecError(f"reference must be true or false, got {reference!r}")
 
-    parameters = _parameters(data.get("parameters", {}), perception)
+    config = _config_table(data.get("config", {}))
+    parameters = _parameters(data.get("parameters", {}), perception, config)
     spec = SweepSpec(name, resolved, controllers, seeds, perception, estimator, faults,
-                     reference, parameters, data)
+                     reference, parameters, config, data)
     combos = math.prod(len(v) for v in parameters.values())
     total = len(resolved) * combos * len(faults) * len(controllers) * len(seeds)
     if total > MAX_RUNS:
@@ -422,50 +435,51 @@ def _values(key: str, raw) -> list:
     return values
 
 
-def _parameters(table, perception: str) -> dict:
-    from ..sim.driver import DriverParams
-    from ..sim.perception import NoiseModel
+def _config_table(table) -> dict:
+    """The ``[config]`` table as ``section.key`` -> value, validated."""
+    from ..config import ConfigError, RunConfig
+
+    if not isinstance(table, dict) or not all(isinstance(v, dict) for v in table.values()):
+        raise SpecError(f"config must be a table of sections ([config.nmpc] ...), got {table!r}")
+    values = {f"{section}.{k}": v for section, keys in table.items() for k, v in keys.items()}
+    try:
+        RunConfig().with_values(values)
+    except ConfigError as exc:
+        raise SpecError(f"config: {exc}") from None
+    return values
+
+
+def _parameters(table, perception: str, config: dict) -> dict:
+    from ..config import ConfigError, RunConfig
 
     if not isinstance(table, dict):
         raise SpecError(f"parameters must be a table, got {table!r}")
-    classes = {"driver": DriverParams, "noise": NoiseModel}
+    base = RunConfig().with_values(config)
     out = {}
     for key, raw in table.items():
         values = _values(key, raw)
-        window_ok = _OBSTACLE_KEY.match(key) is not None and key.endswith("reveal_time_s")
+        if len(values) != len(set(json.dumps(v) for v in values)):
+            raise SpecError(f"parameters.{key} lists a value twice: {values!r}")
+        if _is_setting(key):
+            if key.startswith("noise.") and perception != "noisy":
+                raise SpecError(f"parameters.{key} needs perception = 'noisy', "
+                                f"got {perception!r}")
+            for v in values:
+                try:
+                    base.with_values({key: v})
+                except ConfigError as exc:
+                    raise SpecError(f"parameters.{exc}" if exc.args[0].startswith(key)
+                                    else f"unknown parameter {key!r}: {exc} (scenario "
+                                         f"parameters: {', '.join(PARAMETERS)}, "
+                                         f"obstacles[N].KEY)") from None
+            out[key] = values
+            continue
+        window_ok = key.endswith("reveal_time_s")
         for v in values:
             pair = (window_ok and isinstance(v, list) and len(v) == 2
                     and all(_number(x) for x in v))
             if not (_number(v) or pair):
                 what = "a number or [earliest, latest]" if window_ok else "a number"
                 raise SpecError(f"parameters.{key}: each value must be {what}, got {v!r}")
-        if len(values) != len(set(json.dumps(v) for v in values)):
-            raise SpecError(f"parameters.{key} lists a value twice: {values!r}")
-        group = key.split(".", 1)[0]
-        if key in PARAMETERS or _OBSTACLE_KEY.match(key):
-            pass
-        elif group in classes:
-            if group == "noise" and perception != "noisy":
-                raise SpecError(f"parameters.{key} needs perception = 'noisy', "
-                                f"got {perception!r}")
-            _check_field(key, values, classes[group])
-        else:
-            raise SpecError(f"unknown parameter {key!r} (available: {', '.join(PARAMETERS)}, "
-                            f"obstacles[N].KEY, driver.FIELD, noise.FIELD)")
         out[key] = values
     return out
-
-
-def _check_field(key: str, values: list, cls) -> None:
-    """``GROUP.FIELD`` must name a field of the settings class ``cls``, and every value must
-    be one its validation accepts."""
-    name = key.split(".", 1)[1]
-    names = sorted(f.name for f in dataclasses.fields(cls))
-    if name not in names:
-        raise SpecError(f"unknown parameter {key!r} ({key.split('.')[0]} fields: "
-                        f"{', '.join(names)})")
-    for v in values:
-        try:
-            cls(**{name: float(v)})
-        except ValueError as exc:
-            raise SpecError(f"parameters.{key} = {v!r}: {exc}") from None

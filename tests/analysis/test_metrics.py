@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybrid_drive.analysis import rms, run_metrics, steering_reversal_rate
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
 
 FS = 20.0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hybrid_drive.analysis.r79 import filtered_lateral_accel, lane_change_checks
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
 
 

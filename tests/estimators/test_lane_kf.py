@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from hybrid_drive.camera import CameraRig
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.estimators import LaneFilterSettings, LaneKalmanFilter
 from hybrid_drive.geometry import Percept
-from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, make_perception, simulate
+from hybrid_drive.registry import make_perception
+from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, simulate
 from hybrid_drive.sim.labels import exact_labels
 from hybrid_drive.sim.road import Road, RoadSpec
 from hybrid_drive.sim.scene import Scene

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.models.lstm_policy import (DEFAULT_WEIGHTS, N_FEATURES, SEQUENCE_LENGTH,
                                              LSTMController, LSTMPolicy, PolicyError, features,
                                              load_policy)
@@ -110,10 +110,10 @@ def test_training_writes_weights_and_resumes(tmp_path):
 @pytest.mark.parametrize("name", ["paper-c", "nav-change-right"])
 def test_committed_weights_drive_clean(name):
     from hybrid_drive.estimators import LaneKalmanFilter
-    from hybrid_drive.sim import make_perception
+    from hybrid_drive.registry import make_perception
 
     vp = VehicleParams()
-    perception = make_perception("noisy", vehicle=vp)
+    perception = make_perception("noisy")
     kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m)
     result = simulate(BUILTIN_SCENARIOS[name], make_controller("lstm"), seed=0,
                       perception=perception, estimator=kf)

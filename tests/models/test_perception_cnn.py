@@ -386,16 +386,18 @@ def test_the_bfloat16_forward_pass_reads_images_as_the_float32_one(small_data):
 
 @needs_weights
 def test_cnn_mode_reads_the_rendered_cameras():
-    from hybrid_drive.sim import BUILTIN_SCENARIOS, make_perception
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import make_perception
+    from hybrid_drive.sim import BUILTIN_SCENARIOS
     from hybrid_drive.sim.road import Road
     from hybrid_drive.sim.scene import Scene
 
-    perception = make_perception("cnn", arch="paper")
+    perception = make_perception("cnn", RunConfig().with_values({"cnn.arch": "paper"}))
     perception.reset(3)
     road = Road(BUILTIN_SCENARIOS["lane-keep-straight"].road)
     scene = Scene.at(road, 80.0, 0.5 * road.lane_width)
     percept = perception.perceive(scene)
-    twin = make_perception("cnn", arch="paper")
+    twin = make_perception("cnn", RunConfig().with_values({"cnn.arch": "paper"}))
     twin.reset(3)
     images = twin.render(scene)
     assert images.shape == (3, 240, 320, 3) and images.dtype == np.uint8
@@ -412,14 +414,16 @@ def test_closed_loop_on_cnn_perception():
     committed weights: 0.06 m RMS on lane-keep-straight, docs/decisions.md)."""
     import dataclasses
 
-    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.registry import make_controller
     from hybrid_drive.estimators import LaneFilterSettings, LaneKalmanFilter
     from hybrid_drive.models.perception_cnn import validation_pixel_sigma
-    from hybrid_drive.sim import BUILTIN_SCENARIOS, make_perception, simulate
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import make_perception
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
     from hybrid_drive.sim.vehicle import VehicleParams
 
     vp = VehicleParams()
-    perception = make_perception("cnn", vehicle=vp, arch="paper")
+    perception = make_perception("cnn", RunConfig().with_values({"cnn.arch": "paper"}))
     sigma = validation_pixel_sigma(perception.model)
     assert 1.0 < sigma < 50.0  # recorded by the training, used as the filter's pixel noise
     kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m,

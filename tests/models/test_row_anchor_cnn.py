@@ -190,7 +190,7 @@ def test_onnx_export_of_the_committed_weights_matches_pytorch(tmp_path):
 def test_a_camera_that_sees_nothing_is_a_dropout_from_the_first_tick(kind):
     """Three blank images through the car-side API: no lane is invented, the pipeline is not
     healthy on the first tick, and it stays so."""
-    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.registry import make_controller
     from hybrid_drive.estimators import LaneKalmanFilter
     from hybrid_drive.pipeline import Pipeline
 
@@ -212,9 +212,10 @@ def test_a_camera_that_sees_nothing_is_a_dropout_from_the_first_tick(kind):
 def test_frozen_frames_lose_health():
     """A camera rig that delivers the same bytes every tick: healthy while the frames are
     fresh, not healthy once the hold has run out."""
-    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.registry import make_controller
     from hybrid_drive.pipeline import Pipeline
-    from hybrid_drive.sim import BUILTIN_SCENARIOS, make_perception
+    from hybrid_drive.registry import make_perception
+    from hybrid_drive.sim import BUILTIN_SCENARIOS
     from hybrid_drive.sim.road import Road
     from hybrid_drive.sim.scene import Scene
 
@@ -232,7 +233,7 @@ def test_frozen_frames_lose_health():
 
 
 def test_the_pipeline_refuses_images_of_the_wrong_count_or_shape():
-    from hybrid_drive.controllers import make_controller
+    from hybrid_drive.registry import make_controller
     from hybrid_drive.pipeline import Pipeline
 
     pipe = Pipeline(make_controller("nmpc"), perception_model=PerceptionModel(_random_net()))

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hybrid_drive.controllers import ControllerContext, make_controller
+from hybrid_drive.config import RunConfig
+from hybrid_drive.registry import ControllerContext, make_controller
 from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
 from hybrid_drive.sim.vehicle import VehicleParams
 from hybrid_drive.types import CognitiveMap, ControlObservation, Intention, LaneState
@@ -180,6 +181,6 @@ def test_bad_settings_are_refused(factory, kwargs, match):
 
 
 def test_settings_reach_the_controllers_through_the_registry():
-    c = make_controller("nmpc", ControllerContext(options={
-        "nmpc_settings": NMPCSettings(horizon_steps=25, solver="ipopt")}))
+    c = make_controller("nmpc", ControllerContext(config=RunConfig(
+        nmpc=NMPCSettings(horizon_steps=25, solver="ipopt"))))
     assert c.settings.horizon_steps == 25 and c.settings.solver == "ipopt"

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from hybrid_drive.camera import CameraRig
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.geometry import Percept
 from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
-from hybrid_drive.sim.perception import (NoiseModel, NoisyPerception, TruthPerception,
-                                         make_perception)
+from hybrid_drive.registry import make_perception
+from hybrid_drive.sim.perception import NoiseModel, NoisyPerception, TruthPerception
 from hybrid_drive.sim.road import Road, RoadSpec
 from hybrid_drive.sim.scene import Scene
 from hybrid_drive.pipeline import _Freshness

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_drive.controllers import make_controller
+from hybrid_drive.registry import make_controller
 from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, simulate
 from hybrid_drive.types import Intention, SteeringCommand
 

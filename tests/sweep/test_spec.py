@@ -62,22 +62,22 @@ def test_driver_and_noise_parameters_reach_the_run():
     spec = spec_from_dict({**BASE, "perception": "noisy", "parameters": {
         "driver.reaction_delay_s": [0.3], "noise.line_sigma_px": [5.0]}})
     (task,) = spec.tasks()
-    assert task.request.driver == {"reaction_delay_s": 0.3}
-    assert task.request.perception_options["noise"].line_sigma_px == 5.0
+    assert task.request.config.driver_overrides == {"reaction_delay_s": 0.3}
+    assert task.request.config.noise.line_sigma_px == 5.0
     # the driver model takes the override on top of the seed's drawn driver
     import numpy as np
 
     from hybrid_drive.sim.driver import DriverModel, sample_driver
-    from hybrid_drive.sim.perception import make_perception
+    from hybrid_drive.registry import make_perception
 
-    model = DriverModel(0.5, overrides=task.request.driver)
+    model = DriverModel(0.5, overrides=task.request.config.driver_overrides)
     model.reset(7)
     drawn = sample_driver(np.random.default_rng(7))
     assert model.params.reaction_delay_s == 0.3
     assert model.params.k_far == drawn.k_far and model.params.far_time_s == drawn.far_time_s
     with pytest.raises(ValueError, match="unknown driver parameter 'patience'"):
         DriverModel(0.5, overrides={"patience": 1.0})
-    noisy = make_perception("noisy", **task.request.perception_options)
+    noisy = make_perception("noisy", task.request.config)
     assert noisy.noise.line_sigma_px == 5.0 and noisy.noise.outlier_px == 60.0
 
 
@@ -122,6 +122,14 @@ def test_a_zero_curvature_is_a_straight_road():
      "parameters.noise.line_sigma_px needs perception = 'noisy', got 'truth'"),
     ({**BASE, "perception": "noisy", "parameters": {"noise.miss_probability": [1.5]}},
      r"noise miss_probability must be in \[0, 1\], got 1.5"),
+    ({**BASE, "parameters": {"nmpc.horizn": [10]}},
+     "unknown parameter 'nmpc.horizn'.*nmpc keys: horizon_steps"),
+    ({**BASE, "parameters": {"nmpc.horizon_steps": [10.5]}},
+     "parameters.nmpc.horizon_steps: expected an integer, got 10.5"),
+    ({**BASE, "parameters": {"arbiter.emergency": ["no"]}},
+     "parameters.arbiter.emergency: expected true or false, got 'no'"),
+    ({**BASE, "config": {"nmpc": {"horizon_steps": 1}}}, "config: nmpc.horizon_steps = 1"),
+    ({**BASE, "config": {"horizon_steps": 1}}, "config must be a table of sections"),
 ])
 def test_an_invalid_spec_names_the_key_and_value(data, match):
     with pytest.raises(SpecError, match=match):
@@ -205,3 +213,23 @@ def test_the_example_sweep_files_are_valid(name, runs):
 
     spec = load_spec(Path(__file__).parents[2] / "examples" / name)
     assert len(spec.tasks()) == runs
+
+
+def test_any_run_setting_is_a_parameter_and_the_config_table_sets_every_run():
+    spec = spec_from_dict({**BASE, "config": {"nmpc": {"max_lateral_accel_mps2": 1.0}},
+                           "parameters": {"nmpc.horizon_steps": [15, 30],
+                                          "arbiter.emergency": [True, False],
+                                          "nmpc.solver": ["sqp"]}})
+    tasks = spec.tasks()
+    assert len(tasks) == 4
+    configs = [t.request.config for t in tasks]
+    assert [c.nmpc.horizon_steps for c in configs] == [15, 15, 30, 30]
+    assert [c.arbiter.emergency for c in configs] == [True, False, True, False]
+    assert all(c.nmpc.max_lateral_accel_mps2 == 1.0 for c in configs)
+    assert tasks[1].variant == ("paper-a [nmpc.horizon_steps=15, arbiter.emergency=false, "
+                                "nmpc.solver=sqp]")
+    assert len({t.key for t in tasks}) == 4
+    from hybrid_drive.sweep.execute import settings_columns
+
+    row = settings_columns(tasks[1])
+    assert row["param.nmpc.horizon_steps"] == 15.0 and row["param.arbiter.emergency"] is False

@@ -1,0 +1,118 @@
+"""The model-based controllers' settings, in a module of their own so that a configuration
+(:mod:`hybrid_drive.config`) can hold them without loading CasADi, OSQP or python-control."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hybrid_drive._checks import require_int_at_least, require_non_negative, require_positive
+
+SOLVERS = ("sqp", "ipopt")
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """What the two MPCs share (see :mod:`~hybrid_drive.planners.nmpc` for the problem).
+
+    Attributes
+    ----------
+    horizon_steps : int
+        N, >= 2.
+    step_s : float
+        h [s]; the horizon is N h (default 20 x 0.1 = 2 s).
+    weight_offset, weight_heading, weight_steer, weight_rate : float
+        w_y (at ``reference_speed_mps``) [1/m^2], w_psi [1/rad^2], w_u [1/rad^2],
+        w_du [s^2/rad^2].
+    reference_speed_mps : float
+        Speed at which ``weight_offset`` applies unscaled [m/s].
+    max_lateral_accel_mps2 : float
+        Lateral acceleration the plan may add to the curve's [m/s^2].
+    """
+
+    horizon_steps: int = 20
+    step_s: float = 0.1
+    weight_offset: float = 1.0
+    weight_heading: float = 2.0
+    weight_steer: float = 1.0
+    weight_rate: float = 0.3
+    reference_speed_mps: float = 11.0
+    max_lateral_accel_mps2: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
+            raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
+                             f"[2, 200], got {self.horizon_steps!r}")
+        prefix = f"{type(self).__name__} "
+        require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
+                                "weight_offset"), prefix)
+        require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
+
+
+@dataclass(frozen=True)
+class NMPCSettings(MPCSettings):
+    """Settings of :class:`NonlinearMPC`: those of
+    :class:`~hybrid_drive.planners.lateral.MPCSettings` and
+
+    Attributes
+    ----------
+    solver : str
+        ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
+    max_sqp_iter : int
+        SQP iterations per tick for ``sqp``.
+    max_lateral_accel_mps2 : float
+        As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
+        automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
+    max_heading_rad : float
+        Bound on the planned heading to the lane about the curve's e_psi_ref [rad] (the
+        approach angle of a lane change); widened to the current heading when that is larger.
+        Without it a change begun slowly (behind a blocked lane) builds a heading that the
+        lateral-acceleration limit cannot take back once the car has sped up.
+    """
+
+    solver: str = "sqp"
+    max_sqp_iter: int = 1
+    max_lateral_accel_mps2: float = 0.8
+    max_heading_rad: float = 0.18
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
+        require_positive(self, ("max_heading_rad",), "NMPCSettings ")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
+
+
+@dataclass(frozen=True)
+class LMPCSettings(MPCSettings):
+    """Settings of :class:`LinearMPC`: those of
+    :class:`~hybrid_drive.planners.lateral.MPCSettings`."""
+
+
+@dataclass(frozen=True)
+class LQRSettings:
+    """Weights of :class:`LQR`: Q = diag(w_y(v), w_psi, w_delta), R = w_u.
+
+    Attributes
+    ----------
+    weight_offset, weight_heading, weight_delta, weight_steer : float
+        [1/m^2], [1/rad^2], [1/rad^2], [1/rad^2]; ``weight_offset`` at ``reference_speed_mps``.
+    reference_speed_mps : float
+    max_lateral_accel_mps2 : float
+        The command saturates where the lateral acceleration beyond the curve's would exceed
+        this, as the MPCs' constraint [m/s^2].
+    max_offset_m : float
+        The offset error the gain sees is limited to this [m].
+    """
+
+    weight_offset: float = 1.0
+    weight_heading: float = 2.0
+    weight_delta: float = 0.0
+    weight_steer: float = 2.0
+    reference_speed_mps: float = 11.0
+    max_lateral_accel_mps2: float = 2.5
+    max_offset_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
+                                "max_lateral_accel_mps2", "max_offset_m"), "LQRSettings ")
+        require_non_negative(self, ("weight_heading", "weight_delta"), "LQRSettings ")
