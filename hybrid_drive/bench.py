@@ -446,7 +446,7 @@ def _lstm_step_ms(repeats: int) -> dict:
         return {"lstm_step_ms": None, "lstm_stateful_step_ms": None}
     policy = load_policy()
     ctrl = LSTMController(policy, SimSettings().vehicle)
-    cmap = CognitiveMap(1.5, -2.0, 5.0, 1.5, -2.0, -5.5, 0.01, 0.0, 80.0, 100.0, 0.0,
+    cmap = CognitiveMap(1.5, -2.0, 5.0, 1.5, -2.0, -5.5, 0.01, 80.0, 100.0, 0.0, 0.0,
                         Intention.STAY, 11.0, 0.01, 0.005, -0.25)
     obs = ControlObservation(0.0, cmap, LaneState(0.25, 0.01, 3.5, 0.0), 11.0, 0.005, 0.05)
     for _ in range(30):

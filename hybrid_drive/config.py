@@ -19,12 +19,12 @@ tracker     :class:`~hybrid_drive.tracking.TrackerSettings`           the obstac
 kf          :class:`~hybrid_drive.estimators.LaneFilterSettings`      the lane filter
 noise       :class:`~hybrid_drive.sim.NoiseModel`                     ``--perception noisy``
 labels      :class:`~hybrid_drive.sim.LabelSettings`                  the label modes
-cnn         :class:`PerceptionSettings`                               ``--perception cnn``
+cnn         :class:`~hybrid_drive.models.settings.PerceptionSettings` ``--perception cnn``
 arbiter     :class:`~hybrid_drive.arbiter.ArbiterSettings`            the ``arbiter*``
 nmpc        :class:`~hybrid_drive.planners.settings.NMPCSettings`     ``nmpc``, the arbiter
 lmpc        :class:`~hybrid_drive.planners.settings.LMPCSettings`     ``lmpc``
 lqr         :class:`~hybrid_drive.planners.settings.LQRSettings`      ``lqr``
-policy      :class:`PolicySettings`                                   ``lstm``, the arbiter
+policy      :class:`~hybrid_drive.models.settings.PolicySettings`     ``lstm``, the arbiter
 driver      :class:`~hybrid_drive.sim.DriverParams` (overrides)       ``driver``, the reference
 =========== ======================================================== ==========================
 
@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -54,6 +53,7 @@ from pathlib import Path
 from .arbiter import ArbiterSettings
 from .cognitive import CognitiveSettings
 from .estimators.settings import LaneFilterSettings
+from .models.settings import PerceptionSettings, PolicySettings
 from .planners.settings import LMPCSettings, LQRSettings, NMPCSettings
 from .sim.driver import DriverParams
 from .sim.labels import LabelSettings
@@ -62,64 +62,8 @@ from .sim.simulator import SimSettings
 from .tracking import TrackerSettings
 from .vehicle_params import VehicleParams
 
-ARCHS = ("rows", "paper")
-PRECISIONS = ("auto", "fp32", "bf16")
-
-
 class ConfigError(ValueError):
     """A bad configuration key or value; the message names the key."""
-
-
-@dataclass(frozen=True)
-class PerceptionSettings:
-    """Settings of ``--perception cnn`` (rendered cameras through the network).
-
-    Attributes
-    ----------
-    weights : str or None
-        Weights file; None: the committed weights of ``arch``.
-    arch : {"rows", "paper"}
-        The row-anchor network (default) or the paper's regression network (sec. III-A).
-    scene_class, condition : str
-        Scenery along the road (:data:`~hybrid_drive.sim.SCENE_CLASSES`,
-        :data:`~hybrid_drive.sim.CONDITIONS`).
-    noise_sigma : float
-        Sensor noise of the renderer [grey levels].
-    precision : {"auto", "fp32", "bf16"}
-        Arithmetic of the network (auto: bfloat16 where the CPU has its kernels).
-    """
-
-    weights: str | None = None
-    arch: str = "rows"
-    scene_class: str = "highway"
-    condition: str = "clear"
-    noise_sigma: float = 3.0
-    precision: str = "auto"
-
-    def __post_init__(self) -> None:
-        from .sim.scenery import CONDITIONS, SCENE_CLASSES
-
-        for name, allowed in (("arch", ARCHS), ("scene_class", SCENE_CLASSES),
-                              ("condition", CONDITIONS), ("precision", PRECISIONS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {', '.join(allowed)}, "
-                                 f"got {getattr(self, name)!r}")
-        if not (math.isfinite(self.noise_sigma) and 0 <= self.noise_sigma <= 50):
-            raise ValueError(f"noise_sigma must be in [0, 50] grey levels, "
-                             f"got {self.noise_sigma!r}")
-
-
-@dataclass(frozen=True)
-class PolicySettings:
-    """Settings of the learned policy (``lstm`` and the arbiter's learned side).
-
-    Attributes
-    ----------
-    weights : str or None
-        Weights file of the LSTM policy; None: the committed ones.
-    """
-
-    weights: str | None = None
 
 
 #: Section name -> (path of the settings inside RunConfig, settings class).

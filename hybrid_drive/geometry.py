@@ -36,38 +36,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import VIEWS, Camera, CameraRig
+from .types import LaneView
 
 #: Index of each entry of the paper's vector X.
 P_LT, P_LB, P_RT, P_RB, P_O = range(5)
 LABEL_NAMES = ("p_lt", "p_lb", "p_rt", "p_rb", "p_o")
-
-
-@dataclass(frozen=True, slots=True)
-class LaneView:
-    """The geometric part of the cognitive map (paper sec. III-A), before D_i and D_o.
-
-    Attributes
-    ----------
-    d_m_left, d_m_right, d_l_left, d_l_right, d_r_left, d_r_right : float
-        Signed lateral distances from the centre of gravity to the boundaries, as in
-        :class:`~hybrid_drive.types.CognitiveMap` [m]; NaN where there is no lane or no reading.
-    heading : float
-        V_a: heading of the vehicle relative to the lane, positive left [rad]; NaN if no line.
-    o_c, o_l, o_r : float
-        Free distance from the front bumper in the ego, left and right lane [m]; ``inf`` if
-        clear, 0 if the lane does not exist or an obstacle is beside the car, NaN if unknown.
-    """
-
-    d_m_left: float
-    d_m_right: float
-    d_l_left: float
-    d_l_right: float
-    d_r_left: float
-    d_r_right: float
-    heading: float
-    o_c: float
-    o_l: float
-    o_r: float
 
 
 @dataclass(frozen=True)

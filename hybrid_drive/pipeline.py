@@ -375,7 +375,7 @@ class Pipeline:
         v_cmd = speed_command(view.o_c, plan.intention, desired_speed, cog)
         cmap = CognitiveMap(mapview.d_m_left, mapview.d_m_right, mapview.d_l_left,
                             mapview.d_l_right, mapview.d_r_left, mapview.d_r_right,
-                            mapview.heading, curvature, view.o_c, view.o_l, view.o_r,
+                            mapview.heading, view.o_c, view.o_l, view.o_r, curvature,
                             plan.intention, speed, yaw_rate, steer, plan.d_o)
         if est is None:
             width = view.d_m_left - view.d_m_right

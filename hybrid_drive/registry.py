@@ -182,9 +182,7 @@ def make_perception(name: str, config: RunConfig | None = None, rig=None):
     if name == "cnn":
         from .models.cnn_perception import CNNPerception
 
-        cnn = config.cnn
-        return CNNPerception(rig, None if cnn.weights is None else Path(cnn.weights), cnn.arch,
-                             cnn.scene_class, cnn.condition, cnn.noise_sigma, cnn.precision)
+        return CNNPerception(rig, config.cnn)
     if name == "state":
         return StatePerception(config.vehicle, rig)
     if name == "truth":

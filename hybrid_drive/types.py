@@ -61,13 +61,43 @@ class Intention(enum.IntEnum):
 
 
 @dataclass(frozen=True, slots=True)
-class CognitiveMap:
+class LaneView:
+    """The geometric part of the cognitive map (paper sec. III-A), before D_i and D_o.
+
+    Attributes
+    ----------
+    d_m_left, d_m_right, d_l_left, d_l_right, d_r_left, d_r_right : float
+        Signed lateral distances from the centre of gravity to the boundaries (see
+        :class:`CognitiveMap`) [m]; NaN where there is no lane or no reading.
+    heading : float
+        V_a: heading of the vehicle relative to the lane, positive left [rad]; NaN if no line.
+    o_c, o_l, o_r : float
+        Free distance from the front bumper in the ego, left and right lane [m]; ``inf`` if
+        clear, 0 if the lane does not exist or an obstacle is beside the car, NaN if unknown.
+    """
+
+    d_m_left: float
+    d_m_right: float
+    d_l_left: float
+    d_l_right: float
+    d_r_left: float
+    d_r_right: float
+    heading: float
+    o_c: float
+    o_l: float
+    o_r: float
+
+
+@dataclass(frozen=True, slots=True)
+class CognitiveMap(LaneView):
     """The cognitive map C^t of one control tick (paper sec. III-B, eq. for C^t).
 
     Lateral distances are *signed* lateral positions of lane boundaries relative to the vehicle's
     centre, measured along the road normal, positive to the left. With signed distances the
     paper's Algorithm 2 formulas give the target lane centre directly; a boundary that a camera
-    does not see (no such lane) is NaN.
+    does not see (no such lane) is NaN. The first fields are those of :class:`LaneView`, the
+    basic cognitive map of eq. 2-6; the rest are what the navigation, the car and Algorithms 1-2
+    add.
 
     Attributes
     ----------
@@ -79,12 +109,12 @@ class CognitiveMap:
         Left and right boundary of the lane to the right, right camera [m].
     heading : float
         V_a: the angle of the vehicle relative to the lane direction [rad].
-    curvature : float
-        Curvature of the lane at the vehicle, positive turning left [1/m].
     o_c, o_l, o_r : float
         O_C_line, O_L_line, O_R_line: free distance ahead in the ego, left and right lane [m];
         ``inf`` when the lane is clear, 0 when the lane does not exist or is blocked beside the
         vehicle.
+    curvature : float
+        Curvature of the lane at the vehicle, positive turning left [1/m].
     intention : Intention
         D_i from Algorithm 1 (sec. III-A), held through a lane change by Algorithm 2.
     speed : float
@@ -98,17 +128,7 @@ class CognitiveMap:
         relative to the vehicle [m]; the lateral error to the target is ``-d_o``.
     """
 
-    d_m_left: float
-    d_m_right: float
-    d_l_left: float
-    d_l_right: float
-    d_r_left: float
-    d_r_right: float
-    heading: float
     curvature: float
-    o_c: float
-    o_l: float
-    o_r: float
     intention: Intention = Intention.STAY
     speed: float = 0.0
     yaw_rate: float = 0.0

@@ -19,53 +19,33 @@ from hybrid_drive.geometry import Percept
 from hybrid_drive.sim.scene import Scene
 
 from .perception_cnn import load_perception
+from .settings import PerceptionSettings
 
 
 @dataclass
 class CNNPerception:
-    """Rendered cameras through the perception network.
+    """Rendered cameras through the perception network (``--perception cnn``).
 
     Attributes
     ----------
     rig : CameraRig
-    weights : Path, optional
-        Weights file (default: the committed ones of ``arch``); must fit ``rig``.
-    arch : {"rows", "paper"}
-        Whose committed weights load when ``weights`` is None: the row-anchor network or the
-        paper's.
-    scene_class, condition : str
-        Scenery laid along the scenario's road
-        (:data:`~hybrid_drive.sim.scenery.SCENE_CLASSES`,
-        :data:`~hybrid_drive.sim.scenery.CONDITIONS`).
-    noise_sigma : float
-        Sensor noise of the renderer [grey levels].
-    precision : {"auto", "fp32", "bf16"}
-        Arithmetic of the network
-        (:class:`~hybrid_drive.models.perception_cnn.PerceptionModel`; auto: bf16 where the
-        CPU has bfloat16 kernels).
+        Must fit the weights.
+    settings : PerceptionSettings
+        The weights (default: the committed ones of ``arch``), the scenery laid along the
+        scenario's road, the renderer's sensor noise and the network's arithmetic
+        (:class:`~hybrid_drive.models.perception_cnn.PerceptionModel`).
     """
 
     rig: CameraRig = field(default_factory=CameraRig)
-    weights: Path | None = None
-    arch: str = "rows"
-    scene_class: str = "highway"
-    condition: str = "clear"
-    noise_sigma: float = 3.0
-    precision: str = "auto"
+    settings: PerceptionSettings = field(default_factory=PerceptionSettings)
     name: str = "cnn"
     #: The simulator renders the cameras for this mode's network (the Perception protocol).
     renders: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES
-
-        if self.scene_class not in SCENE_CLASSES:
-            raise ValueError(f"unknown scene class {self.scene_class!r}; choose from "
-                             f"{', '.join(SCENE_CLASSES)}")
-        if self.condition not in CONDITIONS:
-            raise ValueError(f"unknown condition {self.condition!r}; choose from "
-                             f"{', '.join(CONDITIONS)}")
-        self.model = load_perception(self.weights, self.rig, self.precision, self.arch)
+        s = self.settings
+        weights = None if s.weights is None else Path(s.weights)
+        self.model = load_perception(weights, self.rig, s.precision, s.arch)
         self._renderer = None
         self._road = None
         self._seed = 0
@@ -83,9 +63,10 @@ class CNNPerception:
         from hybrid_drive.sim.scenery import make_scenery
 
         if self._renderer is None or self._road is not scene.road:
-            scenery = make_scenery(scene.road, self.scene_class, self.condition,
+            s = self.settings
+            scenery = make_scenery(scene.road, s.scene_class, s.condition,
                                    np.random.default_rng(self._seed), traffic=False)
-            self._renderer = Renderer(self.rig, scenery, self.noise_sigma)
+            self._renderer = Renderer(self.rig, scenery, s.noise_sigma)
             self._road = scene.road
         return self._renderer
 

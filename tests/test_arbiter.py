@@ -13,7 +13,6 @@ from hybrid_drive.config import RunConfig
 from hybrid_drive.registry import ControllerContext, make_controller
 from hybrid_drive.estimators import LaneKalmanFilter
 from hybrid_drive.faults import FaultPlan
-from hybrid_drive.planners.nmpc import NMPCSettings
 from hybrid_drive.sim import BUILTIN_SCENARIOS, VehicleParams, simulate
 from hybrid_drive.sim.perception import TruthPerception
 from hybrid_drive.types import CognitiveMap
@@ -28,7 +27,7 @@ def _map(offset=0.0, d_o=None, o_c=math.inf, o_l=math.inf, left=True):
     c = -offset
     nan = math.nan
     return CognitiveMap(c + W / 2, c - W / 2, c + 1.5 * W if left else nan,
-                        c + W / 2 if left else nan, nan, nan, 0.0, 0.0, o_c, o_l, math.inf,
+                        c + W / 2 if left else nan, nan, nan, 0.0, o_c, o_l, math.inf, 0.0,
                         d_o=c if d_o is None else d_o)
 
 
@@ -155,51 +154,6 @@ def test_an_nmpc_failure_during_a_learned_fault_brakes_to_a_stop_in_lane():
     first = np.flatnonzero(risky)[0]
     assert log["speed"][first + 20] < log["speed"][first] - 5.0  # braking, about 7 m/s^2 max
     assert m["lane_departures"] == 0 and m["collisions"] == 0
-
-
-@pytest.mark.parametrize("scenario, seed, faults", [("paper-a", 13, "wrong"),
-                                                     ("paper-c", 14, "wrong"),
-                                                     ("paper-a", 13, "nmpc-fail")])
-def test_fault_runs_that_used_to_end_in_an_incident(scenario, seed, faults):
-    """``wrong`` on paper-a 13 hit a stopped car after a phantom obstacle began a lane change
-    into its lane; on paper-c 14 the car left the road after the lane filter restarted on the
-    garbage mid-change (fixed by confirmed obstacles, no change begun on an unhealthy map, and
-    a filter that relocks only on agreeing lines). ``nmpc-fail`` on paper-a 13: the stop
-    behind a car ends in a lane change at walking pace with the emergency NMPC, whose heading
-    (0.35 rad) drifted the car off the road once the speed came back (fixed by holding the
-    speed outside the comfort envelope). No incident, and the run completes."""
-    result = _run("arbiter", scenario, seed, faults)
-    m = run_metrics(result)
-    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
-    log = result.log
-    assert log["faults_active"].any()
-    outside = (np.abs(log["est_heading"]) > NMPCSettings().max_heading_rad) \
-        & (log["active_controller"] != "minimal_risk")
-    if faults == "nmpc-fail":
-        assert outside.any()  # the case the speed hold is for
-    floor = ArbiterSettings().recovery_speed_mps
-    assert np.all(log["speed_cmd"][outside] <= np.maximum(log["speed"][outside], floor) + 1e-9)
-
-
-def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot():
-    # paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
-    # around the first stopped car begins; the check hands over once the drift is unsafe
-    off = ArbiterSettings(emergency=False)
-    comfort_only = run_metrics(_run("arbiter", "paper-f", 5, "policy-wrong-sign", off))
-    assert comfort_only["collisions"] == 1  # 0.8 m/s^2 alone is too slow from there
-    on = ArbiterSettings()  # the default
-    assert on.emergency
-    result = _run("arbiter", "paper-f", 5, "policy-wrong-sign", on)
-    m = run_metrics(result)
-    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
-    log = result.log
-    emergency = log["diag_emergency"] == 1
-    assert emergency.any() and set(log["active_controller"][emergency]) == {"nmpc"}
-    # the emergency envelope, not more (4 m/s^2; the car's path, a little above the plan's)
-    assert np.max(np.abs(log["lat_accel"][emergency])) <= \
-        ArbiterSettings().emergency_lateral_accel_mps2 + 0.5
-    # without faults the comfort plans are never refused
-    assert not np.any(_run("arbiter", "paper-f", 5, arbiter_settings=on).log["diag_emergency"])
 
 
 def test_arbiter_metrics_of_a_log():

@@ -91,6 +91,7 @@ def test_bad_scenario_files(tmp_path, body, message):
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
+@pytest.mark.slow
 def test_demo_runs_the_whole_pipeline_and_says_where_its_report_is(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "demo"), "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -175,6 +176,7 @@ def test_simulate_with_faults(tmp_path, capsys):
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_bench_reports_the_realtime_factor(tmp_path, capsys):
     path = tmp_path / "bench.json"
     assert main(["bench", "--repeats", "1", "--json", str(path)]) == 0

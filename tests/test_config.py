@@ -31,8 +31,8 @@ REACHES = {
     .perception.noise.line_sigma_px == 5.0,
     "labels": lambda: _built(**{"labels.max_range_m": 200.0})
     .perception.labels.max_range_m == 200.0,
-    "cnn": lambda: _built(perception="cnn", **{"cnn.scene_class": "heavy_urban",
-                                               "cnn.arch": "paper"}).perception.scene_class == "heavy_urban",
+    "cnn": lambda: _built(perception="cnn", **{"cnn.scene_class": "heavy_urban"})
+    .perception.settings.scene_class == "heavy_urban",
     "arbiter": lambda: _built("arbiter", **{"arbiter.commit_s": 0.5}).controller.settings
     .commit_s == 0.5,
     "nmpc": lambda: _built(**{"nmpc.horizon_steps": 30}).controller.settings.horizon_steps

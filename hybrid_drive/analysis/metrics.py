@@ -182,8 +182,9 @@ def _finite(values: np.ndarray) -> np.ndarray:
 def run_metrics(result) -> dict:
     """The ``metrics.json`` content of a :class:`~hybrid_drive.sim.RunResult`.
 
-    Keys (docs/design.md, "The command line"): ``completed``, ``collisions``, ``lane_departures``, ``lane_changes``,
-    ``rms_lateral_error_m`` and ``max_abs_lateral_error_m`` (to the D_o target lane centre),
+    Keys (docs/design.md, "The command line"): ``completed``, ``collisions``,
+    ``lane_departures``, ``lane_changes``, ``rms_lateral_error_m`` and
+    ``max_abs_lateral_error_m`` (to the D_o target lane centre),
     ``steering_rate_rms_radps`` (road wheel), ``lateral_jerk_rms_mps3``,
     ``steering_reversal_rate_per_min`` (SAE J2944, 0.6 Hz / 3 degrees of steering wheel),
     ``max_lateral_accel_mps2``, ``sim_time_s``, ``wall_time_s``; and

@@ -317,15 +317,16 @@ def _driving(settings: GenerateSettings, scene_class: str, condition: str,
             settings.rig), None
     from ..config import RunConfig
     from ..models.cnn_perception import CNNPerception
+    from ..models.settings import PerceptionSettings
     from ..registry import ControllerContext, make_controller
     from ..runs import make_estimator
 
     config = RunConfig(sim=sim_settings)
     name = settings.loop_controllers[drive % len(settings.loop_controllers)]
     controller = make_controller(name, ControllerContext(config=config))
-    weights = Path(settings.loop_weights) if settings.loop_weights else None
-    perception = CNNPerception(settings.rig, weights, scene_class=scene_class,
-                               condition=condition)
+    weights = str(settings.loop_weights) if settings.loop_weights else None
+    perception = CNNPerception(settings.rig, PerceptionSettings(weights, scene_class=scene_class,
+                                                                condition=condition))
     return controller, perception, make_estimator(None, perception, config)
 
 

@@ -25,8 +25,8 @@ def test_layers_are_the_papers_table():
 
 
 def _cmap(d_o=-0.3, intention=Intention.STAY):
-    return CognitiveMap(1.75 + d_o, -1.75 + d_o, math.nan, math.nan, -5.25, -1.75, 0.01, 0.0,
-                        math.inf, 0.0, 60.0, intention, 11.0, 0.02, 0.01, d_o)
+    return CognitiveMap(1.75 + d_o, -1.75 + d_o, math.nan, math.nan, -5.25, -1.75, 0.01,
+                        math.inf, 0.0, 60.0, 0.0, intention, 11.0, 0.02, 0.01, d_o)
 
 
 def _obs(cmap):
@@ -94,6 +94,7 @@ def test_loading_errors(tmp_path):
         load_policy(tmp_path / "other.pt")
 
 
+@pytest.mark.slow
 def test_training_writes_weights_and_resumes(tmp_path):
     from hybrid_drive.models.train_policy import PolicyTrainSettings, train_policy
 
@@ -121,6 +122,7 @@ def test_committed_weights_drive_clean(name):
     assert all(math.isfinite(lc.complete_t) for lc in result.lane_changes)
 
 
+@pytest.mark.slow
 def test_an_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch):
     from hybrid_drive.models.train_policy import PolicyTrainSettings, train_policy
 

@@ -19,7 +19,7 @@ from hybrid_drive.analysis.perception_eval import (boundary_distance, evaluate_p
                                                    mask_scores)
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.cli import main
-from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
+from hybrid_drive.dataset import open_dataset
 from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, CONV_LAYERS, Architecture,
                                                 PerceptionError, PerceptionModel, PerceptionNet,
                                                 encode_targets, feature_map_size,
@@ -30,13 +30,6 @@ from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, CONV_LAYERS, 
 def _random_net(seed: int = 0, shared: bool = True) -> PerceptionNet:
     torch.manual_seed(seed)
     return randomise_batch_norm(PerceptionNet(Architecture(shared=shared)))
-
-
-@pytest.fixture(scope="module")
-def small_data(tmp_path_factory):
-    out = tmp_path_factory.mktemp("perception") / "rvd"
-    generate_dataset(out, GenerateSettings(frames=21, seed=4242), progress=False)
-    return out
 
 
 def test_layers_are_the_papers_table():
@@ -252,8 +245,8 @@ class _Oracle:
         return np.stack([self.answers[im.tobytes()] for im in images])
 
 
-def test_evaluation_of_perfect_answers(small_data):
-    recording = open_dataset(small_data)
+def test_evaluation_of_perfect_answers(unseen_frames):
+    recording = open_dataset(unseen_frames)
     report, samples = evaluate_perception(recording, _Oracle(recording), progress=False)
     overall = report["overall"]
     assert overall["free_space_f1"] == pytest.approx(overall["free_space_f1_labels"])
@@ -267,7 +260,7 @@ def test_evaluation_of_perfect_answers(small_data):
 
 # --- training ----------------------------------------------------------------------------
 
-def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_path,
+def test_an_interrupted_training_resumes_from_its_checkpoint(unseen_frames, tmp_path,
                                                              monkeypatch):
     from hybrid_drive.models.train_perception import PerceptionTrainSettings, train_perception
 
@@ -284,11 +277,11 @@ def test_an_interrupted_training_resumes_from_its_checkpoint(small_data, tmp_pat
 
     monkeypatch.setattr(torch.optim.Adam, "step", interrupt_in_epoch_two)
     with pytest.raises(KeyboardInterrupt):
-        train_perception(small_data, out, settings, progress=False)
+        train_perception(unseen_frames, out, settings, progress=False)
     first = torch.load(ckpt, weights_only=True)["history"]
     assert len(first) == 1 and not out.exists()
     monkeypatch.setattr(torch.optim.Adam, "step", original)
-    report = train_perception(small_data, out, settings, resume=True, progress=False)
+    report = train_perception(unseen_frames, out, settings, resume=True, progress=False)
     assert [h["epoch"] for h in report["history"]] == [1, 2]
     assert report["history"][0] == first[0]
     assert out.exists() and not ckpt.exists()
@@ -323,14 +316,14 @@ def _one_line_error(capsys, argv, message):
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
 
-def test_bad_input_on_the_command_line(tmp_path, capsys, small_data):
+def test_bad_input_on_the_command_line(tmp_path, capsys, unseen_frames):
     (tmp_path / "empty").mkdir()
     _one_line_error(capsys, ["train", "perception", "--data", str(tmp_path / "empty"), "--out",
                              str(tmp_path / "w.pt")], "")
     assert not (tmp_path / "w.pt").exists()
-    _one_line_error(capsys, ["train", "perception", "--data", str(small_data), "--out",
+    _one_line_error(capsys, ["train", "perception", "--data", str(unseen_frames), "--out",
                              str(tmp_path / "w.bin")], "must end in .pt")
-    _one_line_error(capsys, ["evaluate", "perception", "--data", str(small_data), "--weights",
+    _one_line_error(capsys, ["evaluate", "perception", "--data", str(unseen_frames), "--weights",
                              str(tmp_path / "none.pt")], "not found")
     _one_line_error(capsys, ["export", "--weights", str(tmp_path / "none.pt"), "--out",
                              str(tmp_path / "p.onnx")], "not found")
@@ -351,12 +344,12 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["paper"].exists(),
 
 
 @needs_weights
-def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
-    """A freshly generated set (a seed the training never saw), 21 frames: the committed
+def test_committed_weights_on_unseen_data(unseen_frames, tmp_path, capsys):
+    """A freshly generated set (a seed the training never saw), 42 frames: the committed
     weights' held-out figures (docs/perception.md, 1050 frames: free-space F1 0.93, boundary
     precision at 10 px 0.65, obstacle accuracy 0.73) with a margin, so that broken or swapped
     weights fail. They are below the issue's targets; see docs/perception.md."""
-    assert main(["evaluate", "perception", "--data", str(small_data), "--arch", "paper",
+    assert main(["evaluate", "perception", "--data", str(unseen_frames), "--arch", "paper",
                  "--precision", "fp32", "--out", str(tmp_path / "ev"), "--quiet"]) == 0
     report = json.loads((tmp_path / "ev" / "perception.json").read_text())
     overall = report["overall"]
@@ -369,8 +362,8 @@ def test_committed_weights_on_unseen_data(small_data, tmp_path, capsys):
 
 
 @needs_weights
-def test_the_bfloat16_forward_pass_reads_images_as_the_float32_one(small_data):
-    recording = open_dataset(small_data)
+def test_the_bfloat16_forward_pass_reads_images_as_the_float32_one(unseen_frames):
+    recording = open_dataset(unseen_frames)
     model = load_perception(None, recording.rig, arch="paper")
     images = np.concatenate([recording.images(f) for f in range(6)])
     want = model.outputs(images)

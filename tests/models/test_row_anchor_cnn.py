@@ -16,7 +16,7 @@ from network_helpers import randomise_batch_norm
 
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.cli import main
-from hybrid_drive.dataset import GenerateSettings, generate_dataset, open_dataset
+from hybrid_drive.dataset import open_dataset
 from hybrid_drive.models.perception_cnn import (COMMITTED_WEIGHTS, Architecture, PerceptionError,
                                                 PerceptionModel, build_network, fold_batch_norm,
                                                 load_perception, network_flops, save_weights)
@@ -121,20 +121,11 @@ def test_saved_weights_load_back_and_other_networks_are_refused(tmp_path):
         load_perception(path)
 
 
-@pytest.fixture(scope="module")
-def unseen(tmp_path_factory):
-    """A handful of frames of a seed no training used, every scene class and condition."""
-    out = tmp_path_factory.mktemp("rows") / "rvd"
-    generate_dataset(out, GenerateSettings(frames=42, seed=777, augment_fraction=0.0),
-                     progress=False)
-    return out
-
-
-def test_a_tiny_training_lowers_the_loss(unseen):
+def test_a_tiny_training_lowers_the_loss(unseen_frames):
     from hybrid_drive.models.perception_cnn import bgr_to_input
     from hybrid_drive.models.train_perception import PerceptionTrainSettings, load_images
 
-    data = load_images(open_dataset(unseen), np.arange(4), progress=False, stride=2)
+    data = load_images(open_dataset(unseen_frames), np.arange(4), progress=False, stride=2)
     torch.manual_seed(0)
     net = build_network(ARCH).train()
     images, views = bgr_to_input(data.images), torch.from_numpy(data.views).long()
@@ -157,7 +148,7 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["rows"].exists(),
 
 
 @needs_weights
-def test_committed_weights_read_unseen_frames(unseen, tmp_path):
+def test_committed_weights_read_unseen_frames(unseen_frames, tmp_path):
     """The committed weights on 42 frames of an unseen seed: boundary precision, point error,
     heading read and obstacles near the held-out figures of docs/perception.md (1,050 frames:
     boundary precision 0.77 at 5 px, 1.5 px, heading 1.02, free-space F1 0.94, obstacle flag
@@ -165,7 +156,8 @@ def test_committed_weights_read_unseen_frames(unseen, tmp_path):
     frames the paper's network has boundary precision 0.42 and 2.7 px, and reads the heading
     at -0.06). The heading slope of 42 frames rests on the few with a large heading: both
     row-anchor weights read it at 0.75 here (1.02 on the held-out set), hence its wide band."""
-    assert main(["evaluate", "perception", "--data", str(unseen), "--out", str(tmp_path / "ev"),
+    assert main(["evaluate", "perception", "--data", str(unseen_frames),
+                 "--out", str(tmp_path / "ev"),
                  "--quiet"]) == 0
     overall = json.loads((tmp_path / "ev" / "perception.json").read_text())["overall"]
     assert overall["boundary_precision_5px"] > 0.65
@@ -243,14 +235,14 @@ def test_the_pipeline_refuses_images_of_the_wrong_count_or_shape():
             pipe.step(0.0, images=bad, speed=10.0, yaw_rate=0.0, steer=0.0)
 
 
-def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen):
+def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen_frames):
     truncated = tmp_path / "cut.pt"
     save_weights(_random_net(), truncated)
     truncated.write_bytes(truncated.read_bytes()[:200])
     for argv, message in (
-            (["evaluate", "perception", "--data", str(unseen), "--weights", str(truncated)],
+            (["evaluate", "perception", "--data", str(unseen_frames), "--weights", str(truncated)],
              "cannot be read"),
-            (["train", "perception", "--data", str(unseen), "--out", str(tmp_path / "w.pt"),
+            (["train", "perception", "--data", str(unseen_frames), "--out", str(tmp_path / "w.pt"),
               "--init", str(truncated), "--quiet"], "cannot be read"),
             (["train", "perception-loop", "--work", str(tmp_path / "w"), "--out",
               str(tmp_path / "w.bin")], "must end in .pt"),

@@ -125,8 +125,8 @@ def test_every_controller_drives_the_scenarios_clean(controller):
 
 
 def _obs(d_o=-0.2, heading=0.01, intention=Intention.STAY, d_left=1.95, d_right=-1.55):
-    cmap = CognitiveMap(d_left, d_right, math.nan, math.nan, math.nan, math.nan, heading, 0.0,
-                        math.inf, math.inf, math.inf, intention, 11.0, 0.0, 0.0, d_o)
+    cmap = CognitiveMap(d_left, d_right, math.nan, math.nan, math.nan, math.nan, heading,
+                        math.inf, math.inf, math.inf, 0.0, intention, 11.0, 0.0, 0.0, d_o)
     return ControlObservation(1.0, cmap, LaneState(-0.2, heading, 3.5, 0.0), 11.0, 0.0, DT)
 
 

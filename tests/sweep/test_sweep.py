@@ -81,6 +81,7 @@ def test_a_local_sweep_records_every_run_with_its_settings_and_metrics(short, lo
     assert row["dtw_to_driver_m"] == 0.0
 
 
+@pytest.mark.slow
 def test_the_ray_backend_gives_the_same_rows(short, local_sweep, tmp_path):
     folder, _ = local_sweep
     outcome = run_sweep(_spec(short), tmp_path / "ray", "ray", jobs=2, progress=False)
@@ -129,7 +130,7 @@ def test_a_run_that_raises_is_recorded_and_the_sweep_goes_on(short, tmp_path):
     assert (again.skipped, again.finished) == (8, 0)
 
 
-@pytest.mark.parametrize("backend", ["local", "ray"])
+@pytest.mark.parametrize("backend", ["local", pytest.param("ray", marks=pytest.mark.slow)])
 def test_a_killed_worker_loses_no_run(short, local_sweep, tmp_path, monkeypatch, backend):
     monkeypatch.setenv("HYBRID_DRIVE_TEST_MARKER", str(tmp_path / "died"))
     if backend == "ray":  # Ray ships the helper by value; its workers cannot import tests/
@@ -161,6 +162,7 @@ def _count(folder: Path) -> int:
     return len(list(runs.glob("part-*.parquet"))) if runs.is_dir() else 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["kill", "interrupt", "terminate"])
 def test_an_interrupted_sweep_resumes_without_losing_or_repeating_a_run(short, tmp_path, how):
     spec_file = tmp_path / "spec.json"
@@ -239,6 +241,7 @@ def silent_port():
     server.close()
 
 
+@pytest.mark.slow
 def test_an_unreachable_ray_address_fails_within_seconds(short, tmp_path, capsys, silent_port):
     spec_file = tmp_path / "spec.toml"
     spec_file.write_text(f'scenarios = ["{short}"]\ncontrollers = ["lqr"]\n')
@@ -284,6 +287,7 @@ def ray_cluster():
         subprocess.run([ray_cli, "stop", "--force"], capture_output=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_a_sweep_joins_a_running_cluster(short, local_sweep, tmp_path, ray_cluster):
     code = main(["sweep", "--spec", str(_spec_file(tmp_path, short)), "--out",
                  str(tmp_path / "out"), "--backend", "ray", "--address", ray_cluster,

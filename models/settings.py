@@ -1,0 +1,64 @@
+"""The learned parts' run settings, in a module of their own so that a configuration
+(:mod:`hybrid_drive.config`) can hold them without loading torch."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: The perception networks: the row-anchor network (default) and the paper's (sec. III-A).
+ARCHS = ("rows", "paper")
+#: Arithmetic of the perception network (auto: bfloat16 where the CPU has its kernels).
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """Settings of ``--perception cnn`` (rendered cameras through the network).
+
+    Attributes
+    ----------
+    weights : str or None
+        Weights file; None: the committed weights of ``arch``.
+    arch : {"rows", "paper"}
+        The row-anchor network (default) or the paper's regression network (sec. III-A).
+    scene_class, condition : str
+        Scenery along the road (:data:`~hybrid_drive.sim.SCENE_CLASSES`,
+        :data:`~hybrid_drive.sim.CONDITIONS`).
+    noise_sigma : float
+        Sensor noise of the renderer [grey levels].
+    precision : {"auto", "fp32", "bf16"}
+        Arithmetic of the network (auto: bfloat16 where the CPU has its kernels).
+    """
+
+    weights: str | None = None
+    arch: str = "rows"
+    scene_class: str = "highway"
+    condition: str = "clear"
+    noise_sigma: float = 3.0
+    precision: str = "auto"
+
+    def __post_init__(self) -> None:
+        from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES
+
+        for name, allowed in (("arch", ARCHS), ("scene_class", SCENE_CLASSES),
+                              ("condition", CONDITIONS), ("precision", PRECISIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, "
+                                 f"got {getattr(self, name)!r}")
+        if not (math.isfinite(self.noise_sigma) and 0 <= self.noise_sigma <= 50):
+            raise ValueError(f"noise_sigma must be in [0, 50] grey levels, "
+                             f"got {self.noise_sigma!r}")
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """Settings of the learned policy (``lstm`` and the arbiter's learned side).
+
+    Attributes
+    ----------
+    weights : str or None
+        Weights file of the LSTM policy; None: the committed ones.
+    """
+
+    weights: str | None = None
