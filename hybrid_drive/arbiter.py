@@ -34,8 +34,7 @@ the commands sent on every tick) drives instead, for as long as the comfort plan
 (``diag_emergency``).
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
-the comfort plan (measured: with every violation counted, the ``wrong`` fault's incidents
-doubled). The obstacles it sees are the pipeline's confirmed ones
+the comfort plan (docs/decisions.md). The obstacles it sees are the pipeline's confirmed ones
 (:mod:`hybrid_drive.tracking`): with raw readings it swerved at phantoms the lane filter
 accepted. On by default; ``ArbiterSettings(emergency=False)`` drives with the comfort
 envelope alone.

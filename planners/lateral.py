@@ -165,7 +165,7 @@ def speed_weight(weight: float, speed: float, reference_speed: float) -> float:
     under-steers slowly; dividing by v^2 keeps the closed loop's lateral behaviour about the
     same at every speed. Below :data:`MIN_SCHEDULE_SPEED_MPS` the weight is held: at walking
     pace it would otherwise ask for full lock to close a lane-wide error, and the car, speeding
-    up on that lock, overshoots (measured after the arbiter's minimal-risk stop).
+    up on that lock, overshoots (as after the arbiter's minimal-risk stop).
     """
     v = max(speed, MIN_SCHEDULE_SPEED_MPS)
     return weight * (reference_speed / v) ** 2

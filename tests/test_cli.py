@@ -183,6 +183,10 @@ def test_bench_reports_the_realtime_factor(tmp_path, capsys):
     figures = json.loads(path.read_text())
     assert figures["sim_realtime_factor"] > 0 and figures["sim_scenario"] == "paper-a"
     assert json.loads(capsys.readouterr().out) == figures
+    from hybrid_drive.analysis.docs_tables import BENCH_ROWS
+
+    missing = [k for keys, _ in BENCH_ROWS for k in keys if k not in figures]
+    assert not missing, f"the docs' bench table names keys the bench lacks: {missing}"
 
 
 def test_simulate_with_noisy_perception_writes_the_perceived_map(tmp_path, capsys):

@@ -18,7 +18,7 @@ CORE = ("types", "_checks", "vehicle_params", "controllers", "camera", "geometry
 #: What sits above the core and the simulator.
 ABOVE_SIM = ("hybrid_drive.models", "hybrid_drive.planners", "hybrid_drive.estimators",
              "hybrid_drive.registry", "hybrid_drive.config", "hybrid_drive.runs",
-             "hybrid_drive.arbiter", "hybrid_drive.cli", "hybrid_drive.bench",
+             "hybrid_drive.arbiter", "hybrid_drive.cli", "hybrid_drive.demo", "hybrid_drive.bench",
              "hybrid_drive.analysis", "hybrid_drive.sweep", "hybrid_drive.dataset")
 
 

@@ -27,9 +27,9 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
 * far point 1.5-2.1 s ahead on the planned path, at least 5 m beyond the near point. It stands
   in for Salvucci & Gray's far point (vanishing point, tangent point or lead car). Neumann &
   Deml's far region "0.9 s down the road" lies only 2 m beyond the near point at 40 km/h, which
-  leaves the loop without heading damping once the delays below are added (measured with a
-  1.2 s far point: some drivers' lateral oscillation grew until wheels left the road on
-  ``lane-keep-straight``); 1.8 s also makes the
+  leaves the loop without heading damping once the delays below are added (a far point
+  much nearer than 1.5 s lets some drivers' lateral oscillation grow until the wheels leave
+  the road on ``lane-keep-straight``); 1.8 s also makes the
   far point's curve feed-forward match the steady-state steering angle L * kappa,
 * reaction delay 0.15-0.25 s (visual-motor latency of steering corrections, order 0.2 s),
 * neuromuscular time constant 0.08-0.20 s (order 0.1 s, as in Hess & Modjtahedzadeh's

@@ -1,0 +1,151 @@
+"""The results tables of ``docs/``, regenerated from the outputs that measure them.
+
+A table in a page sits between two markers::
+
+    <!-- generated: NAME from `COMMAND`; hybrid-drive docs ... rewrites it -->
+    | ... |
+    <!-- end: NAME -->
+
+:func:`rewrite_block` replaces what is between them. :func:`bench_table` renders
+``hybrid-drive bench --json`` output (the rows and their meanings are :data:`BENCH_ROWS`);
+:func:`report_table` copies a section's table from a ``compare`` or ``sweep`` report
+(``report.md``). So no figure in the docs is typed by hand: ``hybrid-drive docs bench`` and
+``hybrid-drive docs report`` rewrite them.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+#: (keys shown together, meaning) per row of the bench table; the unit follows the key's
+#: suffix (:func:`_unit`). A key the bench did not report shows as "-".
+BENCH_ROWS = (
+    (("sim_realtime_factor", "sim_realtime_factor_min"),
+     "simulated s per wall s (median / min), driver on `paper-a`, `--perception state` "
+     "(target 1,000)"),
+    (("sim_realtime_factor_truth", "sim_realtime_factor_noisy"),
+     "the same through the three cameras' labels and eq. 2-6 every tick"),
+    (("labels_us", "geometry_us"),
+     "exact labels of three views / the basic cognitive map from them, per tick"),
+    (("kf_step_us",), "one step of the lane-state Kalman filter"),
+    (("nmpc_solve_ms_median", "nmpc_solve_ms_p99"),
+     "fast NMPC (real-time iteration), every tick of a closed-loop `paper-a` run, 20 x 0.1 s "
+     "horizon (targets 0.3 / 1 ms)"),
+    (("nmpc_ipopt_ms_median", "nmpc_speedup_vs_ipopt"),
+     "the same NMPC with IPOPT (the reference), and the fast one's speed-up over it"),
+    (("lmpc_solve_ms_median",), "OSQP linear MPC, same horizon (target 0.1 ms)"),
+    (("lstm_step_ms", "lstm_stateful_step_ms"),
+     "one tick of the `lstm` controller (ring buffer of 20 maps, batch 1; target 0.5 ms) / "
+     "the same network carrying its hidden state"),
+    (("render_fps", "render_fps_2proc"),
+     "320x240 images per second, one process / two at once"),
+    (("matmul_gflops", "matmul_gflops_bf16"),
+     "torch 2048 x 2048 matrix multiply, float32 / bfloat16: the attainable rates, same run"),
+    (("perception_arch",), "the network of the perception figures (the committed default)"),
+    (("perception_gflop_per_image",), "its floating-point operations per image"),
+    (("perception_imgs_per_s", "perception_imgs_per_s_onnx", "perception_imgs_per_s_bf16"),
+     "images per second at batch 32: PyTorch float32 / ONNX Runtime / PyTorch bfloat16"),
+    (("perception_frame_ms", "perception_frame_ms_onnx", "perception_frame_ms_bf16"),
+     "one tick's three views, uint8 images to X (target 5 ms)"),
+    (("perception_frame_ms_paper",), "the same for the paper's network, float32"),
+    (("perception_efficiency", "perception_efficiency_onnx", "perception_efficiency_bf16"),
+     "achieved FLOP/s at batch 32 over the matrix multiply's of the same arithmetic "
+     "(target 0.6)"),
+    (("sim_realtime_factor_cnn",),
+     "the driver on `paper-a` with `--perception cnn` (rendering and the network every tick)"),
+    (("control_tick_ms_p99", "control_tick_ms_median", "control_tick_ms_max"),
+     "the whole car-side stack for one tick (`Pipeline.step`: three 320x240 images, the "
+     "network in float32, the filter, the obstacle tracker, the arbiter with LSTM, NMPC, "
+     "emergency NMPC and check), `paper-a` replayed; target p99 10 ms"),
+    (("control_tick_ms_p99_bf16", "control_tick_ms_median_bf16", "control_tick_ms_max_bf16"),
+     "the same with the network in bfloat16 (what `--perception cnn` runs here)"),
+    (("control_tick_ms_p99_onnx", "control_tick_ms_median_onnx", "control_tick_ms_max_onnx"),
+     "the same with the network on ONNX Runtime"),
+    (("control_tick_ms_p99_without_cnn", "control_tick_ms_median_without_cnn"),
+     "the same ticks without the network (hold, eq. 2-6, filter, Algorithms 1-2, arbiter)"),
+)
+
+class DocsError(ValueError):
+    """A page without the block's markers, or an input without the table asked for."""
+
+
+def _unit(key: str) -> str:
+    if "_us" in key:
+        return " us"
+    if "_ms" in key:
+        return " ms"
+    return ""
+
+
+def _number(value) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    if abs(value) >= 1000:
+        return f"{value:,.1f}"
+    return f"{value:.4g}" if abs(value) < 1 else f"{value:.3g}" if abs(value) < 10 \
+        else f"{value:.1f}"
+
+
+def bench_table(figures: dict) -> str:
+    """The bench table (Markdown) of one ``hybrid-drive bench --json`` output."""
+    lines = ["| figure | value | meaning |", "|---|---|---|"]
+    for keys, meaning in BENCH_ROWS:
+        shown = " / ".join("-" if figures.get(k) is None else _number(figures[k]) + _unit(k)
+                           for k in keys)
+        lines.append(f"| {' / '.join(f'`{k}`' for k in keys)} | {shown} | {meaning} |")
+    machine = figures.get("machine")
+    if isinstance(machine, dict):
+        lines.append("")
+        lines.append(f"{machine.get('cpus', '?')} CPUs, Python {machine.get('python', '?')}, "
+                     f"{machine.get('platform', '?')}; medians over "
+                     f"{figures.get('repeats', '?')} repeats.")
+    return "\n".join(lines)
+
+
+def report_table(report_md: Path, section: str) -> str:
+    """The first table under the heading ``## SECTION`` of a compare / sweep ``report.md``,
+    with the paragraph before it.
+
+    Raises
+    ------
+    DocsError
+        No such file, heading or table.
+    """
+    try:
+        text = Path(report_md).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DocsError(f"cannot read {report_md}: {exc}") from None
+    m = re.search(rf"^## {re.escape(section)}\n(.*?)(?=^## |\Z)", text, re.M | re.S)
+    if m is None:
+        raise DocsError(f"{report_md} has no section '## {section}'")
+    body = m.group(1).strip()
+    if "\n|" not in "\n" + body:
+        raise DocsError(f"section '{section}' of {report_md} holds no table")
+    return body
+
+
+def rewrite_block(page: Path, name: str, text: str, source: str) -> None:
+    """Replace the generated block ``name`` of ``page`` with ``text`` (atomically).
+
+    Raises
+    ------
+    DocsError
+        The page lacks the block's markers.
+    """
+    page = Path(page)
+    try:
+        content = page.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DocsError(f"cannot read {page}: {exc}") from None
+    pattern = re.compile(rf"^<!-- generated: {re.escape(name)} .*?-->\n.*?^<!-- end: "
+                         rf"{re.escape(name)} -->$", re.M | re.S)
+    if not pattern.search(content):
+        raise DocsError(f"{page} has no block '<!-- generated: {name} ... -->' ... "
+                        f"'<!-- end: {name} -->'")
+    block = (f"<!-- generated: {name} from {source}; do not edit by hand -->\n{text.strip()}\n"
+             f"<!-- end: {name} -->")
+    new = pattern.sub(lambda _: block, content, count=1)
+    tmp = page.with_name(f".{page.name}.tmp")
+    tmp.write_text(new, encoding="utf-8")
+    tmp.replace(page)

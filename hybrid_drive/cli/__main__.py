@@ -1,0 +1,7 @@
+"""``python -m hybrid_drive.cli``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,62 @@
+"""``hybrid-drive docs``: rewrite the results tables of ``docs/`` from the outputs that
+measure them (:mod:`hybrid_drive.analysis.docs_tables`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ._common import InputError, Parser
+
+
+def _cmd_docs_bench(args) -> int:
+    from ..analysis.docs_tables import DocsError, bench_table, rewrite_block
+
+    try:
+        figures = json.loads(args.json.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read the bench output {args.json}: {exc}") from None
+    if not isinstance(figures, dict) or "sim_realtime_factor" not in figures:
+        raise InputError(f"{args.json} is not the output of hybrid-drive bench --json")
+    try:
+        rewrite_block(args.page, args.block, bench_table(figures),
+                      f"`hybrid-drive bench --json {args.json.name}`")
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {args.json}")
+    return 0
+
+
+def _cmd_docs_report(args) -> int:
+    from ..analysis.docs_tables import DocsError, report_table, rewrite_block
+
+    report = args.report / "report.md" if args.report.is_dir() else args.report
+    try:
+        text = report_table(report, args.section)
+        command = next((line.strip("`") for line in report.read_text().splitlines()
+                        if line.startswith("`hybrid-drive ")), str(report))
+        rewrite_block(args.page, args.block, text, f"`{command}`, section {args.section!r}")
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {report}")
+    return 0
+
+
+def add_commands(sub) -> None:
+    """Add this module's commands to the ``hybrid-drive`` subparsers."""
+    p = sub.add_parser("docs", help="rewrite a results table of docs/ from a bench JSON or a "
+                                    "compare / sweep report")
+    dsub = p.add_subparsers(dest="docs_command", required=True, parser_class=Parser)
+    b = dsub.add_parser("bench", help="the bench table from hybrid-drive bench --json")
+    b.add_argument("--json", type=Path, required=True, help="the bench's JSON output")
+    b.add_argument("--page", type=Path, default=Path("docs/performance.md"),
+                   help="the page to rewrite (default docs/performance.md)")
+    b.add_argument("--block", default="bench", help="the block's name (default bench)")
+    b.set_defaults(func=_cmd_docs_bench)
+    r = dsub.add_parser("report", help="a table of a compare or sweep report.md")
+    r.add_argument("--report", type=Path, required=True,
+                   help="the report's folder (or its report.md)")
+    r.add_argument("--section", required=True, help="the report's '## SECTION' heading")
+    r.add_argument("--page", type=Path, required=True, help="the page to rewrite")
+    r.add_argument("--block", required=True, help="the block's name in the page")
+    r.set_defaults(func=_cmd_docs_report)

@@ -1,0 +1,65 @@
+"""The docs' results tables are rewritten from the outputs that measure them."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from hybrid_drive.analysis.docs_tables import (BENCH_ROWS, DocsError, bench_table,
+                                               report_table, rewrite_block)
+from hybrid_drive.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_committed_pages_carry_their_generated_blocks():
+    assert "<!-- generated: bench from" in (ROOT / "docs" / "performance.md").read_text()
+    text = (ROOT / "docs" / "perception.md").read_text()
+    assert "<!-- generated: closed-loop-safety from" in text
+    assert "<!-- end: closed-loop-by-scenario -->" in text
+
+
+def test_a_block_is_rewritten_and_the_rest_of_the_page_kept(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("# Title\n\nprose\n\n<!-- generated: t from old -->\n| old |\n"
+                    "<!-- end: t -->\n\nmore prose\n")
+    rewrite_block(page, "t", "| a | b |\n|---|---|\n| 1 | 2 |", "`cmd`")
+    text = page.read_text()
+    assert text.startswith("# Title\n\nprose\n\n<!-- generated: t from `cmd`")
+    assert "| 1 | 2 |\n<!-- end: t -->\n\nmore prose\n" in text and "| old |" not in text
+    with pytest.raises(DocsError, match="no block '<!-- generated: other"):
+        rewrite_block(page, "other", "x", "cmd")
+
+
+def test_the_bench_table_shows_units_and_what_is_missing():
+    table = bench_table({"sim_realtime_factor": 1234.5, "nmpc_solve_ms_median": 0.2,
+                         "nmpc_solve_ms_p99": 0.72, "machine": {"cpus": 2}})
+    assert "| 1,234.5 / - |" in table and "| 0.2 ms / 0.72 ms |" in table
+    assert "2 CPUs" in table and len(table.splitlines()) == len(BENCH_ROWS) + 4
+
+
+def test_a_report_section_and_its_errors(tmp_path):
+    report = tmp_path / "report.md"
+    report.write_text("# r\n\n## Safety\n\nSums.\n\n| a |\n|---|\n| 1 |\n\n## Other\n\ntext\n")
+    assert report_table(report, "Safety") == "Sums.\n\n| a |\n|---|\n| 1 |"
+    with pytest.raises(DocsError, match="no section '## Missing'"):
+        report_table(report, "Missing")
+    with pytest.raises(DocsError, match="holds no table"):
+        report_table(report, "Other")
+
+
+def test_the_command_rewrites_a_page_and_refuses_bad_input(tmp_path, capsys):
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps({"sim_realtime_factor": 999.0}))
+    page = tmp_path / "perf.md"
+    page.write_text("<!-- generated: bench from x -->\n<!-- end: bench -->\n")
+    assert main(["docs", "bench", "--json", str(bench), "--page", str(page)]) == 0
+    assert "| 999.0 / - |" in page.read_text()
+    before = page.read_text()
+    bench.write_text("{}")
+    assert main(["docs", "bench", "--json", str(bench), "--page", str(page)]) == 2
+    assert main(["docs", "report", "--report", str(tmp_path), "--section", "Safety",
+                 "--page", str(page), "--block", "bench"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "not the output of hybrid-drive bench" in err[0]
+    assert "cannot read" in err[1] and page.read_text() == before
