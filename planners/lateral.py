@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from hybrid_drive.sim.vehicle import VehicleParams
 from hybrid_drive.types import ControlObservation, SteeringCommand
+from hybrid_drive.vehicle_params import VehicleParams
 
 from .settings import MPCSettings
 

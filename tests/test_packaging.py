@@ -11,8 +11,9 @@ from hybrid_drive.registry import controller_names, make_controller
 
 
 def test_import_is_light():
-    code = ("import sys, hybrid_drive, hybrid_drive.sim, hybrid_drive.controllers; "
-            "print(sorted(m for m in ('torch', 'casadi') if m in sys.modules))")
+    code = ("import sys, hybrid_drive, hybrid_drive.sim, hybrid_drive.controllers, "
+            "hybrid_drive.config, hybrid_drive.registry; print(sorted(m for m in ('torch', "
+            "'casadi', 'osqp', 'control', 'filterpy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

@@ -66,6 +66,26 @@ BENCH_ROWS = (
      "the same ticks without the network (hold, eq. 2-6, filter, Algorithms 1-2, arbiter)"),
 )
 
+#: (row label, key of ``overall`` (or ``beside``: the 0-10 m range bin), format (a share in
+#: percent, pixels, a ratio), target, the paper's RVD figure) per row of the held-out
+#: perception table.
+PERCEPTION_ROWS = (
+    ("boundary precision at 5 px", "boundary_precision_5px", "pct", ">= 95 %", "87.1-99.9 %"),
+    ("boundary recall at 5 px", "boundary_recall_5px", "pct", "", ""),
+    ("boundary precision at 10 px", "boundary_precision_10px", "pct", "", ""),
+    ("median lane-point error [px]", "lane_point_error_px_median", "px", "<= 1.5", ""),
+    ("heading read (slope on the true)", "heading_read_slope", "ratio", "0.95-1.05", ""),
+    ("free-space F1", "free_space_f1", "pct", ">= 97 %", "95.6-99.0 %"),
+    ("free-space F1 of the exact labels (ceiling)", "free_space_f1_labels", "pct", "", ""),
+    ("obstacle detection within 60 m", "obstacle_detection_near", "pct", ">= 97 %", ""),
+    ("obstacles beside the car (0-10 m) detected", "beside", "pct", "", ""),
+    ("false alarms (obstacle-free views)", "obstacle_false_alarm_rate", "pct", "<= 1 %", ""),
+    ("obstacle flag accuracy (all ranges)", "obstacle_accuracy", "pct", "", ""),
+    ("median contact-row error [px]", "obstacle_error_px_median", "px", "<= 0.5", ""),
+    ("median distance error (detections)", "obstacle_rel_error_median", "pct", "", ""),
+)
+
+
 class DocsError(ValueError):
     """A page without the block's markers, or an input without the table asked for."""
 
@@ -100,6 +120,27 @@ def bench_table(figures: dict) -> str:
         lines.append(f"{machine.get('cpus', '?')} CPUs, Python {machine.get('python', '?')}, "
                      f"{machine.get('platform', '?')}; medians over "
                      f"{figures.get('repeats', '?')} repeats.")
+    return "\n".join(lines)
+
+
+def perception_table(evaluations: list[tuple[str, dict]]) -> str:
+    """The held-out perception table (Markdown): one column per ``(label, perception.json)``
+    of ``hybrid-drive evaluate perception``, then the target and the paper's figure."""
+    head = "| figure (all rows of the table) | " + " | ".join(label for label, _ in evaluations)
+    lines = [head + " | target | paper (RVD) |",
+             "|---" * (len(evaluations) + 3) + "|"]
+    for label, key, kind, target, paper in PERCEPTION_ROWS:
+        cells = []
+        for _, report in evaluations:
+            if key == "beside":
+                near = [b for b in report.get("range_errors", ()) if b["range_m"][0] == 0.0]
+                value = near[0]["detection_rate"] if near else None
+            else:
+                value = report.get("overall", {}).get(key)
+            formats = {"pct": lambda v: f"{100 * v:.1f} %", "px": lambda v: f"{v:.2f}",
+                       "ratio": lambda v: f"{v:.3f}"}
+            cells.append("-" if value is None else formats[kind](value))
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {target} | {paper} |")
     return "\n".join(lines)
 
 

@@ -42,6 +42,32 @@ def _cmd_docs_report(args) -> int:
     return 0
 
 
+def _cmd_docs_perception(args) -> int:
+    from ..analysis.docs_tables import DocsError, perception_table, rewrite_block
+
+    evaluations = []
+    for item in args.eval:
+        label, sep, folder = item.partition("=")
+        if not sep or not label:
+            raise InputError(f"--eval {item!r}: expected LABEL=FOLDER")
+        path = Path(folder) / "perception.json"
+        try:
+            evaluations.append((label, json.loads(path.read_text(encoding="utf-8"))))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"cannot read {path}: {exc}") from None
+        if "overall" not in evaluations[-1][1]:
+            raise InputError(f"{path} is not the output of hybrid-drive evaluate perception")
+    try:
+        rewrite_block(args.page, args.block, perception_table(evaluations),
+                      "`hybrid-drive evaluate perception` of "
+                      + ", ".join(f"{label} ({report.get('weights', '?')}, "
+                                  f"{report.get('data', '?')})" for label, report in evaluations))
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {len(evaluations)} evaluations")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     p = sub.add_parser("docs", help="rewrite a results table of docs/ from a bench JSON or a "
@@ -60,3 +86,11 @@ def add_commands(sub) -> None:
     r.add_argument("--page", type=Path, required=True, help="the page to rewrite")
     r.add_argument("--block", required=True, help="the block's name in the page")
     r.set_defaults(func=_cmd_docs_report)
+    e = dsub.add_parser("perception", help="the held-out perception table from evaluations")
+    e.add_argument("--eval", nargs="+", required=True, metavar="LABEL=FOLDER",
+                   help="a column per evaluation: its label and its --out folder of "
+                        "hybrid-drive evaluate perception")
+    e.add_argument("--page", type=Path, default=Path("docs/perception.md"),
+                   help="the page to rewrite (default docs/perception.md)")
+    e.add_argument("--block", default="held-out", help="the block's name (default held-out)")
+    e.set_defaults(func=_cmd_docs_perception)

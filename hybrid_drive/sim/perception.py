@@ -24,10 +24,10 @@ import numpy as np
 from .._checks import require_non_negative, require_positive
 from ..camera import CameraRig
 from ..geometry import LaneView, Percept
+from ..vehicle_params import VehicleParams
 from .labels import LabelSettings, exact_labels
 from .road import Road
 from .scene import Scene, SceneVehicle
-from .vehicle import VehicleParams
 
 NAN = math.nan
 INF = math.inf

@@ -63,3 +63,29 @@ def test_the_command_rewrites_a_page_and_refuses_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "not the output of hybrid-drive bench" in err[0]
     assert "cannot read" in err[1] and page.read_text() == before
+
+
+def test_the_perception_table_has_a_column_per_evaluation():
+    from hybrid_drive.analysis.docs_tables import PERCEPTION_ROWS, perception_table
+
+    report = {"overall": {"boundary_precision_5px": 0.772, "heading_read_slope": 1.0208,
+                          "lane_point_error_px_median": 1.519},
+              "range_errors": [{"range_m": [0.0, 10.0], "detection_rate": 0.9}]}
+    table = perception_table([("a", report), ("b", {"overall": {}})]).splitlines()
+    assert table[0] == "| figure (all rows of the table) | a | b | target | paper (RVD) |"
+    assert len(table) == len(PERCEPTION_ROWS) + 2
+    rows = {line.split(" | ")[0][2:]: line for line in table[2:]}
+    assert "| 77.2 % | - |" in rows["boundary precision at 5 px"]
+    assert "| 1.021 | - |" in rows["heading read (slope on the true)"]
+    assert "| 90.0 % | - |" in rows["obstacles beside the car (0-10 m) detected"]
+
+
+def test_every_relative_link_of_the_readme_and_the_docs_resolves():
+    import re
+
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    for page in pages:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target:
+                continue
+            assert (page.parent / target).exists(), f"{page.name} links to missing {target}"
