@@ -144,6 +144,71 @@ def perception_table(evaluations: list[tuple[str, dict]]) -> str:
     return "\n".join(lines)
 
 
+#: Aggregations of :func:`sweep_table`: over the rows of a group.
+AGGREGATIONS = ("count", "sum", "median", "mean", "min", "max", "share")
+
+
+def parse_metric(text: str) -> tuple[str, str, str]:
+    """``LABEL=COLUMN:AGG`` -> (label, column, aggregation).
+
+    Raises
+    ------
+    DocsError
+    """
+    label, sep, rest = text.partition("=")
+    column, colon, agg = rest.partition(":")
+    if not (sep and colon and label and column) or agg not in AGGREGATIONS:
+        raise DocsError(f"--metric {text!r}: expected LABEL=COLUMN:AGG with AGG one of "
+                        f"{', '.join(AGGREGATIONS)}")
+    return label, column, agg
+
+
+def sweep_table(folder: Path, by: list[str], metrics: list[tuple[str, str, str]]) -> str:
+    """A table of a sweep's finished ``ok`` rows: one row per combination of the ``by``
+    columns (in the sweep's order), one column per ``(label, column, aggregation)``; NaN
+    values are left out of a median, mean, min or max; ``share`` is the mean of a flag in %.
+
+    Raises
+    ------
+    DocsError
+        No results, or a column the results lack.
+    """
+    import numpy as np
+
+    from ..sweep.store import read_rows
+
+    table = read_rows(Path(folder))
+    if table.num_rows == 0 or "status" not in table.column_names:
+        raise DocsError(f"{folder} holds no sweep results")
+    missing = [c for c in [*by, *(m[1] for m in metrics)] if c not in table.column_names]
+    if missing:
+        raise DocsError(f"the results in {folder} have no column {missing[0]!r}")
+    rows = [r for r in table.to_pylist() if r["status"] == "ok"]
+    groups: dict[tuple, list] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[c] for c in by), []).append(r)
+    lines = ["| " + " | ".join([*by, *(m[0] for m in metrics)]) + " |",
+             "|---" * (len(by) + len(metrics)) + "|"]
+    for key, members in groups.items():
+        cells = [str(k) if k not in ("", None) else "none" for k in key]
+        for _, column, agg in metrics:
+            values = [r[column] for r in members]
+            if agg == "count":
+                cells.append(str(len(values)))
+                continue
+            x = np.array([np.nan if v is None else float(v) for v in values])
+            if agg == "sum":
+                cells.append(_number(float(np.nansum(x))).removesuffix(".0"))
+            elif agg == "share":
+                cells.append(f"{100 * float(np.nanmean(x)):.1f} %")
+            else:
+                x = x[np.isfinite(x)]
+                value = getattr(np, agg)(x) if x.size else None
+                cells.append("-" if value is None else _number(float(value)))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def report_table(report_md: Path, section: str) -> str:
     """The first table under the heading ``## SECTION`` of a compare / sweep ``report.md``,
     with the paragraph before it.

@@ -68,6 +68,26 @@ def _cmd_docs_perception(args) -> int:
     return 0
 
 
+def _cmd_docs_sweep(args) -> int:
+    from ..analysis.docs_tables import DocsError, parse_metric, rewrite_block, sweep_table
+
+    try:
+        metrics = [parse_metric(m) for m in args.metric]
+        text = sweep_table(args.results, args.by, metrics)
+        spec = json.loads((args.results / "sweep.json").read_text()).get("spec", {})
+        command = (f"`hybrid-drive docs sweep --results {args.results.name} --by "
+                   f"{' '.join(args.by)} --metric "
+                   + " ".join(repr(m) for m in args.metric) + "`")
+        rewrite_block(args.page, args.block, text,
+                      f"the sweep {spec.get('name', args.results.name)!r} by {command}")
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{args.results} is not a sweep folder: {exc}") from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {args.results}")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     p = sub.add_parser("docs", help="rewrite a results table of docs/ from a bench JSON or a "
@@ -94,3 +114,14 @@ def add_commands(sub) -> None:
                    help="the page to rewrite (default docs/perception.md)")
     e.add_argument("--block", default="held-out", help="the block's name (default held-out)")
     e.set_defaults(func=_cmd_docs_perception)
+    w = dsub.add_parser("sweep", help="a table of a sweep's results: rows by columns, metrics "
+                                      "aggregated")
+    w.add_argument("--results", type=Path, required=True, help="the sweep's folder")
+    w.add_argument("--by", nargs="+", required=True, metavar="COLUMN",
+                   help="the results' columns that make a row (scenario, controller, faults)")
+    w.add_argument("--metric", nargs="+", required=True, metavar="LABEL=COLUMN:AGG",
+                   help="a table column: its label, the results' column and count, sum, "
+                        "median, mean, min, max or share")
+    w.add_argument("--page", type=Path, required=True, help="the page to rewrite")
+    w.add_argument("--block", required=True, help="the block's name in the page")
+    w.set_defaults(func=_cmd_docs_sweep)

@@ -119,3 +119,16 @@ def test_nominal_driver_is_the_same_driver_without_motor_noise_at_every_seed():
     assert np.array_equal(runs[1]["d"], runs[2]["d"])
     drawn = simulate(sc, make_controller("driver"), seed=1).log
     assert not np.array_equal(drawn["d"], runs[1]["d"])
+
+
+def test_a_pipeline_handed_to_the_simulator_drives_as_the_one_it_builds():
+    from hybrid_drive.pipeline import Pipeline
+
+    scenario = BUILTIN_SCENARIOS["paper-a"]
+    built = simulate(scenario, make_controller("lqr"), seed=3)
+    handed = simulate(scenario, seed=3, pipeline=Pipeline(make_controller("lqr")))
+    assert np.array_equal(built.log["steer_cmd"], handed.log["steer_cmd"])
+    with pytest.raises(ValueError, match="inside the pipeline, not beside it"):
+        simulate(scenario, make_controller("lqr"), pipeline=Pipeline(make_controller("lqr")))
+    with pytest.raises(ValueError, match="needs a controller or a pipeline"):
+        simulate(scenario)

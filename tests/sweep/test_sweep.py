@@ -302,3 +302,28 @@ def _spec_file(folder: Path, short: str) -> Path:
     path.write_text(json.dumps({"scenarios": [short], "controllers": ["lqr", "driver"],
                                 "seeds": 2, "parameters": {"road.lane_width_m": [3.25, 3.75]}}))
     return path
+
+
+def test_a_docs_table_aggregates_the_sweeps_rows(local_sweep, tmp_path):
+    import numpy as np
+
+    from hybrid_drive.analysis.docs_tables import DocsError, parse_metric, sweep_table
+
+    folder, _ = local_sweep
+    rows = read_rows(folder).to_pylist()
+    table = sweep_table(folder, ["controller", "param.road.lane_width_m"], [
+        parse_metric("runs=run_index:count"), parse_metric("collisions=collisions:sum"),
+        parse_metric("RMS=rms_lateral_error_m:median"), parse_metric("done=completed:share")])
+    lines = table.splitlines()
+    assert lines[0] == "| controller | param.road.lane_width_m | runs | collisions | RMS | done |"
+    assert len(lines) == 2 + 4  # 2 controllers x 2 widths
+    lqr = [r for r in rows if r["controller"] == "lqr" and r["param.road.lane_width_m"] == 3.25]
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    assert cells[:4] == ["lqr", "3.25", "2", str(sum(r["collisions"] for r in lqr))]
+    assert float(cells[4]) == pytest.approx(
+        float(np.median([r["rms_lateral_error_m"] for r in lqr])), rel=5e-3)
+    assert cells[5] == f"{100 * np.mean([r['completed'] for r in lqr]):.1f} %"
+    with pytest.raises(DocsError, match="no column 'speed'"):
+        sweep_table(folder, ["speed"], [parse_metric("runs=run_index:count")])
+    with pytest.raises(DocsError, match="expected LABEL=COLUMN:AGG"):
+        parse_metric("runs=run_index:mode")
