@@ -40,6 +40,20 @@ def positive_int(text: str) -> int:
     return value
 
 
+def build(cls, **fields):
+    """``cls(**fields)``: a settings class, its validation error as the one-line error."""
+    try:
+        return cls(**fields)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def require_suffix(path: Path, suffix: str, flag: str = "--out") -> None:
+    """The one-line error unless ``path`` ends in ``suffix``."""
+    if path.suffix != suffix:
+        raise InputError(f"{flag} {path} must end in {suffix}")
+
+
 def add_config_flags(p) -> None:
     """``--config FILE`` and ``--set SECTION.KEY=VALUE`` on a run command."""
     p.add_argument("--config", type=Path, default=None, metavar="FILE",

@@ -4,25 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import InputError, Parser, non_negative_int, open_data, positive_int
+from ._common import InputError, Parser, build, non_negative_int, open_data, positive_int
 
 
 def _cmd_dataset_generate(args) -> int:
     from ..dataset import GenerateSettings, generate_dataset
 
-    try:
-        settings = GenerateSettings(frames=args.frames, seed=args.seed,
-                                    scene_classes=tuple(args.scenes),
-                                    conditions=tuple(args.conditions),
-                                    augment_fraction=args.augment_fraction,
-                                    drive_s=args.drive_s,
-                                    frame_interval_s=args.frame_interval,
-                                    perturb_fraction=args.perturb_fraction,
-                                    loop_controllers=tuple(args.loop_controllers or ()),
-                                    loop_weights=(str(args.loop_weights)
-                                                  if args.loop_weights else None))
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
+    settings = build(GenerateSettings, frames=args.frames, seed=args.seed,
+                     scene_classes=tuple(args.scenes), conditions=tuple(args.conditions),
+                     augment_fraction=args.augment_fraction, drive_s=args.drive_s,
+                     frame_interval_s=args.frame_interval,
+                     perturb_fraction=args.perturb_fraction,
+                     loop_controllers=tuple(args.loop_controllers or ()),
+                     loop_weights=str(args.loop_weights) if args.loop_weights else None)
     try:
         n = generate_dataset(args.out, settings, progress=not args.quiet)
     except FileExistsError as exc:

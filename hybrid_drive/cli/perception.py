@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import InputError, Parser, open_data, open_perception
+from ._common import InputError, Parser, open_data, open_perception, require_suffix
 
 
 def _cmd_evaluate_perception(args) -> int:
@@ -34,8 +34,7 @@ def _cmd_evaluate_perception(args) -> int:
 def _cmd_export(args) -> int:
     from ..models.export import ExportError, export_onnx
 
-    if args.out.suffix != ".onnx":
-        raise InputError(f"--out {args.out} must end in .onnx")
+    require_suffix(args.out, ".onnx")
     model = open_perception(args.weights, arch=args.arch)
     try:
         diff = export_onnx(model, args.out)

@@ -4,20 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import InputError, Parser, non_negative_int, positive_int
+from ._common import InputError, Parser, build, non_negative_int, positive_int, require_suffix
 
 
 def _cmd_train_policy(args) -> int:
     from ..models.train_policy import PolicyTrainSettings, train_policy
 
-    try:
-        settings = PolicyTrainSettings(runs_per_scenario=args.runs, epochs=args.epochs,
-                                       seed=args.seed, recovery_fraction=args.recovery_fraction,
-                                       lane_change_weight=args.lane_change_weight)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    if args.out.suffix != ".pt":
-        raise InputError(f"--out {args.out} must end in .pt")
+    settings = build(PolicyTrainSettings, runs_per_scenario=args.runs, epochs=args.epochs,
+                     seed=args.seed, recovery_fraction=args.recovery_fraction,
+                     lane_change_weight=args.lane_change_weight)
+    require_suffix(args.out, ".pt")
     report = train_policy(args.out, settings, resume=args.resume, progress=not args.quiet)
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {report['train_windows']} "
           f"training windows, best validation loss {report['best_validation_loss']:.4f} "
@@ -30,15 +26,10 @@ def _cmd_train_perception(args) -> int:
     from ..models.perception_cnn import PerceptionError
     from ..models.train_perception import PerceptionTrainSettings, train_perception
 
-    try:
-        settings = PerceptionTrainSettings(arch=args.arch, epochs=args.epochs,
-                                           max_minutes=args.max_minutes,
-                                           shared=not args.per_view,
-                                           precision=args.precision, seed=args.seed)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    if args.out.suffix != ".pt":
-        raise InputError(f"--out {args.out} must end in .pt")
+    settings = build(PerceptionTrainSettings, arch=args.arch, epochs=args.epochs,
+                     max_minutes=args.max_minutes, shared=not args.per_view,
+                     precision=args.precision, seed=args.seed)
+    require_suffix(args.out, ".pt")
     try:
         report = train_perception(args.data, args.out, settings, resume=args.resume,
                                   progress=not args.quiet, init=args.init)
@@ -58,15 +49,11 @@ def _cmd_train_perception_loop(args) -> int:
     from ..models.perception_cnn import PerceptionError
     from ..models.perception_loop import LoopRecipe, train_perception_loop
 
-    try:
-        recipe = LoopRecipe(base_frames=args.base_frames, loop_frames=args.loop_frames,
-                            rounds=args.rounds, base_epochs=args.base_epochs,
-                            round_epochs=args.round_epochs, base_minutes=args.base_minutes,
-                            round_minutes=args.round_minutes, seed=args.seed)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    if args.out.suffix != ".pt":
-        raise InputError(f"--out {args.out} must end in .pt")
+    recipe = build(LoopRecipe, base_frames=args.base_frames, loop_frames=args.loop_frames,
+                   rounds=args.rounds, base_epochs=args.base_epochs,
+                   round_epochs=args.round_epochs, base_minutes=args.base_minutes,
+                   round_minutes=args.round_minutes, seed=args.seed)
+    require_suffix(args.out, ".pt")
     if args.work.exists() and not args.work.is_dir():
         raise InputError(f"--work {args.work} exists and is not a folder")
     try:
