@@ -66,6 +66,23 @@ BENCH_ROWS = (
      "the same ticks without the network (hold, eq. 2-6, filter, Algorithms 1-2, arbiter)"),
 )
 
+#: The rows of the sweep bench (``hybrid-drive bench --sweep``).
+SWEEP_BENCH_ROWS = (
+    (("sweep_workload",), "the runs each configuration drives"),
+    (("sweep_local_runs_per_s_1", "sweep_local_runs_per_s_2", "sweep_local_speedup_2"),
+     "runs/s of the whole command (pool start included), local pool: 1 worker / 2 / ratio"),
+    (("sweep_ray_runs_per_s_1", "sweep_ray_runs_per_s_2", "sweep_ray_speedup_2"),
+     "the same with Ray (its start included)"),
+    (("sweep_local_steady_runs_per_s_1", "sweep_local_steady_runs_per_s_2",
+      "sweep_local_steady_speedup_2"),
+     "runs/s after every worker's first run, local pool: 1 worker / 2 / ratio"),
+    (("sweep_ray_steady_runs_per_s_1", "sweep_ray_steady_runs_per_s_2",
+      "sweep_ray_steady_speedup_2"), "the same with Ray"),
+    (("sweep_ray_startup_s",), "Ray's start-up (it starts its workers then) [s]"),
+    (("sweep_ray_overhead_per_run_ms_1", "sweep_ray_overhead_per_run_ms_2"),
+     "Ray's worker time per run over the local pool's, from the steady rates, 1 / 2 workers"),
+)
+
 #: (row label, key of ``overall`` (or ``beside``: the 0-10 m range bin), format (a share in
 #: percent, pixels, a ratio), target, the paper's RVD figure) per row of the held-out
 #: perception table.
@@ -108,9 +125,11 @@ def _number(value) -> str:
 
 
 def bench_table(figures: dict) -> str:
-    """The bench table (Markdown) of one ``hybrid-drive bench --json`` output."""
+    """The bench table (Markdown) of one ``hybrid-drive bench --json`` output (of
+    ``--sweep``: :data:`SWEEP_BENCH_ROWS`, else :data:`BENCH_ROWS`)."""
     lines = ["| figure | value | meaning |", "|---|---|---|"]
-    for keys, meaning in BENCH_ROWS:
+    rows = SWEEP_BENCH_ROWS if "sweep_workload" in figures else BENCH_ROWS
+    for keys, meaning in rows:
         shown = " / ".join("-" if figures.get(k) is None else _number(figures[k]) + _unit(k)
                            for k in keys)
         lines.append(f"| {' / '.join(f'`{k}`' for k in keys)} | {shown} | {meaning} |")
@@ -206,6 +225,32 @@ def sweep_table(folder: Path, by: list[str], metrics: list[tuple[str, str, str]]
                 value = getattr(np, agg)(x) if x.size else None
                 cells.append("-" if value is None else _number(float(value)))
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def recipe_table(meta: dict) -> str:
+    """The stage times (Markdown) of ``hybrid-drive train perception-loop``, from the
+    weights' JSON (its ``stages`` and ``recipe``).
+
+    Raises
+    ------
+    DocsError
+        A JSON without stages (weights not made by the recipe).
+    """
+    stages = meta.get("stages")
+    if not stages:
+        raise DocsError("the weights' JSON has no stages (not made by train perception-loop)")
+    recipe = meta.get("recipe", {})
+    epochs = {0: recipe.get("base_epochs")}
+    lines = ["| stage | minutes |", "|---|---|"]
+    for st in stages:
+        name = st["stage"]
+        if name.endswith("training") and recipe:
+            n = epochs[0] if name.startswith("round 0") else recipe.get("round_epochs")
+            name = f"{name} ({n} epochs)"
+        lines.append(f"| {name}{' (skipped: resumed)' if st.get('skipped') else ''} | "
+                     f"{st['seconds'] / 60:.1f} |")
+    lines.append(f"| **all** | {sum(st['seconds'] for st in stages) / 60:.1f} |")
     return "\n".join(lines)
 
 

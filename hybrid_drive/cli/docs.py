@@ -16,7 +16,8 @@ def _cmd_docs_bench(args) -> int:
         figures = json.loads(args.json.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"cannot read the bench output {args.json}: {exc}") from None
-    if not isinstance(figures, dict) or "sim_realtime_factor" not in figures:
+    if not isinstance(figures, dict) or not ({"sim_realtime_factor", "sweep_workload"}
+                                             & set(figures)):
         raise InputError(f"{args.json} is not the output of hybrid-drive bench --json")
     try:
         rewrite_block(args.page, args.block, bench_table(figures),
@@ -68,6 +69,22 @@ def _cmd_docs_perception(args) -> int:
     return 0
 
 
+def _cmd_docs_recipe(args) -> int:
+    from ..analysis.docs_tables import DocsError, recipe_table, rewrite_block
+
+    try:
+        meta = json.loads(args.weights.read_text(encoding="utf-8"))
+        rewrite_block(args.page, args.block, recipe_table(meta),
+                      f"the stages in `{args.weights.name}` of `hybrid-drive train "
+                      f"perception-loop`")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read the weights' description {args.weights}: {exc}") from None
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {args.weights}")
+    return 0
+
+
 def _cmd_docs_sweep(args) -> int:
     from ..analysis.docs_tables import DocsError, parse_metric, rewrite_block, sweep_table
 
@@ -114,6 +131,15 @@ def add_commands(sub) -> None:
                    help="the page to rewrite (default docs/perception.md)")
     e.add_argument("--block", default="held-out", help="the block's name (default held-out)")
     e.set_defaults(func=_cmd_docs_perception)
+    c = dsub.add_parser("recipe", help="the perception recipe's stage times from its weights' "
+                                       "JSON")
+    c.add_argument("--weights", type=Path,
+                   default=Path("models/weights/perception_rows.json"),
+                   help="the weights' JSON (default models/weights/perception_rows.json)")
+    c.add_argument("--page", type=Path, default=Path("docs/perception.md"),
+                   help="the page to rewrite (default docs/perception.md)")
+    c.add_argument("--block", default="recipe", help="the block's name (default recipe)")
+    c.set_defaults(func=_cmd_docs_recipe)
     w = dsub.add_parser("sweep", help="a table of a sweep's results: rows by columns, metrics "
                                       "aggregated")
     w.add_argument("--results", type=Path, required=True, help="the sweep's folder")

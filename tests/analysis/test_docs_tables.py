@@ -89,3 +89,20 @@ def test_every_relative_link_of_the_readme_and_the_docs_resolves():
             if "://" in target:
                 continue
             assert (page.parent / target).exists(), f"{page.name} links to missing {target}"
+
+
+def test_the_recipe_and_sweep_bench_tables():
+    from hybrid_drive.analysis.docs_tables import SWEEP_BENCH_ROWS, recipe_table
+
+    meta = {"recipe": {"base_epochs": 14, "round_epochs": 4},
+            "stages": [{"stage": "base data", "seconds": 120.0},
+                       {"stage": "round 0 training", "seconds": 600.0},
+                       {"stage": "round 1 training", "seconds": 60.0, "skipped": True}]}
+    table = recipe_table(meta)
+    assert "| round 0 training (14 epochs) | 10.0 |" in table
+    assert "| round 1 training (4 epochs) (skipped: resumed) | 1.0 |" in table
+    assert table.endswith("| **all** | 13.0 |")
+    with pytest.raises(DocsError, match="no stages"):
+        recipe_table({})
+    sweep = bench_table({"sweep_workload": "32 runs", "sweep_local_runs_per_s_1": 1.6})
+    assert len(sweep.splitlines()) == len(SWEEP_BENCH_ROWS) + 2 and "| 1.6 / - / - |" in sweep
