@@ -69,6 +69,27 @@ def _cmd_docs_perception(args) -> int:
     return 0
 
 
+def _cmd_docs_evaluation(args) -> int:
+    from ..analysis.docs_tables import DocsError, rewrite_block
+
+    path = args.eval / "perception.md"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc}") from None
+    start = text.find("**Free space")
+    if start < 0:
+        raise InputError(f"{path} is not the output of hybrid-drive evaluate perception")
+    try:  # the tables, without the first line's frame rate (a timing of that machine)
+        rewrite_block(args.page, args.block, text[start:],
+                      f"`hybrid-drive evaluate perception --out {args.eval.name}` "
+                      f"(its perception.md)")
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' tables of {args.page} from {path}")
+    return 0
+
+
 def _cmd_docs_recipe(args) -> int:
     from ..analysis.docs_tables import DocsError, recipe_table, rewrite_block
 
@@ -131,6 +152,13 @@ def add_commands(sub) -> None:
                    help="the page to rewrite (default docs/perception.md)")
     e.add_argument("--block", default="held-out", help="the block's name (default held-out)")
     e.set_defaults(func=_cmd_docs_perception)
+    v = dsub.add_parser("evaluation", help="the per-scene tables of one evaluation")
+    v.add_argument("--eval", type=Path, required=True,
+                   help="the --out folder of hybrid-drive evaluate perception")
+    v.add_argument("--page", type=Path, default=Path("docs/perception.md"),
+                   help="the page to rewrite (default docs/perception.md)")
+    v.add_argument("--block", default="evaluation", help="the block's name (default evaluation)")
+    v.set_defaults(func=_cmd_docs_evaluation)
     c = dsub.add_parser("recipe", help="the perception recipe's stage times from its weights' "
                                        "JSON")
     c.add_argument("--weights", type=Path,
