@@ -106,3 +106,18 @@ def test_the_recipe_and_sweep_bench_tables():
         recipe_table({})
     sweep = bench_table({"sweep_workload": "32 runs", "sweep_local_runs_per_s_1": 1.6})
     assert len(sweep.splitlines()) == len(SWEEP_BENCH_ROWS) + 2 and "| 1.6 / - / - |" in sweep
+
+
+def test_the_evaluation_tables_are_copied_without_the_frame_rate(tmp_path, capsys):
+    folder = tmp_path / "ev"
+    folder.mkdir()
+    (folder / "perception.md").write_text("Perception on 3 frames; 5.5 ms a frame.\n\n"
+                                          "**Free space [%]**\n\n| a |\n|---|\n| 1 |\n")
+    page = tmp_path / "p.md"
+    page.write_text("<!-- generated: evaluation from x -->\n<!-- end: evaluation -->\n")
+    assert main(["docs", "evaluation", "--eval", str(folder), "--page", str(page)]) == 0
+    text = page.read_text()
+    assert "**Free space [%]**" in text and "5.5 ms" not in text
+    (folder / "perception.md").write_text("something else\n")
+    assert main(["docs", "evaluation", "--eval", str(folder), "--page", str(page)]) == 2
+    assert "not the output of hybrid-drive evaluate perception" in capsys.readouterr().err
