@@ -20,8 +20,9 @@ def _cmd_docs_bench(args) -> int:
                                              & set(figures)):
         raise InputError(f"{args.json} is not the output of hybrid-drive bench --json")
     try:
+        flag = " --sweep" if "sweep_workload" in figures else ""
         rewrite_block(args.page, args.block, bench_table(figures),
-                      f"`hybrid-drive bench --json {args.json.name}`")
+                      f"`hybrid-drive bench{flag} --json {args.json.name}`")
     except DocsError as exc:
         raise InputError(str(exc)) from None
     print(f"rewrote the '{args.block}' table of {args.page} from {args.json}")
