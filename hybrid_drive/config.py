@@ -15,6 +15,7 @@ section     settings class                                            used by
 sim         :class:`~hybrid_drive.sim.SimSettings` (time steps, hold) the simulator
 vehicle     :class:`~hybrid_drive.vehicle_params.VehicleParams`       plant and controllers
 cognitive   :class:`~hybrid_drive.cognitive.CognitiveSettings`        Algorithms 1-2, speed
+plant       :class:`~hybrid_drive.sim.vehicle.PlantSettings`          the simulated car only
 tracker     :class:`~hybrid_drive.tracking.TrackerSettings`           the obstacle tracker
 kf          :class:`~hybrid_drive.estimators.LaneFilterSettings`      the lane filter
 noise       :class:`~hybrid_drive.sim.NoiseModel`                     ``--perception noisy``
@@ -28,10 +29,13 @@ policy      :class:`~hybrid_drive.models.settings.PolicySettings`     ``lstm``, 
 driver      :class:`~hybrid_drive.sim.DriverParams` (overrides)       ``driver``, the reference
 =========== ======================================================== ==========================
 
-Two choices. ``vehicle`` and ``cognitive`` are the fields of the simulation settings of the
-same name (one source of truth), so ``sim`` holds only its scalar fields. ``driver`` holds
-overrides, not a full parameter set: the driver model draws its parameters per seed (a
-population of drivers), and ``driver.k_far = 0.3`` fixes that one on top of the seed's driver.
+Two choices. ``vehicle``, ``cognitive`` and ``plant`` are the fields of the simulation
+settings of the same name (one source of truth), so ``sim`` holds only its scalar fields. The
+plant's model, friction and disturbances are a section of their own, not ``vehicle`` keys:
+``vehicle`` is what the controllers know of the car, ``plant`` what only the simulated car
+has. ``driver`` holds overrides, not a full parameter set: the driver model draws its
+parameters per seed (a population of drivers), and ``driver.k_far = 0.3`` fixes that one on
+top of the seed's driver.
 ``arbiter.mode`` is the controller's name (``arbiter``, ``arbiter-learned-only``, ...), not a
 key. A key left at its default stays the mode's default where a mode has its own: with
 ``--perception cnn`` the filter's ``kf.pixel_sigma_px`` is the network's measured pixel error
@@ -59,6 +63,7 @@ from .sim.driver import DriverParams
 from .sim.labels import LabelSettings
 from .sim.perception import NoiseModel
 from .sim.simulator import SimSettings
+from .sim.vehicle import PlantSettings
 from .tracking import TrackerSettings
 from .vehicle_params import VehicleParams
 
@@ -71,6 +76,7 @@ SECTIONS: dict[str, tuple[tuple[str, ...], type]] = {
     "sim": (("sim",), SimSettings),
     "vehicle": (("sim", "vehicle"), VehicleParams),
     "cognitive": (("sim", "cognitive"), CognitiveSettings),
+    "plant": (("sim", "plant"), PlantSettings),
     "tracker": (("tracker",), TrackerSettings),
     "kf": (("kf",), LaneFilterSettings),
     "noise": (("noise",), NoiseModel),
@@ -84,7 +90,7 @@ SECTIONS: dict[str, tuple[tuple[str, ...], type]] = {
     "driver": ((), DriverParams),
 }
 #: Fields that are not keys: set elsewhere (the nested sections, the controller's name).
-_NOT_KEYS = {"sim": {"vehicle", "cognitive"}, "arbiter": {"mode"}}
+_NOT_KEYS = {"sim": {"vehicle", "cognitive", "plant"}, "arbiter": {"mode"}}
 
 
 @dataclass(frozen=True)

@@ -81,6 +81,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message
     ('[road]\nsegments = [{kind = "straight", length_m = 300}]\n'
      '[[obstacles]]\nlane = 0\ndistance_m = -20\n', "distance_m"),
     ("[road\n", "malformed"),
+    ('road_friction = 0\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n',
+     "road_friction must be in (0, 1.5]"),
 ])
 def test_bad_scenario_files(tmp_path, body, message):
     path = tmp_path / "s.toml"
@@ -290,6 +292,10 @@ def test_compare_against_a_baseline_perception(tmp_path, capsys):
     (["compare", "--scenarios", "paper-a", "--set", "arbiter.emergency=perhaps"],
      "arbiter.emergency=perhaps: expected true or false"),
     (["demo", "--set", "vehicle.mass_kg=heavy"], "vehicle.mass_kg=heavy: expected a number"),
+    (["simulate", "--scenario", "paper-a", "--controller", "lqr", "--set", "plant.friction=-1"],
+     "plant.friction = -1.0: plant friction must be in (0, 1.5]"),
+    (["simulate", "--scenario", "paper-a", "--controller", "lqr", "--set",
+      "vehicle.mass_kg=-1500"], "vehicle.mass_kg = -1500.0: vehicle mass_kg must be a positive"),
     (["simulate", "--scenario", "paper-a", "--controller", "nmpc", "--config", "nowhere.toml"],
      "config file not found: nowhere.toml"),
 ])

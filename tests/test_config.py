@@ -9,6 +9,7 @@ from hypothesis import given, settings, strategies as st
 from hybrid_drive.config import (SECTIONS, ConfigError, RunConfig, all_keys, load_config,
                                  parse_assignment, section_keys, to_toml)
 from hybrid_drive.runs import RunRequest, compose
+from hybrid_drive.sim.vehicle import PlantSettings
 
 
 def _built(controller="nmpc", perception="truth", estimator=None, **values):
@@ -23,6 +24,8 @@ REACHES = {
     == 0.5 and _built(**{"vehicle.mass_kg": 1800.0}).pipeline.vehicle.mass_kg == 1800.0,
     "cognitive": lambda: _built(**{"cognitive.straddle_margin_m": 0.7})
     .pipeline.cognitive.straddle_margin_m == 0.7,
+    "plant": lambda: _built(**{"plant.crosswind_n": 300.0, "plant.model": "nonlinear"})
+    .settings.plant == PlantSettings("nonlinear", None, 0.0, 300.0),
     "tracker": lambda: _built(**{"tracker.confirm_ticks": 5})
     .pipeline.tracker.settings.confirm_ticks == 5,
     "kf": lambda: _built(estimator="kf", **{"kf.q_curvature_per_m": 1e-4})

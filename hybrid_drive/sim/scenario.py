@@ -9,7 +9,8 @@ File schema (TOML shown; JSON has the same keys). Every key but ``road.segments`
     start_lane = 0                    # 0 = rightmost lane
     start_s_m = 10.0                  # start position along the road
     end_s_m = 700.0                   # the run is complete here (default: road end - 20 m)
-    vehicle_model = "kinematic"       # or "dynamic" (linear-tyre single track)
+    vehicle_model = "kinematic"       # or "dynamic" (linear tyres), "nonlinear" (Fiala tyres)
+    road_friction = 1.0               # mu of the nonlinear plant: dry 1.0, wet 0.6, snow 0.3
 
     [road]
     lanes = 2
@@ -94,7 +95,11 @@ class Scenario:
     obstacles : tuple of ObstacleSpec
     navigation : tuple of NavEvent
     vehicle_model : str
-        "kinematic" or "dynamic".
+        The plant: "kinematic", "dynamic" or "nonlinear"
+        (:data:`~hybrid_drive.sim.vehicle.VEHICLE_MODELS`).
+    road_friction : float
+        Tyre-road friction coefficient mu (the ``nonlinear`` plant's saturation) [-]: dry
+        asphalt about 1.0, wet about 0.6, snow about 0.3.
     """
 
     name: str
@@ -108,6 +113,7 @@ class Scenario:
     obstacles: tuple[ObstacleSpec, ...] = ()
     navigation: tuple[NavEvent, ...] = field(default=())
     vehicle_model: str = "kinematic"
+    road_friction: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.desired_speed_mps) and 0 < self.desired_speed_mps <= 60):
@@ -138,6 +144,8 @@ class Scenario:
         if self.vehicle_model not in VEHICLE_MODELS:
             raise ScenarioError(f"vehicle_model must be one of {VEHICLE_MODELS}, "
                                 f"got {self.vehicle_model!r}")
+        if not (math.isfinite(self.road_friction) and 0 < self.road_friction <= 1.5):
+            raise ScenarioError(f"road_friction must be in (0, 1.5], got {self.road_friction!r}")
 
     @property
     def end_s(self) -> float:
@@ -339,7 +347,7 @@ def _nav(table: dict, where: str) -> NavEvent:
 
 
 _TOP_KEYS = {"name", "description", "desired_speed_kmh", "duration_s", "start_lane", "start_s_m",
-             "end_s_m", "vehicle_model", "road", "obstacles", "navigation"}
+             "end_s_m", "vehicle_model", "road_friction", "road", "obstacles", "navigation"}
 
 
 def scenario_from_dict(data: dict, default_name: str = "custom") -> Scenario:
@@ -374,7 +382,8 @@ def scenario_from_dict(data: dict, default_name: str = "custom") -> Scenario:
             end_s_m=_number(data, "end_s_m", "", math.nan) if "end_s_m" in data else math.nan,
             obstacles=tuple(_obstacle(ob, f"obstacles[{i}].") for i, ob in enumerate(obstacles)),
             navigation=tuple(_nav(ev, f"navigation[{i}].") for i, ev in enumerate(navigation)),
-            vehicle_model=vehicle_model)
+            vehicle_model=vehicle_model,
+            road_friction=_number(data, "road_friction", "", 1.0))
     except ScenarioError:
         raise
     except ValueError as exc:

@@ -43,7 +43,7 @@ from .perception import Perception, TruthPerception
 from .road import Road
 from .scenario import NavEvent, Scenario
 from .scene import Scene, obstacle_vehicles
-from .vehicle import Vehicle, VehicleParams
+from .vehicle import PlantSettings, Vehicle, VehicleParams
 
 if TYPE_CHECKING:
     from ..faults import FaultPlan
@@ -66,6 +66,9 @@ class SimSettings:
     hold_s : float
         Longest time a camera that delivers nothing is held at its last reading [s]; after
         that its distances are NaN (unknown).
+    plant : PlantSettings
+        The simulated car's own model, friction and disturbances (the controllers see none of
+        them); None fields take the scenario's.
     """
 
     physics_dt_s: float = 0.01
@@ -73,6 +76,7 @@ class SimSettings:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     cognitive: CognitiveSettings = field(default_factory=CognitiveSettings)
     hold_s: float = 0.5
+    plant: PlantSettings = field(default_factory=PlantSettings)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.physics_dt_s) and 0 < self.physics_dt_s <= 0.05):
@@ -315,7 +319,10 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
     state[YAW] = float(road.heading_at(s0))
     state[SPEED] = scenario.desired_speed_mps
     real = faults.vehicle_params(vp) if faults is not None else vp
-    vehicle = Vehicle(real, scenario.vehicle_model, settings.physics_dt_s, state)
+    plant = settings.plant
+    vehicle = Vehicle(real, plant.model or scenario.vehicle_model, settings.physics_dt_s, state,
+                      plant.friction or scenario.road_friction, plant.steer_offset_rad,
+                      plant.crosswind_n)
     nav = _Navigator(scenario.navigation)
 
     dt = settings.control_dt_s

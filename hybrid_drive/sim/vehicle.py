@@ -1,4 +1,5 @@
-"""Vehicle models: kinematic bicycle and linear-tyre dynamic bicycle, with a steering actuator.
+"""Vehicle models: kinematic bicycle, and the dynamic bicycle with linear or nonlinear (Fiala
+brush) tyres, with a steering actuator and the plant's own disturbances.
 
 Both models are written at the centre of gravity (CG) with the state layout of
 :mod:`hybrid_drive.types`. The steering actuator between command and wheels is, in order:
@@ -14,15 +15,84 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..types import LAT_VEL, SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE
 from ..vehicle_params import VehicleParams
 
-__all__ = ["VEHICLE_MODELS", "Vehicle", "VehicleParams"]
+__all__ = ["GRAVITY", "PlantSettings", "VEHICLE_MODELS", "Vehicle", "VehicleParams", "fiala_force"]
 
-VEHICLE_MODELS = ("kinematic", "dynamic")
+#: ``kinematic``: no tyres; ``dynamic``: single track, linear tyres; ``nonlinear``: single
+#: track, Fiala brush tyres that saturate at the road's friction.
+VEHICLE_MODELS = ("kinematic", "dynamic", "nonlinear")
+#: Standard gravity [m/s^2].
+GRAVITY = 9.80665
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """What the simulated car has that the controllers' model does not (the ``plant`` section
+    of the run configuration): these never reach a controller.
+
+    Attributes
+    ----------
+    model : str or None
+        The plant, one of :data:`VEHICLE_MODELS`; None: the scenario's ``vehicle_model``.
+    friction : float or None
+        Tyre-road friction coefficient mu of the ``nonlinear`` plant [-] (dry asphalt about
+        1.0, wet about 0.6, snow about 0.3); None: the scenario's ``road_friction``.
+    steer_offset_rad : float
+        Steering misalignment: the road wheels stand this much left of what the steering
+        angle sensor reports [rad] (0.5 degree is 0.0087 rad).
+    crosswind_n : float
+        A constant lateral force on the body at the centre of gravity, positive to the left
+        [N] (crosswind, or the downhill pull of a banked road); dynamic plants only.
+    """
+
+    model: str | None = None
+    friction: float | None = None
+    steer_offset_rad: float = 0.0
+    crosswind_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.model is not None and self.model not in VEHICLE_MODELS:
+            raise ValueError(f"plant model must be one of {', '.join(VEHICLE_MODELS)}, "
+                             f"got {self.model!r}")
+        if self.friction is not None and not (math.isfinite(self.friction)
+                                              and 0 < self.friction <= 1.5):
+            raise ValueError(f"plant friction must be in (0, 1.5], got {self.friction!r}")
+        if not (math.isfinite(self.steer_offset_rad) and abs(self.steer_offset_rad) <= 0.1):
+            raise ValueError(f"plant steer_offset_rad must be within +-0.1 rad, "
+                             f"got {self.steer_offset_rad!r}")
+        if not (math.isfinite(self.crosswind_n) and abs(self.crosswind_n) <= 20000):
+            raise ValueError(f"plant crosswind_n must be within +-20000 N, "
+                             f"got {self.crosswind_n!r}")
+
+
+def fiala_force(alpha: float, stiffness: float, mu_fz: float) -> float:
+    """Lateral force of an axle by Fiala's brush model with a parabolic contact pressure [N].
+
+    F = C t - C^2 |t| t / (3 mu Fz) + C^3 t^3 / (27 mu^2 Fz^2), t = tan(alpha), up to the
+    sliding slip tan(alpha_sl) = 3 mu Fz / C, then mu Fz (Pacejka, *Tire and Vehicle
+    Dynamics*, 3rd ed., sec. 3.2.2). Its slope at zero slip is the cornering stiffness C, so
+    at small slip it is the linear tyre.
+
+    Parameters
+    ----------
+    alpha : float
+        Slip angle [rad], positive for a force to the left.
+    stiffness : float
+        Cornering stiffness C [N/rad].
+    mu_fz : float
+        Friction coefficient times the axle's normal load [N].
+    """
+    t = math.tan(alpha)
+    if abs(t) >= 3.0 * mu_fz / stiffness:
+        return math.copysign(mu_fz, t)
+    c = stiffness
+    return c * t - c * c * abs(t) * t / (3.0 * mu_fz) + c ** 3 * t ** 3 / (27.0 * mu_fz ** 2)
 
 
 class Vehicle:
@@ -32,15 +102,24 @@ class Vehicle:
     ----------
     params : VehicleParams
     model : str
-        ``"kinematic"`` (kinematic bicycle at the CG, slip angle beta = atan(l_r tan(delta) / L))
-        or ``"dynamic"`` (linear-tyre single-track model).
+        ``"kinematic"`` (kinematic bicycle at the CG, slip angle beta = atan(l_r tan(delta) / L)),
+        ``"dynamic"`` (linear-tyre single-track model) or ``"nonlinear"`` (the same with Fiala
+        brush tyres, :func:`fiala_force`).
     dt : float
         Physics step [s].
     state : numpy.ndarray
         Initial state in the layout of :mod:`hybrid_drive.types`.
+    friction : float
+        Tyre-road friction coefficient mu (the ``nonlinear`` model's saturation) [-].
+    steer_offset_rad : float
+        Road wheels this much left of the reported steering angle [rad].
+    crosswind_n : float
+        Constant lateral force at the centre of gravity, positive left [N] (dynamic models).
     """
 
-    def __init__(self, params: VehicleParams, model: str, dt: float, state: np.ndarray) -> None:
+    def __init__(self, params: VehicleParams, model: str, dt: float, state: np.ndarray,
+                 friction: float = 1.0, steer_offset_rad: float = 0.0,
+                 crosswind_n: float = 0.0) -> None:
         if model not in VEHICLE_MODELS:
             raise ValueError(f"vehicle model must be one of {VEHICLE_MODELS}, got {model!r}")
         if not (math.isfinite(dt) and 0 < dt <= 0.05):
@@ -48,7 +127,16 @@ class Vehicle:
         state = np.asarray(state, dtype=float)
         if state.shape != (STATE_SIZE,) or not np.all(np.isfinite(state)):
             raise ValueError(f"vehicle state must be {STATE_SIZE} finite numbers")
+        if not (math.isfinite(friction) and friction > 0):
+            raise ValueError(f"friction must be a positive number, got {friction!r}")
+        if crosswind_n and model == "kinematic":
+            raise ValueError("a crosswind needs a dynamic plant (dynamic or nonlinear); the "
+                             "kinematic bicycle has no tyre forces to balance it")
         self.params, self.model, self.dt = params, model, dt
+        self.steer_offset, self.crosswind = steer_offset_rad, crosswind_n
+        g = GRAVITY * params.mass_kg / params.wheelbase_m
+        # static axle loads times mu (the single track has no lateral load transfer)
+        self._mu_fz = (friction * g * params.cg_to_rear_m, friction * g * params.cg_to_front_m)
         self.state = state.tolist()
         self.lat_accel = 0.0
         steps = int(round(params.actuation_delay_s / dt))
@@ -75,7 +163,8 @@ class Vehicle:
         p, dt = self.params, self.dt
         lim, rate = p.max_steer_rad, p.max_steer_rate_radps * dt
         steer_cmd = min(max(steer_cmd, -lim), lim)
-        dynamic = self.model == "dynamic"
+        dynamic = self.model != "kinematic"
+        offset = self.steer_offset
         st = self.state
         for _ in range(steps):
             if self._in_flight:
@@ -92,9 +181,9 @@ class Vehicle:
             v_new = max(0.0, v + accel * dt)
             v_mid = 0.5 * (v + v_new)
             if dynamic and v_mid >= p.min_dynamic_speed_mps:
-                self._dynamic_step(st, delta, v_mid, dt)
+                self._dynamic_step(st, delta + offset, v_mid, dt)
             else:
-                self._kinematic_step(st, delta, v_mid, dt)
+                self._kinematic_step(st, delta + offset, v_mid, dt)
             st[SPEED] = v_new
             st[STEER] = delta
             if lat_accel_trace is not None:
@@ -119,10 +208,14 @@ class Vehicle:
         vy, r = st[LAT_VEL], st[YAW_RATE]
         alpha_f = delta - (vy + lf * r) / vx
         alpha_r = -(vy - lr * r) / vx
-        fyf = p.cornering_front_npr * alpha_f
-        fyr = p.cornering_rear_npr * alpha_r
+        if self.model == "nonlinear":
+            fyf = fiala_force(alpha_f, p.cornering_front_npr, self._mu_fz[0])
+            fyr = fiala_force(alpha_r, p.cornering_rear_npr, self._mu_fz[1])
+        else:
+            fyf = p.cornering_front_npr * alpha_f
+            fyr = p.cornering_rear_npr * alpha_r
         cos_d = math.cos(delta)
-        vy_dot = (fyf * cos_d + fyr) / p.mass_kg - vx * r
+        vy_dot = (fyf * cos_d + fyr + self.crosswind) / p.mass_kg - vx * r
         r_dot = (lf * fyf * cos_d - lr * fyr) / p.yaw_inertia_kgm2
         # Semi-implicit Euler: velocities first, then the pose with the new velocities.
         vy += vy_dot * dt

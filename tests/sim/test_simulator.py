@@ -132,3 +132,16 @@ def test_a_pipeline_handed_to_the_simulator_drives_as_the_one_it_builds():
         simulate(scenario, make_controller("lqr"), pipeline=Pipeline(make_controller("lqr")))
     with pytest.raises(ValueError, match="needs a controller or a pipeline"):
         simulate(scenario)
+
+
+@pytest.mark.parametrize("plant", [{"model": "nonlinear"},
+                                   {"model": "nonlinear", "friction": 0.6,
+                                    "steer_offset_rad": 0.0087}])
+def test_the_lqr_drives_a_lane_change_scenario_clean_on_the_nonlinear_plant(plant):
+    from hybrid_drive.sim.vehicle import PlantSettings
+
+    settings = SimSettings(plant=PlantSettings(**plant))
+    result = simulate(BUILTIN_SCENARIOS["paper-a"], make_controller("lqr"), seed=0,
+                      settings=settings)
+    assert result.completed and result.collisions == 0 and result.lane_departures == 0
+    assert np.max(np.abs(result.log["lat_accel"])) < plant.get("friction", 1.0) * 9.81

@@ -79,3 +79,83 @@ def test_bad_vehicle_params(field, value):
 def test_bad_model_name():
     with pytest.raises(ValueError, match="vehicle model"):
         Vehicle(VehicleParams(), "boat", 0.01, np.zeros(STATE_SIZE))
+
+
+# --- the nonlinear plant and the plant's disturbances ------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from hybrid_drive.sim.vehicle import GRAVITY, PlantSettings, fiala_force  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(1e4, 2e5), st.floats(500.0, 1e4), st.floats(-0.3, 0.3))
+def test_the_fiala_tyre_is_linear_at_small_slip_odd_and_bounded_by_friction(c, mu_fz, alpha):
+    force = fiala_force(alpha, c, mu_fz)
+    assert abs(force) <= mu_fz * (1 + 1e-12)
+    assert fiala_force(-alpha, c, mu_fz) == pytest.approx(-force, abs=1e-9)
+    small = 1e-3 * mu_fz / c  # a slip far below sliding: the linear tyre
+    assert fiala_force(small, c, mu_fz) == pytest.approx(c * math.tan(small), rel=2e-3)
+
+
+def test_the_fiala_tyre_is_continuous_at_full_sliding():
+    c, mu_fz = 85000.0, 6000.0
+    slide = math.atan(3 * mu_fz / c)
+    assert fiala_force(slide * (1 - 1e-9), c, mu_fz) == pytest.approx(mu_fz, rel=1e-6)
+    assert fiala_force(slide * 2, c, mu_fz) == mu_fz
+
+
+def _steady_lat_accel(model, friction, delta=0.08, v=20.0, **plant):
+    state = np.zeros(STATE_SIZE)
+    state[SPEED], state[STEER] = v, delta
+    car = Vehicle(VehicleParams(), model, 0.01, state, friction, **plant)
+    car.advance(delta, v, 600)
+    return abs(car.lat_accel)
+
+
+@pytest.mark.parametrize("mu", [1.0, 0.6, 0.3])
+def test_the_nonlinear_plant_corners_no_harder_than_the_road_allows(mu):
+    """At 20 m/s with 0.08 rad of steering the linear car would corner at about 10 m/s^2."""
+    linear = _steady_lat_accel("dynamic", 1.0)
+    nonlinear = _steady_lat_accel("nonlinear", mu)
+    assert nonlinear <= mu * GRAVITY * 1.02 and nonlinear < linear
+    if mu < 1.0:
+        assert nonlinear == pytest.approx(mu * GRAVITY, rel=0.1)  # saturated near mu g
+
+
+def test_the_nonlinear_plant_matches_the_linear_one_in_gentle_corners():
+    assert _steady_lat_accel("nonlinear", 1.0, delta=0.005) == pytest.approx(
+        _steady_lat_accel("dynamic", 1.0, delta=0.005), rel=0.01)
+
+
+def test_a_steering_offset_turns_a_car_told_to_go_straight():
+    p, v, offset = VehicleParams(), 10.0, math.radians(0.5)
+    state = np.zeros(STATE_SIZE)
+    state[SPEED] = v
+    car = Vehicle(p, "kinematic", 0.01, state, steer_offset_rad=offset)
+    car.advance(0.0, v, 500)
+    beta = math.atan(p.cg_to_rear_m * math.tan(offset) / p.wheelbase_m)
+    assert car.state[YAW_RATE] == pytest.approx(v * math.cos(beta) * math.tan(offset)
+                                                / p.wheelbase_m, rel=1e-6)
+    assert car.state[STEER] == 0.0  # the sensor reports the commanded angle, not the wheels'
+
+
+def test_a_crosswind_pushes_a_dynamic_car_downwind_and_is_refused_by_the_kinematic_one():
+    state = np.zeros(STATE_SIZE)
+    state[SPEED] = 20.0
+    car = Vehicle(VehicleParams(), "nonlinear", 0.01, state, crosswind_n=1000.0)
+    car.advance(0.0, 20.0, 300)
+    assert car.state[Y] > 0.05  # pushed to the left with the wheels straight
+    with pytest.raises(ValueError, match="crosswind needs a dynamic plant"):
+        Vehicle(VehicleParams(), "kinematic", 0.01, state, crosswind_n=1000.0)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"friction": 0.0}, r"plant friction must be in \(0, 1.5\]"),
+    ({"friction": -0.6}, r"plant friction must be in \(0, 1.5\]"),
+    ({"model": "pacejka"}, "plant model must be one of kinematic, dynamic, nonlinear"),
+    ({"steer_offset_rad": 0.5}, "steer_offset_rad must be within"),
+])
+def test_invalid_plant_settings_name_the_key(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlantSettings(**kwargs)
