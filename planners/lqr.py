@@ -7,6 +7,11 @@ grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). The co
 delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond the
 curve's, steering angle and rate).
 
+Integral action (``weight_integral`` > 0): the state gains z = sum e_y dt, z_k+1 = z_k +
+dt e_y,k, and ``control.dlqr`` on the augmented model gives u = u_ref - K_x (x - x_ref) - k_z z,
+which drives a constant disturbance's steady offset to zero (anti-windup: z is frozen while
+the offset is beyond ``max_offset_m``, in a lane change, and its share of u is clamped).
+
 For notebooks: :func:`lateral_statespace` gives the model as a ``control.ss`` system and
 :func:`loop_analysis` its closed-loop poles and the stability margins of the loop broken at
 the steering command.
@@ -69,11 +74,13 @@ class LQR:
         self.model = LateralModel.of(vehicle)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self._gains: dict[float, np.ndarray] = {}
+        self._integral_gains: dict[float, np.ndarray] = {}
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the commands in flight."""
+        """Forget the commands in flight and the integral."""
         self._last_u: float | None = None
+        self._z = 0.0
 
     def weights(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R) at ``speed``."""
@@ -92,6 +99,21 @@ class LQR:
             self._gains[v] = np.asarray(K)
         return self._gains[v]
 
+    def integral_gain(self, speed: float) -> np.ndarray:
+        """The (1, 4) gain [K_x, k_z] of the model augmented with the integral of e_y."""
+        v = max(round(speed / _SPEED_GRID_MPS) * _SPEED_GRID_MPS, _SPEED_GRID_MPS)
+        if v not in self._integral_gains:
+            Ad, Bd, _ = self.model.discrete(v, self.dt)
+            A = np.zeros((4, 4))
+            A[:3, :3], A[3, 0], A[3, 3] = Ad, self.dt, 1.0
+            B = np.vstack([Bd.reshape(3, 1), [[0.0]]])
+            Q, R = self.weights(v)
+            Qa = np.zeros((4, 4))
+            Qa[:3, :3], Qa[3, 3] = Q, self.settings.weight_integral
+            K, _, _ = control.dlqr(A, B, Qa, R)
+            self._integral_gains[v] = np.asarray(K)
+        return self._integral_gains[v]
+
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Delay-compensated LQR command for this tick."""
         x, speed, curvature = tracking_state(obs)
@@ -105,9 +127,20 @@ class LQR:
             x0 = self.in_flight.predict(self.model, x, speed, curvature)
             # a lane change is a 3-4 m step: limited, it is driven at a bounded approach
             # angle instead of winding up the saturation below (and overshooting)
-            x0[0] = min(max(x0[0], -self.settings.max_offset_m), self.settings.max_offset_m)
+            s = self.settings
+            tracking = abs(x0[0]) < s.max_offset_m
+            x0[0] = min(max(x0[0], -s.max_offset_m), s.max_offset_m)
             u_ref, psi_ref = self.model.feedforward(curvature)
-            u = u_ref - float((self.gain(speed) @ (x0 - np.array([0.0, psi_ref, u_ref])))[0])
+            error = x0 - np.array([0.0, psi_ref, u_ref])
+            if s.weight_integral > 0:
+                k = self.integral_gain(speed)[0]
+                if tracking:  # the measured offset: the prediction carries the model's bias
+                    self._z += self.dt * float(x[0])
+                limit = s.max_integral_steer_rad / max(abs(float(k[3])), 1e-12)
+                self._z = min(max(self._z, -limit), limit)
+                u = u_ref - float(k[:3] @ error) - float(k[3]) * self._z
+            else:
+                u = u_ref - float((self.gain(speed) @ error)[0])
             status = 0
         # the MPCs' limits as saturation: lateral acceleration beyond the curve's, angle, rate
         u_ref = self.model.feedforward(curvature)[0] if math.isfinite(curvature) else 0.0
@@ -115,7 +148,7 @@ class LQR:
         u = clip_command(u, self._last_u, vp, self.dt, u_ref - lat, u_ref + lat)
         self.in_flight.sent(u)
         self._last_u = u
-        return SteeringCommand(u, self.name, {"status": status})
+        return SteeringCommand(u, self.name, {"status": status, "integral": self._z})
 
 
 def loop_analysis(vehicle, speed: float, dt: float, settings: LQRSettings | None = None) -> dict:

@@ -102,6 +102,12 @@ class LQRSettings:
         this, as the MPCs' constraint [m/s^2].
     max_offset_m : float
         The offset error the gain sees is limited to this [m].
+    weight_integral : float
+        w_z on the integral of the offset error, z = sum e_y dt [1/(m^2 s^2)]: integral action
+        against a constant disturbance (a steering offset, a crosswind, understeer); 0: none.
+    max_integral_steer_rad : float
+        Anti-windup: the integral's share of the command is limited to this [rad]; it does not
+        integrate while the offset error is beyond ``max_offset_m`` (a lane change).
     """
 
     weight_offset: float = 1.0
@@ -111,8 +117,12 @@ class LQRSettings:
     reference_speed_mps: float = 11.0
     max_lateral_accel_mps2: float = 2.5
     max_offset_m: float = 0.5
+    weight_integral: float = 0.0
+    max_integral_steer_rad: float = 0.1
 
     def __post_init__(self) -> None:
         require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
-                                "max_lateral_accel_mps2", "max_offset_m"), "LQRSettings ")
-        require_non_negative(self, ("weight_heading", "weight_delta"), "LQRSettings ")
+                                "max_lateral_accel_mps2", "max_offset_m",
+                                "max_integral_steer_rad"), "LQRSettings ")
+        require_non_negative(self, ("weight_heading", "weight_delta", "weight_integral"),
+                             "LQRSettings ")

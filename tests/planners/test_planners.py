@@ -184,3 +184,37 @@ def test_settings_reach_the_controllers_through_the_registry():
     c = make_controller("nmpc", ControllerContext(config=RunConfig(
         nmpc=NMPCSettings(horizon_steps=25, solver="ipopt"))))
     assert c.settings.horizon_steps == 25 and c.settings.solver == "ipopt"
+
+
+@pytest.mark.parametrize("plant", [
+    {"plant.steer_offset_rad": math.radians(0.5)},
+    {"plant.model": "dynamic", "plant.crosswind_n": 800.0},
+    {"plant.model": "nonlinear", "plant.friction": 0.6,
+     "plant.steer_offset_rad": math.radians(0.5)},
+], ids=["kinematic-offset", "dynamic-crosswind", "nonlinear-wet-offset"])
+def test_integral_action_removes_a_constant_disturbances_steady_offset(plant):
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.runs import RunRequest, run_by_name
+
+    def steady_error(weight):
+        config = RunConfig().with_values({"lqr.weight_integral": weight, **plant})
+        result = run_by_name(RunRequest("lane-keep-straight", "lqr", 0, "truth", None, "",
+                                        config)).result
+        t, e = result.log["t"], result.log["lateral_error"]
+        assert result.lane_departures == 0 and result.completed
+        return float(np.abs(e[t > t[-1] - 10.0]).mean())
+
+    assert steady_error(0.0) > 0.02  # proportional alone: centimetres off the centre
+    assert steady_error(0.5) < 0.002
+
+
+def test_integral_action_does_not_wind_up_through_lane_changes():
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.runs import RunRequest, run_by_name
+
+    config = RunConfig().with_values({"lqr.weight_integral": 0.5})
+    for scenario in ("paper-a", "nav-change-left"):
+        result = run_by_name(RunRequest(scenario, "lqr", 0, "truth", None, "", config)).result
+        assert result.completed and result.collisions == 0 and result.lane_departures == 0
+        assert abs(result.log["diag_integral"][-1]) < 1e-3  # no disturbance: it unwinds
+        assert all(math.isfinite(c.complete_t) for c in result.lane_changes)
