@@ -9,43 +9,53 @@ from pathlib import Path
 from ._common import InputError, Parser
 
 
-def _cmd_docs_bench(args) -> int:
-    from ..analysis.docs_tables import DocsError, bench_table, rewrite_block
+def _read_json(path: Path, what: str):
+    """``path`` parsed, or the one-line error naming ``what`` it should be."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read {what} {path}: {exc}") from None
+
+
+def _rewrite(args, make, source: str, origin) -> int:
+    """Rewrite the block ``args.block`` of ``args.page`` with ``make()``, the
+    :class:`~hybrid_drive.analysis.docs_tables.DocsError` of either as the one-line error."""
+    from ..analysis.docs_tables import DocsError, rewrite_block
 
     try:
-        figures = json.loads(args.json.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read the bench output {args.json}: {exc}") from None
+        rewrite_block(args.page, args.block, make(), source)
+    except DocsError as exc:
+        raise InputError(str(exc)) from None
+    print(f"rewrote the '{args.block}' table of {args.page} from {origin}")
+    return 0
+
+
+def _cmd_docs_bench(args) -> int:
+    from ..analysis.docs_tables import bench_table
+
+    figures = _read_json(args.json, "the bench output")
     if not isinstance(figures, dict) or not ({"sim_realtime_factor", "sweep_workload"}
                                              & set(figures)):
         raise InputError(f"{args.json} is not the output of hybrid-drive bench --json")
-    try:
-        flag = " --sweep" if "sweep_workload" in figures else ""
-        rewrite_block(args.page, args.block, bench_table(figures),
-                      f"`hybrid-drive bench{flag} --json {args.json.name}`")
-    except DocsError as exc:
-        raise InputError(str(exc)) from None
-    print(f"rewrote the '{args.block}' table of {args.page} from {args.json}")
-    return 0
+    flag = " --sweep" if "sweep_workload" in figures else ""
+    return _rewrite(args, lambda: bench_table(figures),
+                    f"`hybrid-drive bench{flag} --json {args.json.name}`", args.json)
 
 
 def _cmd_docs_report(args) -> int:
-    from ..analysis.docs_tables import DocsError, report_table, rewrite_block
+    from ..analysis.docs_tables import report_table
 
     report = args.report / "report.md" if args.report.is_dir() else args.report
-    try:
-        text = report_table(report, args.section)
+    command = str(report)
+    if report.is_file():
         command = next((line.strip("`") for line in report.read_text().splitlines()
-                        if line.startswith("`hybrid-drive ")), str(report))
-        rewrite_block(args.page, args.block, text, f"`{command}`, section {args.section!r}")
-    except DocsError as exc:
-        raise InputError(str(exc)) from None
-    print(f"rewrote the '{args.block}' table of {args.page} from {report}")
-    return 0
+                        if line.startswith("`hybrid-drive ")), command)
+    return _rewrite(args, lambda: report_table(report, args.section),
+                    f"`{command}`, section {args.section!r}", report)
 
 
 def _cmd_docs_perception(args) -> int:
-    from ..analysis.docs_tables import DocsError, perception_table, rewrite_block
+    from ..analysis.docs_tables import perception_table
 
     evaluations = []
     for item in args.eval:
@@ -53,26 +63,18 @@ def _cmd_docs_perception(args) -> int:
         if not sep or not label:
             raise InputError(f"--eval {item!r}: expected LABEL=FOLDER")
         path = Path(folder) / "perception.json"
-        try:
-            evaluations.append((label, json.loads(path.read_text(encoding="utf-8"))))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"cannot read {path}: {exc}") from None
-        if "overall" not in evaluations[-1][1]:
+        report = _read_json(path, "the evaluation")
+        if not isinstance(report, dict) or "overall" not in report:
             raise InputError(f"{path} is not the output of hybrid-drive evaluate perception")
-    try:
-        rewrite_block(args.page, args.block, perception_table(evaluations),
-                      "`hybrid-drive evaluate perception` of "
-                      + ", ".join(f"{label} ({report.get('weights', '?')}, "
-                                  f"{report.get('data', '?')})" for label, report in evaluations))
-    except DocsError as exc:
-        raise InputError(str(exc)) from None
-    print(f"rewrote the '{args.block}' table of {args.page} from {len(evaluations)} evaluations")
-    return 0
+        evaluations.append((label, report))
+    source = "`hybrid-drive evaluate perception` of " + ", ".join(
+        f"{label} ({report.get('weights', '?')}, {report.get('data', '?')})"
+        for label, report in evaluations)
+    return _rewrite(args, lambda: perception_table(evaluations), source,
+                    f"{len(evaluations)} evaluations")
 
 
 def _cmd_docs_evaluation(args) -> int:
-    from ..analysis.docs_tables import DocsError, rewrite_block
-
     path = args.eval / "perception.md"
     try:
         text = path.read_text(encoding="utf-8")
@@ -81,50 +83,32 @@ def _cmd_docs_evaluation(args) -> int:
     start = text.find("**Free space")
     if start < 0:
         raise InputError(f"{path} is not the output of hybrid-drive evaluate perception")
-    try:  # the tables, without the first line's frame rate (a timing of that machine)
-        rewrite_block(args.page, args.block, text[start:],
-                      f"`hybrid-drive evaluate perception --out {args.eval.name}` "
-                      f"(its perception.md)")
-    except DocsError as exc:
-        raise InputError(str(exc)) from None
-    print(f"rewrote the '{args.block}' tables of {args.page} from {path}")
-    return 0
+    # the tables, without the first line's frame rate (a timing of that machine)
+    return _rewrite(args, lambda: text[start:], f"`hybrid-drive evaluate perception --out "
+                    f"{args.eval.name}` (its perception.md)", path)
 
 
 def _cmd_docs_recipe(args) -> int:
-    from ..analysis.docs_tables import DocsError, recipe_table, rewrite_block
+    from ..analysis.docs_tables import recipe_table
 
-    try:
-        meta = json.loads(args.weights.read_text(encoding="utf-8"))
-        rewrite_block(args.page, args.block, recipe_table(meta),
-                      f"the stages in `{args.weights.name}` of `hybrid-drive train "
-                      f"perception-loop`")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read the weights' description {args.weights}: {exc}") from None
-    except DocsError as exc:
-        raise InputError(str(exc)) from None
-    print(f"rewrote the '{args.block}' table of {args.page} from {args.weights}")
-    return 0
+    meta = _read_json(args.weights, "the weights' description")
+    return _rewrite(args, lambda: recipe_table(meta), f"the stages in `{args.weights.name}` "
+                    f"of `hybrid-drive train perception-loop`", args.weights)
 
 
 def _cmd_docs_sweep(args) -> int:
-    from ..analysis.docs_tables import DocsError, parse_metric, rewrite_block, sweep_table
+    from ..analysis.docs_tables import DocsError, parse_metric, sweep_table
 
     try:
         metrics = [parse_metric(m) for m in args.metric]
-        text = sweep_table(args.results, args.by, metrics)
-        spec = json.loads((args.results / "sweep.json").read_text()).get("spec", {})
-        command = (f"`hybrid-drive docs sweep --results {args.results.name} --by "
-                   f"{' '.join(args.by)} --metric "
-                   + " ".join(repr(m) for m in args.metric) + "`")
-        rewrite_block(args.page, args.block, text,
-                      f"the sweep {spec.get('name', args.results.name)!r} by {command}")
     except DocsError as exc:
         raise InputError(str(exc)) from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"{args.results} is not a sweep folder: {exc}") from None
-    print(f"rewrote the '{args.block}' table of {args.page} from {args.results}")
-    return 0
+    spec = _read_json(args.results / "sweep.json", "the sweep description").get("spec", {})
+    command = (f"`hybrid-drive docs sweep --results {args.results.name} --by "
+               f"{' '.join(args.by)} --metric " + " ".join(repr(m) for m in args.metric) + "`")
+    return _rewrite(args, lambda: sweep_table(args.results, args.by, metrics),
+                    f"the sweep {spec.get('name', args.results.name)!r} by {command}",
+                    args.results)
 
 
 def add_commands(sub) -> None:
