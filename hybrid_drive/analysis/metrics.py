@@ -184,7 +184,9 @@ def run_metrics(result) -> dict:
 
     Keys (docs/design.md, "The command line"): ``completed``, ``collisions``,
     ``lane_departures``, ``lane_changes``, ``rms_lateral_error_m`` and
-    ``max_abs_lateral_error_m`` (to the D_o target lane centre),
+    ``max_abs_lateral_error_m`` (to the D_o target lane centre, over the ticks with a
+    target; ``target_unknown_fraction`` is the share of ticks without one, when perception
+    gave no D_o),
     ``steering_rate_rms_radps`` (road wheel), ``lateral_jerk_rms_mps3``,
     ``steering_reversal_rate_per_min`` (SAE J2944, 0.6 Hz / 3 degrees of steering wheel),
     ``max_lateral_accel_mps2``, ``sim_time_s``, ``wall_time_s``; and
@@ -203,7 +205,8 @@ def run_metrics(result) -> dict:
     wheel_deg = np.degrees(steer) * result.settings.vehicle.steering_ratio
     durations = lane_change_durations(log, result.lane_changes)
     completed_changes = sum(1 for lc in result.lane_changes if not math.isnan(lc.complete_t))
-    err = log["lateral_error"]
+    err = np.asarray(log["lateral_error"], dtype=float)
+    known = err[np.isfinite(err)]  # the ticks on which perception gave a target (D_o)
     return {
         "scenario": result.scenario.name,
         "controller": result.controller,
@@ -215,8 +218,9 @@ def run_metrics(result) -> dict:
         "lane_changes_started": len(result.lane_changes),
         "lane_change_durations_s": durations,
         "mean_lane_change_duration_s": float(np.mean(durations)) if durations else None,
-        "rms_lateral_error_m": rms(err),
-        "max_abs_lateral_error_m": float(np.max(np.abs(err))) if err.size else math.nan,
+        "rms_lateral_error_m": rms(known),
+        "max_abs_lateral_error_m": float(np.max(np.abs(known))) if known.size else math.nan,
+        "target_unknown_fraction": 1.0 - known.size / err.size if err.size else 0.0,
         "steering_rate_rms_radps": rms(np.diff(steer) / dt),
         "lateral_jerk_rms_mps3": rms(np.diff(log["lat_accel"]) / dt),
         "steering_reversal_rate_per_min": steering_reversal_rate(wheel_deg, fs, 0.6, 3.0),

@@ -58,3 +58,19 @@ def test_run_metrics_have_every_key_and_known_values():
     # human-paced lane changes of a 3.5 m lane: a few seconds, below 1.5 m/s^2
     assert all(2.5 < d < 7.0 for d in m["lane_change_durations_s"])
     assert m["max_lateral_accel_mps2"] < 1.5
+
+
+def test_ticks_without_a_target_leave_the_tracking_error_finite_and_are_counted():
+    import dataclasses
+
+    result = simulate(BUILTIN_SCENARIOS["lane-keep-straight"], make_controller("lqr"), seed=0)
+    log = dict(result.log)
+    err = log["lateral_error"].copy()
+    err[::4] = np.nan  # a quarter of the ticks without a D_o (no lane perceived)
+    log["lateral_error"] = err
+    m = run_metrics(dataclasses.replace(result, log=log))
+    known = err[np.isfinite(err)]
+    assert m["rms_lateral_error_m"] == pytest.approx(rms(known))
+    assert m["max_abs_lateral_error_m"] == pytest.approx(np.max(np.abs(known)))
+    assert m["target_unknown_fraction"] == pytest.approx(np.mean(np.isnan(err)))
+    assert run_metrics(result)["target_unknown_fraction"] == 0.0
