@@ -58,6 +58,8 @@ from torch import nn
 from hybrid_drive.camera import VIEWS, CameraRig
 from hybrid_drive.geometry import Percept
 
+from .settings import ARCHITECTURES
+
 #: The committed weights of each network (``hybrid-drive train perception-loop`` made the
 #: row-anchor ones, ``hybrid-drive train perception --arch paper`` the paper's).
 COMMITTED_WEIGHTS = {"rows": Path(__file__).parent / "weights" / "perception_rows.pt",
@@ -73,8 +75,6 @@ N_OUTPUTS = 5
 INFERENCE_PRECISIONS = ("fp32", "bf16")
 #: Smallest height of an obstacle's contact row above the horizon the output can express [px].
 MIN_OBSTACLE_ROWS = 0.25
-#: Perception networks: the paper's regression (this module) and the row-anchor network.
-ARCHITECTURES = ("paper", "rows")
 
 
 def bf16_kernels() -> bool:

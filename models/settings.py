@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 
 #: The perception networks: the row-anchor network (default) and the paper's (sec. III-A).
-ARCHS = ("rows", "paper")
+ARCHITECTURES = ("rows", "paper")
 #: Arithmetic of the perception network (auto: bfloat16 where the CPU has its kernels).
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -41,7 +41,7 @@ class PerceptionSettings:
     def __post_init__(self) -> None:
         from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES
 
-        for name, allowed in (("arch", ARCHS), ("scene_class", SCENE_CLASSES),
+        for name, allowed in (("arch", ARCHITECTURES), ("scene_class", SCENE_CLASSES),
                               ("condition", CONDITIONS), ("precision", PRECISIONS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, "

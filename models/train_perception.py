@@ -59,17 +59,15 @@ from hybrid_drive._checks import require_int_at_least, require_non_negative, req
 from hybrid_drive.camera import VIEWS
 
 from .fitting import cosine_factor, fit
-from .perception_cnn import (ARCHITECTURES, Architecture, PerceptionError, bf16_kernels,
-                             bgr_to_input, build_network, downsample, encode_targets,
-                             load_perception, save_weights)
+from .perception_cnn import (Architecture, PerceptionError, bf16_kernels, bgr_to_input,
+                             build_network, downsample, encode_targets, load_perception,
+                             save_weights)
+from .settings import ARCHITECTURES, PRECISIONS
 
 
 #: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
 #: regression terms at the start; unweighted, the presence heads stayed at the prior).
 PRESENCE_WEIGHT = 50.0
-#: Forward-pass precisions of the training.
-PRECISIONS = ("auto", "bf16", "fp32")
-
 
 def resolve_precision(precision: str) -> str:
     """``"bf16"`` or ``"fp32"``: ``"auto"`` is bf16 where oneDNN has bfloat16 kernels."""

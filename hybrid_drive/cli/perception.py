@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..models.settings import ARCHITECTURES, PRECISIONS
 from ._common import InputError, Parser, open_data, open_perception, require_suffix
 
 
@@ -55,12 +56,12 @@ def add_commands(sub) -> None:
     ep.add_argument("--data", type=Path, required=True, help="labelled data-set folder")
     ep.add_argument("--weights", type=Path, default=None,
                     help="perception weights (default: the committed ones of --arch)")
-    ep.add_argument("--arch", choices=["rows", "paper"], default="rows",
+    ep.add_argument("--arch", choices=ARCHITECTURES, default="rows",
                     help="the row-anchor network (default) or the paper's, without --weights")
     ep.add_argument("--out", type=Path, default=Path("perception-eval"),
                     help="folder for perception.json, perception.md, obstacle_errors.png and "
                          "samples/ (default ./perception-eval)")
-    ep.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto",
+    ep.add_argument("--precision", choices=PRECISIONS, default="auto",
                     help="arithmetic of the network's forward pass (default auto: bf16 where "
                          "the CPU has bfloat16 kernels, as in the closed loop)")
     ep.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -70,7 +71,7 @@ def add_commands(sub) -> None:
                                       "PyTorch with ONNX Runtime)")
     p.add_argument("--weights", type=Path, default=None,
                    help="perception weights (default: the committed ones of --arch)")
-    p.add_argument("--arch", choices=["rows", "paper"], default="rows",
+    p.add_argument("--arch", choices=ARCHITECTURES, default="rows",
                    help="the row-anchor network (default) or the paper's, without --weights")
     p.add_argument("--out", type=Path, required=True, help="ONNX file to write (.onnx)")
     p.set_defaults(func=_cmd_export)

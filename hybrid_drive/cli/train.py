@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..models.settings import ARCHITECTURES, PRECISIONS
 from ._common import InputError, Parser, build, non_negative_int, positive_int, require_suffix
 
 
@@ -90,7 +91,7 @@ def add_commands(sub) -> None:
     tc.add_argument("--data", type=Path, nargs="+", required=True,
                     help="data-set folder(s), pooled")
     tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    tc.add_argument("--arch", choices=["rows", "paper"], default="rows",
+    tc.add_argument("--arch", choices=ARCHITECTURES, default="rows",
                     help="the row-anchor network (default) or the paper's regression network")
     tc.add_argument("--init", type=Path, help="weights of the same network to start from")
     tc.add_argument("--epochs", type=positive_int, default=4, help="most epochs (default 4)")
@@ -98,7 +99,7 @@ def add_commands(sub) -> None:
                     help="wall-clock budget of the training loop (default 27)")
     tc.add_argument("--per-view", action="store_true",
                     help="one network per camera instead of one shared network")
-    tc.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
+    tc.add_argument("--precision", choices=PRECISIONS, default="auto",
                     help="forward pass of the training: bf16 autocast where the CPU has "
                          "bfloat16 kernels (auto, default), or bf16 / fp32")
     tc.add_argument("--seed", type=non_negative_int, default=0)
