@@ -73,7 +73,8 @@ def run_demo(out: Path, seed: int = 0, config=None, progress: bool = True,
     progress : bool
         A progress bar over the runs.
     say : callable, optional
-        Called with each line as soon as it is known (the command line prints them).
+        Called with :data:`INTRODUCTION` once ``out`` is checked, then with each run's line as
+        soon as it is known (the command line prints them).
 
     Raises
     ------
@@ -89,6 +90,7 @@ def run_demo(out: Path, seed: int = 0, config=None, progress: bool = True,
     report = check_output(out)
     config = config or RunConfig()
     say = say or (lambda line: None)
+    say(INTRODUCTION)
     requests = [RunRequest("paper-a", "arbiter", seed, "cnn", "kf", "", config),
                 RunRequest("paper-a", "arbiter", seed, "truth", "kf", "", config),
                 RunRequest("paper-a", "arbiter", seed, "truth", "kf", DEMO_FAULT, config),

@@ -73,8 +73,7 @@ class LQR:
         self.dt = control_dt_s
         self.model = LateralModel.of(vehicle)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
-        self._gains: dict[float, np.ndarray] = {}
-        self._integral_gains: dict[float, np.ndarray] = {}
+        self._gains: dict[tuple[float, bool], np.ndarray] = {}
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -91,28 +90,27 @@ class LQR:
 
     def gain(self, speed: float) -> np.ndarray:
         """The (1, 3) LQR gain at ``speed`` (on the 0.25 m/s grid)."""
-        v = max(round(speed / _SPEED_GRID_MPS) * _SPEED_GRID_MPS, _SPEED_GRID_MPS)
-        if v not in self._gains:
-            Ad, Bd, _ = self.model.discrete(v, self.dt)
-            Q, R = self.weights(v)
-            K, _, _ = control.dlqr(Ad, Bd.reshape(3, 1), Q, R)
-            self._gains[v] = np.asarray(K)
-        return self._gains[v]
+        return self._gain(speed, integral=False)
 
     def integral_gain(self, speed: float) -> np.ndarray:
         """The (1, 4) gain [K_x, k_z] of the model augmented with the integral of e_y."""
+        return self._gain(speed, integral=True)
+
+    def _gain(self, speed: float, integral: bool) -> np.ndarray:
+        """``control.dlqr`` on the model at ``speed`` rounded to the grid, cached."""
         v = max(round(speed / _SPEED_GRID_MPS) * _SPEED_GRID_MPS, _SPEED_GRID_MPS)
-        if v not in self._integral_gains:
+        if (v, integral) not in self._gains:
             Ad, Bd, _ = self.model.discrete(v, self.dt)
-            A = np.zeros((4, 4))
-            A[:3, :3], A[3, 0], A[3, 3] = Ad, self.dt, 1.0
-            B = np.vstack([Bd.reshape(3, 1), [[0.0]]])
+            A, B = Ad, Bd.reshape(3, 1)
             Q, R = self.weights(v)
-            Qa = np.zeros((4, 4))
-            Qa[:3, :3], Qa[3, 3] = Q, self.settings.weight_integral
-            K, _, _ = control.dlqr(A, B, Qa, R)
-            self._integral_gains[v] = np.asarray(K)
-        return self._integral_gains[v]
+            if integral:  # z_k+1 = z_k + dt e_y,k
+                A, B, Qz = np.zeros((4, 4)), np.vstack([B, [[0.0]]]), np.zeros((4, 4))
+                A[:3, :3], A[3, 0], A[3, 3] = Ad, self.dt, 1.0
+                Qz[:3, :3], Qz[3, 3] = Q, self.settings.weight_integral
+                Q = Qz
+            K, _, _ = control.dlqr(A, B, Q, R)
+            self._gains[(v, integral)] = np.asarray(K)
+        return self._gains[(v, integral)]
 
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Delay-compensated LQR command for this tick."""

@@ -111,6 +111,17 @@ def _cmd_docs_sweep(args) -> int:
                     args.results)
 
 
+def _page_flags(p, page: str | None = None, block: str | None = None) -> None:
+    """``--page`` and ``--block``, the generated block to rewrite (required without a
+    default)."""
+    p.add_argument("--page", type=Path, required=page is None,
+                   default=None if page is None else Path(page),
+                   help="the page to rewrite" + (f" (default {page})" if page else ""))
+    p.add_argument("--block", required=block is None, default=block,
+                   help="the block's name in the page" + (f" (default {block})" if block
+                                                          else ""))
+
+
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     p = sub.add_parser("docs", help="rewrite a results table of docs/ from a bench JSON or a "
@@ -118,40 +129,31 @@ def add_commands(sub) -> None:
     dsub = p.add_subparsers(dest="docs_command", required=True, parser_class=Parser)
     b = dsub.add_parser("bench", help="the bench table from hybrid-drive bench --json")
     b.add_argument("--json", type=Path, required=True, help="the bench's JSON output")
-    b.add_argument("--page", type=Path, default=Path("docs/performance.md"),
-                   help="the page to rewrite (default docs/performance.md)")
-    b.add_argument("--block", default="bench", help="the block's name (default bench)")
+    _page_flags(b, "docs/performance.md", "bench")
     b.set_defaults(func=_cmd_docs_bench)
     r = dsub.add_parser("report", help="a table of a compare or sweep report.md")
     r.add_argument("--report", type=Path, required=True,
                    help="the report's folder (or its report.md)")
     r.add_argument("--section", required=True, help="the report's '## SECTION' heading")
-    r.add_argument("--page", type=Path, required=True, help="the page to rewrite")
-    r.add_argument("--block", required=True, help="the block's name in the page")
+    _page_flags(r)
     r.set_defaults(func=_cmd_docs_report)
     e = dsub.add_parser("perception", help="the held-out perception table from evaluations")
     e.add_argument("--eval", nargs="+", required=True, metavar="LABEL=FOLDER",
                    help="a column per evaluation: its label and its --out folder of "
                         "hybrid-drive evaluate perception")
-    e.add_argument("--page", type=Path, default=Path("docs/perception.md"),
-                   help="the page to rewrite (default docs/perception.md)")
-    e.add_argument("--block", default="held-out", help="the block's name (default held-out)")
+    _page_flags(e, "docs/perception.md", "held-out")
     e.set_defaults(func=_cmd_docs_perception)
     v = dsub.add_parser("evaluation", help="the per-scene tables of one evaluation")
     v.add_argument("--eval", type=Path, required=True,
                    help="the --out folder of hybrid-drive evaluate perception")
-    v.add_argument("--page", type=Path, default=Path("docs/perception.md"),
-                   help="the page to rewrite (default docs/perception.md)")
-    v.add_argument("--block", default="evaluation", help="the block's name (default evaluation)")
+    _page_flags(v, "docs/perception.md", "evaluation")
     v.set_defaults(func=_cmd_docs_evaluation)
     c = dsub.add_parser("recipe", help="the perception recipe's stage times from its weights' "
                                        "JSON")
     c.add_argument("--weights", type=Path,
                    default=Path("models/weights/perception_rows.json"),
                    help="the weights' JSON (default models/weights/perception_rows.json)")
-    c.add_argument("--page", type=Path, default=Path("docs/perception.md"),
-                   help="the page to rewrite (default docs/perception.md)")
-    c.add_argument("--block", default="recipe", help="the block's name (default recipe)")
+    _page_flags(c, "docs/perception.md", "recipe")
     c.set_defaults(func=_cmd_docs_recipe)
     w = dsub.add_parser("sweep", help="a table of a sweep's results: rows by columns, metrics "
                                       "aggregated")
@@ -161,6 +163,5 @@ def add_commands(sub) -> None:
     w.add_argument("--metric", nargs="+", required=True, metavar="LABEL=COLUMN:AGG",
                    help="a table column: its label, the results' column and count, sum, "
                         "median, mean, min, max or share")
-    w.add_argument("--page", type=Path, required=True, help="the page to rewrite")
-    w.add_argument("--block", required=True, help="the block's name in the page")
+    _page_flags(w)
     w.set_defaults(func=_cmd_docs_sweep)

@@ -6,6 +6,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from ..models.settings import ARCHITECTURES, PRECISIONS
 from ._common import (InputError, add_config_flags, non_negative_int, positive_int,
                       run_config)
 
@@ -126,15 +127,10 @@ def _cmd_config(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from ..demo import INTRODUCTION, DemoError, check_output, run_demo
+    from ..demo import DemoError, run_demo
     from ..models.perception_cnn import PerceptionError
 
     config = run_config(args)
-    try:
-        check_output(args.out)
-    except DemoError as exc:
-        raise InputError(str(exc)) from None
-    print(INTRODUCTION)
     try:
         outcome = run_demo(args.out, args.seed, config, progress=not args.quiet, say=print)
     except (DemoError, PerceptionError) as exc:
@@ -179,14 +175,14 @@ def add_commands(sub) -> None:
 
     p.add_argument("--weights", type=Path, default=None,
                    help="perception weights for --perception cnn (default: the committed ones)")
-    p.add_argument("--arch", choices=["rows", "paper"], default=None,
+    p.add_argument("--arch", choices=ARCHITECTURES, default=None,
                    help="whose committed weights --perception cnn loads without --weights: the "
                         "row-anchor network (default) or the paper's regression network")
     p.add_argument("--scene-class", choices=SCENE_CLASSES, default=None,
                    help="scenery the cameras see with --perception cnn (default highway)")
     p.add_argument("--condition", choices=CONDITIONS, default=None,
                    help="weather / light with --perception cnn (default clear)")
-    p.add_argument("--cnn-precision", choices=["auto", "fp32", "bf16"], default=None,
+    p.add_argument("--cnn-precision", choices=PRECISIONS, default=None,
                    help="arithmetic of the network with --perception cnn (default auto: bf16 "
                         "where the CPU has bfloat16 kernels, else fp32)")
     p.add_argument("--faults", action="append", metavar="SPEC",
