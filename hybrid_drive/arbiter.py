@@ -22,7 +22,8 @@ Safety check of a learned command u (in the target-lane frame of
    steering-rate and lateral-acceleration limits, and the recovery solve must succeed. So the
    check is Simplex's recoverability condition: after u, the safety controller can still keep
    the car safe. The learned policy's own future commands are not predicted (they depend on
-   maps not yet seen).
+   maps not yet seen). Both predictions carry the NMPC's disturbance estimate (offset-free
+   MPC, :mod:`~hybrid_drive.planners.disturbance`): the car they predict is the one measured.
 
 The NMPC drives with R79's comfort envelope (0.8 m/s^2, approach angle 0.18 rad). When the
 arbiter has given it the car and its own plan of the tick fails the same path check (an
@@ -306,16 +307,16 @@ class Arbiter:
         ``x_act`` is the error state [e_y, e_psi, delta] when ``u`` starts to act."""
         s, vp = self.settings, self.vehicle
         speed, kappa, dt = max(obs.speed, 0.0), obs.lane.curvature, obs.dt
-        model = self.mpc.model
+        model, d = self.mpc.model, self.mpc.disturbance
         n_commit = max(1, int(math.ceil(s.commit_s / dt - 1e-9)))
         path = [x_act]
         x = x_act
         for _ in range(n_commit):
-            x = model.step(x, u, speed, kappa, dt)
+            x = model.step(x, u, speed, kappa, dt, d)
             path.append(x)
         if self.faults is not None and self.faults.mpc_fails(obs.t):
             return "unrecoverable"
-        u_rec, states, ok, _ = self.recovery.solve(x, speed, kappa, u)
+        u_rec, states, ok, _ = self.recovery.solve(x, speed, kappa, u, d)
         if not ok or not np.isfinite(states).all():
             return "unrecoverable"
         h = self.recovery.settings.step_s
@@ -354,7 +355,7 @@ class Arbiter:
             self._last_sent = obs.steer
         last = self._last_sent
         x, speed, kappa = tracking_state(obs)
-        x_act = self.mpc.in_flight.predict(self.mpc.model, x, speed, kappa) \
+        x_act = self.mpc.in_flight.predict(self.mpc.model, x, speed, kappa, self.mpc.disturbance) \
             if np.isfinite(x).all() and math.isfinite(kappa) else None
 
         learned_cmd = self.learned.step(obs)
@@ -481,10 +482,11 @@ class Arbiter:
         return SteeringCommand(u, source, diag, max_speed)
 
     def _feedforward(self, obs: ControlObservation) -> tuple[float, float]:
-        """The curve's steady-state (steering, heading); a straight road when the curvature is
-        unknown."""
+        """The curve's steady-state (steering, heading), with the NMPC's disturbance estimate;
+        a straight road when the curvature is unknown."""
         kappa = obs.lane.curvature
-        return self.mpc.model.feedforward(kappa if math.isfinite(kappa) else 0.0)
+        return self.mpc.model.feedforward(kappa if math.isfinite(kappa) else 0.0, obs.speed,
+                                          self.mpc.disturbance)
 
     def _lane_hold(self, obs: ControlObservation) -> float:
         """The minimal-risk steering without the NMPC: the LQR law on the ego lane's centre

@@ -73,6 +73,15 @@ class VehicleParams:
     steering_ratio: float = 16.0
     min_dynamic_speed_mps: float = 3.0
 
+    @property
+    def understeer_gradient(self) -> float:
+        """K_us = (m / L) (l_r / C_f - l_f / C_r) [rad/(m/s^2)] of the single-track model with
+        linear tyres: the steering a curve needs is delta = (L + K_us v^2) kappa (Gillespie,
+        *Fundamentals of Vehicle Dynamics*, eq. 6-15); positive, the car understeers (the
+        default car: about 0.003 rad/(m/s^2), 1.7 degrees per g, a mild understeer)."""
+        return self.mass_kg / self.wheelbase_m * (self.cg_to_rear_m / self.cornering_front_npr
+                                                  - self.cg_to_front_m / self.cornering_rear_npr)
+
     def __post_init__(self) -> None:
         positive = ("wheelbase_m", "cg_to_front_m", "length_m", "width_m", "track_m",
                     "max_steer_rad", "max_steer_rate_radps", "max_accel_mps2", "max_decel_mps2",

@@ -11,19 +11,34 @@ Error state (path coordinates of the target lane centre D_o, SI units)::
     u = the commanded steering angle [rad]; kappa (road curvature) enters as a disturbance.
 
 Nonlinear kinematic bicycle at the centre of gravity with side slip beta = atan(l_r tan(delta)
-/ L) and the vehicle's first-order steering lag tau::
+/ L), the car's steady-state understeer, and the vehicle's first-order steering lag tau::
 
     e_y'   = v sin(e_psi + beta)
-    e_psi' = v cos(beta) tan(delta) / L - v kappa cos(e_psi + beta) / (1 - kappa e_y)
+    e_psi' = v cos(beta) tan(delta) / L_u(v) - v kappa cos(e_psi + beta) / (1 - kappa e_y)
     delta' = (u - delta) / tau
+
+with L_u(v) = L + K_us v^2: a car with the understeer gradient K_us needs the steering
+delta = (L + K_us v^2) kappa for a curve (Gillespie, *Fundamentals of Vehicle Dynamics*,
+eq. 6-15: delta = L / R + K a_y), so at speed it turns less per radian than the kinematic
+bicycle (by 1 / (1 + K_us v^2 / L): a third less at 80 km/h for the default car). K_us =
+(m / L) (l_r / C_f - l_f / C_r) of the single-track model with the car's mass and cornering
+stiffnesses (:attr:`~hybrid_drive.vehicle_params.VehicleParams.understeer_gradient`);
+``understeer=False`` gives the pure kinematic bicycle.
+The yaw and side-slip transients of the real car are not modelled; the disturbance estimate
+of offset-free MPC takes what remains.
 
 Linearised about the lane (e_psi, delta, beta small)::
 
     e_y'   = v e_psi + v (l_r / L) delta
-    e_psi' = (v / L) delta - v kappa
+    e_psi' = (v / L_u(v)) delta - v kappa
     delta' = (u - delta) / tau
 
-Steady state on a curve (curvature feed-forward): delta = atan(L kappa), e_psi = -beta.
+Steady state on a curve (curvature feed-forward): delta ~ atan(L kappa), e_psi = -beta
+(:meth:`LateralModel.feedforward`, exact, and with the disturbance of offset-free MPC).
+
+Offset-free tracking (:mod:`~hybrid_drive.planners.disturbance`): constant disturbances d_y,
+d_psi add to e_y' and e_psi'; the MPCs estimate them every tick and predict, plan and take the
+feed-forward with them.
 """
 
 from __future__ import annotations
@@ -56,23 +71,34 @@ class LateralModel:
         L and l_r [m].
     steer_time_constant_s : float
         First-order steering lag tau [s] (> 0).
+    understeer_gradient : float
+        K_us [rad/(m/s^2)]; 0: the kinematic bicycle.
     """
 
     wheelbase_m: float
     cg_to_rear_m: float
     steer_time_constant_s: float
+    understeer_gradient: float = 0.0
 
     @classmethod
-    def of(cls, vehicle: VehicleParams) -> "LateralModel":
-        """The model of ``vehicle`` (a lag of 0 is taken as 10 ms, the model needs one)."""
+    def of(cls, vehicle: VehicleParams, understeer: bool = True) -> "LateralModel":
+        """The model of ``vehicle`` (a lag of 0 is taken as 10 ms, the model needs one), with
+        its understeer gradient unless ``understeer`` is False."""
         return cls(vehicle.wheelbase_m, vehicle.cg_to_rear_m,
-                   max(vehicle.steer_time_constant_s, 0.01))
+                   max(vehicle.steer_time_constant_s, 0.01),
+                   vehicle.understeer_gradient if understeer else 0.0)
+
+    def yaw_wheelbase(self, speed: float) -> float:
+        """L_u(v) = L + K_us v^2 [m]: the wheelbase of the kinematic bicycle that turns as
+        this car does at ``speed``."""
+        return self.wheelbase_m + self.understeer_gradient * speed * speed
 
     def continuous(self, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Linear model (A, B, E): x' = A x + B u + E kappa, at ``speed`` [m/s]."""
         v = max(speed, MIN_MODEL_SPEED_MPS)
         L, lr, tau = self.wheelbase_m, self.cg_to_rear_m, self.steer_time_constant_s
-        A = np.array([[0.0, v, v * lr / L], [0.0, 0.0, v / L], [0.0, 0.0, -1.0 / tau]])
+        A = np.array([[0.0, v, v * lr / L], [0.0, 0.0, v / self.yaw_wheelbase(v)],
+                      [0.0, 0.0, -1.0 / tau]])
         B = np.array([0.0, 0.0, 1.0 / tau])
         E = np.array([0.0, -v, 0.0])
         return A, B, E
@@ -85,25 +111,48 @@ class LateralModel:
         Md = expm(M * dt)
         return Md[:3, :3], Md[:3, 3], Md[:3, 4]
 
-    def feedforward(self, curvature: float) -> tuple[float, float]:
-        """Steady-state (steering, heading) that holds the lane centre on ``curvature``."""
-        delta = math.atan(self.wheelbase_m * curvature)
-        beta = math.atan(self.cg_to_rear_m * math.tan(delta) / self.wheelbase_m)
-        return delta, -beta
+    def feedforward(self, curvature: float, speed: float = 0.0,
+                    disturbance: np.ndarray | None = None) -> tuple[float, float]:
+        """Steady-state (steering, heading) that holds the target's centre on ``curvature``,
+        with the constant ``disturbance`` [d_y, d_psi] of offset-free MPC
+        (:mod:`~hybrid_drive.planners.disturbance`) compensated when given.
+
+        From e_y' = 0 and e_psi' = 0 of the nonlinear model at e_y = 0:
+        sin(e_psi + beta) = -d_y / v, and cos(beta) tan(delta) = a with
+        a = L_u(v) (kappa cos(e_psi + beta) - d_psi / v), so
+        tan(delta) = a / sqrt(1 - (a l_r / L)^2).
+        """
+        L, lr = self.wheelbase_m, self.cg_to_rear_m
+        drift, yaw = (0.0, 0.0) if disturbance is None else (float(disturbance[0]),
+                                                             float(disturbance[1]))
+        v = max(speed, MIN_MODEL_SPEED_MPS)
+        sin_slip = min(max(-drift / v, -0.5), 0.5)
+        a = self.yaw_wheelbase(speed) * (curvature * math.sqrt(1.0 - sin_slip ** 2) - yaw / v)
+        a = min(max(a, -0.9 * L / lr), 0.9 * L / lr)
+        delta = math.atan(a / math.sqrt(1.0 - (a * lr / L) ** 2))
+        beta = math.atan(lr * math.tan(delta) / L)
+        return delta, math.asin(sin_slip) - beta
+
+    def rates(self, z: np.ndarray, delta: float, speed: float, curvature: float,
+              disturbance: np.ndarray | None = None) -> np.ndarray:
+        """[e_y', e_psi'] of the nonlinear model at z = [e_y, e_psi] and steering ``delta``,
+        plus the ``disturbance`` [d_y, d_psi] [m/s, rad/s]."""
+        L, lr = self.wheelbase_m, self.cg_to_rear_m
+        beta = math.atan(lr * math.tan(delta) / L)
+        rate = np.array([speed * math.sin(z[1] + beta),
+                         speed * math.cos(beta) * math.tan(delta) / self.yaw_wheelbase(speed)
+                         - speed * curvature * math.cos(z[1] + beta) / (1.0 - curvature * z[0])])
+        return rate if disturbance is None else rate + disturbance
 
     def step(self, x: np.ndarray, u: float, speed: float, curvature: float,
-             dt: float) -> np.ndarray:
-        """One RK4 step of the nonlinear model [SI]."""
-        L, lr, tau = self.wheelbase_m, self.cg_to_rear_m, self.steer_time_constant_s
-        v = speed
+             dt: float, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """One RK4 step of the nonlinear model [SI], with the ``disturbance`` [d_y, d_psi]
+        if given."""
+        tau = self.steer_time_constant_s
 
         def f(s):
-            e_y, e_psi, delta = s
-            beta = math.atan(lr * math.tan(delta) / L)
-            return np.array([v * math.sin(e_psi + beta),
-                             v * math.cos(beta) * math.tan(delta) / L
-                             - v * curvature * math.cos(e_psi + beta) / (1.0 - curvature * e_y),
-                             (u - delta) / tau])
+            return np.array([*self.rates(s[:2], s[2], speed, curvature, disturbance),
+                             (u - s[2]) / tau])
 
         k1 = f(x)
         k2 = f(x + 0.5 * dt * k1)
@@ -133,11 +182,11 @@ class InFlight:
         self._queue: deque[float] = deque([steer] * self.ticks, maxlen=max(self.ticks, 1))
 
     def predict(self, model: LateralModel, x: np.ndarray, speed: float,
-                curvature: float) -> np.ndarray:
+                curvature: float, disturbance: np.ndarray | None = None) -> np.ndarray:
         """The state when the next command starts to act: ``x`` driven by the commands in
-        flight, each for one control period."""
+        flight, each for one control period (with the ``disturbance`` [d_y, d_psi])."""
         for u in list(self._queue)[-self.ticks:] if self.ticks else ():
-            x = model.step(x, u, speed, curvature, self.dt)
+            x = model.step(x, u, speed, curvature, self.dt, disturbance)
         return x
 
     def sent(self, u: float) -> None:
@@ -172,9 +221,37 @@ def speed_weight(weight: float, speed: float, reference_speed: float) -> float:
 
 
 def lateral_steer_bound(max_lateral_accel: float, speed: float, wheelbase: float) -> float:
-    """Steering angle beyond which the car's lateral acceleration exceeds the limit [rad]."""
+    """Steering angle beyond which the car's lateral acceleration v^2 tan(delta) / wheelbase
+    exceeds the limit [rad] (``wheelbase``: L, or L_u(v) for an understeering model)."""
     v = max(speed, MIN_MODEL_SPEED_MPS)
     return math.atan(max_lateral_accel * wheelbase / (v * v))
+
+
+def comfort_limits(model: "LateralModel", settings: MPCSettings, vehicle: VehicleParams,
+                   x0: np.ndarray, speed: float, u_ref: float, psi_ref: float, last_u: float,
+                   first_step_s: float) -> tuple[float, float, float]:
+    """The MPCs' comfort limits: (lo, hi) of the command and the heading bound's half width
+    [rad].
+
+    The band is the steering within ``max_lateral_accel_mps2`` of lateral acceleration about
+    the curve's feed-forward ``u_ref``; when the last command sent is outside it by more than
+    the rate limit allows in the first step (the band moves with the speed, the curve and the
+    disturbance estimate), the band's near edge is moved to what is reachable: the band and
+    the rate limit never conflict (a band that cannot be met would fail the solve and hand the
+    car to the fallback at the worst moment). The heading bound is ``max_heading_rad`` about
+    ``psi_ref``, widened to the present heading only (widening it by what the heading still
+    turns while the steering unwinds ratchets it open tick by tick, and a lane change begun
+    slowly then builds the heading the bound is there to stop); where the dynamics cannot meet
+    it the solve fails and the last good plan's next command is held (``status`` 1).
+    """
+    lat = lateral_steer_bound(settings.max_lateral_accel_mps2, speed,
+                              model.yaw_wheelbase(speed))
+    lim = vehicle.max_steer_rad
+    lo, hi = max(-lim, u_ref - lat), min(lim, u_ref + lat)
+    reach = vehicle.max_steer_rate_radps * first_step_s
+    lo, hi = min(lo, last_u + reach), max(hi, last_u - reach)
+    head = max(settings.max_heading_rad, abs(float(x0[1]) - psi_ref) + 1e-3)
+    return lo, hi, head
 
 
 def clip_command(u: float, last_u: float, vehicle: VehicleParams, dt: float,
@@ -206,36 +283,53 @@ class RecedingHorizon:
 
     def __init__(self, vehicle: VehicleParams, control_dt_s: float,
                  settings: MPCSettings) -> None:
+        from .disturbance import DisturbanceObserver
+
         self.settings = settings
         self.vehicle = vehicle
-        self.model = LateralModel.of(vehicle)
+        self.model = LateralModel.of(vehicle, settings.model_understeer)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        self.observer = DisturbanceObserver(self.model, control_dt_s, settings) \
+            if settings.offset_free else None
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the plan, the commands in flight and any warm start."""
+        """Forget the plan, the commands in flight, the disturbance and any warm start."""
         self._last_u: float | None = None
         self._plan_u: np.ndarray | None = None
         #: This tick's plan (commands (N,), states (N+1, 3) in the target-lane frame from the
         #: delay-compensated state); None after a tick without a successful solve.
         self.plan: tuple[np.ndarray, np.ndarray] | None = None
+        #: This tick's disturbance estimate [d_y, d_psi] (zeros without offset-free tracking).
+        self.disturbance = np.zeros(2)
+        if self.observer is not None:
+            self.observer.reset()
         self._reset_solver()
 
     def _reset_solver(self) -> None:
         """Forget the solver's warm start (if it keeps one)."""
 
-    def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float):
+    def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float,
+              disturbance: np.ndarray | None = None):
         raise NotImplementedError
+
+    def _observe(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
+        """The tracking state of ``obs``, and this tick's disturbance estimate from it."""
+        x, speed, curvature = tracking_state(obs)
+        if self.observer is not None:
+            self.disturbance = self.observer.update(x, speed, curvature)
+        return x, speed, curvature
 
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """The delay-compensated command of this tick."""
-        x, speed, curvature = tracking_state(obs)
+        x, speed, curvature = self._observe(obs)
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
             self._last_u = obs.steer
         if not np.isfinite(x).all() or not math.isfinite(curvature):
             return self._fallback(obs, "no_target", 0.0)
-        x0 = self.in_flight.predict(self.model, x, speed, curvature)
-        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u)
+        d = self.disturbance
+        x0 = self.in_flight.predict(self.model, x, speed, curvature, d)
+        u, states, ok, seconds = self.solve(x0, speed, curvature, self._last_u, d)
         if not ok or not math.isfinite(u[0]):
             return self._fallback(obs, "solver_failed", seconds)
         self._plan_u = u
@@ -252,7 +346,9 @@ class RecedingHorizon:
     def idle(self, obs: ControlObservation, u: float) -> None:
         """A tick without a solve (an arbiter that needs no plan of this controller now): ``u``
         went to the car. The delay compensation goes on from it; the plan and the warm start
-        are dropped, so the next solve starts cold (from a rollout that meets the dynamics)."""
+        are dropped, so the next solve starts cold (from a rollout that meets the dynamics).
+        The disturbance estimate goes on too."""
+        self._observe(obs)
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
         self.in_flight.sent(u)
@@ -264,6 +360,7 @@ class RecedingHorizon:
     def hold_plan(self, obs: ControlObservation, reason: str) -> SteeringCommand:
         """The tick's command without a solve, as after a failed one (``status`` 1): the last
         good plan's next command, else the curve's feed-forward."""
+        self._observe(obs)
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
             self._last_u = obs.steer
@@ -273,7 +370,9 @@ class RecedingHorizon:
         u = clip_command(u, self._last_u, self.vehicle, self.in_flight.dt)
         self.in_flight.sent(u)
         self._last_u = u
-        diag = {"solve_time_s": seconds, "status": status}
+        diag = {"solve_time_s": seconds, "status": status,
+                "disturbance_drift_mps": float(self.disturbance[0]),
+                "disturbance_yaw_radps": float(self.disturbance[1])}
         if states is not None:
             diag["predicted_offset_m"] = states[:, 0].tolist()
             diag["predicted_offset_end_m"] = float(states[-1, 0])
@@ -287,7 +386,7 @@ class RecedingHorizon:
             self._plan_u = self._plan_u[1:]
             u = float(self._plan_u[0])
         elif math.isfinite(obs.lane.curvature):
-            u = self.model.feedforward(obs.lane.curvature)[0]
+            u = self.model.feedforward(obs.lane.curvature, obs.speed, self.disturbance)[0]
         else:
             u = obs.steer
         cmd = self._send(u, 1, seconds, None)

@@ -71,7 +71,7 @@ class LQR:
         self.settings = settings or LQRSettings()
         self.vehicle = vehicle
         self.dt = control_dt_s
-        self.model = LateralModel.of(vehicle)
+        self.model = LateralModel.of(vehicle, self.settings.model_understeer)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self._gains: dict[tuple[float, bool], np.ndarray] = {}
         self.reset()

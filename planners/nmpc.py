@@ -5,13 +5,19 @@ Problem, over N steps of h seconds from the state predicted at the end of the ac
 
     min  sum_k  w_y(v) e_y,k^2 + w_psi (e_psi,k - e_psi_ref)^2 + w_u (u_k - u_ref)^2
                 + w_du ((u_k - u_k-1) / h)^2
-    s.t. x_k+1 = RK4(x_k, u_k),  |u_k| <= delta_max,  |delta_k - u_ref| <= delta_lat(v),
+    s.t. x_k+1 = RK4(x_k, u_k),  |u_k| <= delta_max,  |u_k - u_ref| <= delta_lat(v),
+         |e_psi,k - e_psi_ref| <= psi_max,
          |u_k - u_k-1| <= rate_max h   (u_-1 = the last command sent, a control period
                                         earlier: rate_max dt for k = 0)
 
-with u_ref = atan(L kappa) and e_psi_ref = -beta(u_ref) the curvature feed-forward,
+with (u_ref, e_psi_ref) the curvature feed-forward (steady state of the model, with the
+disturbance estimate of offset-free MPC: x' = f(x, u) + [d_y, d_psi, 0], see
+:mod:`hybrid_drive.planners.disturbance`),
 w_y(v) = w_y (v_ref / v)^2 the speed-scheduled lateral weight, and delta_lat(v) the steering
-beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``.
+beyond which the lateral acceleration would exceed ``max_lateral_accel_mps2``. The comfort
+limits (delta_lat, psi_max = ``max_heading_rad``) are widened where the car's present state
+could not meet them (:func:`~hybrid_drive.planners.lateral.comfort_limits`), so they never make
+the problem infeasible.
 
 Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
 Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
@@ -30,11 +36,14 @@ import time
 import casadi as ca
 import numpy as np
 
-from .lateral import RecedingHorizon, lateral_steer_bound, speed_weight
+from .lateral import RecedingHorizon, comfort_limits, speed_weight
 from .settings import NMPCSettings
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
+#: The problem's parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref,
+#: psi_ref, disturbance (2).
+_N_PARAMETERS = 11
 
 
 class NonlinearMPC(RecedingHorizon):
@@ -64,9 +73,10 @@ class NonlinearMPC(RecedingHorizon):
         [w, g, lam_x, lam_g]: one conversion per call instead of eight (half the time of a
         real-time iteration here is the Python-side argument handling)."""
         nx, ng = self._nx, self._ng
-        z = ca.MX.sym("z", 4 * nx + 9 + ng)
-        parts = ca.vertsplit(z, [0, nx, nx + 9, 2 * nx + 9, 3 * nx + 9, 4 * nx + 9,
-                                 4 * nx + 9 + ng])
+        npar = _N_PARAMETERS
+        z = ca.MX.sym("z", 4 * nx + npar + ng)
+        parts = ca.vertsplit(z, [0, nx, nx + npar, 2 * nx + npar, 3 * nx + npar,
+                                 4 * nx + npar, 4 * nx + npar + ng])
         r = self._solver(x0=parts[0], p=parts[1], lbx=parts[2], ubx=parts[3], lbg=self._lbg,
                          ubg=self._ubg, lam_x0=parts[4], lam_g0=parts[5])
         return ca.Function("nmpc_step", [z], [ca.vertcat(r["x"], r["g"], r["lam_x"],
@@ -79,13 +89,15 @@ class NonlinearMPC(RecedingHorizon):
         L, lr, tau = m.wheelbase_m, m.cg_to_rear_m, m.steer_time_constant_s
         x = ca.SX.sym("x", 3)
         u = ca.SX.sym("u")
-        vk = ca.SX.sym("vk", 2)  # speed, curvature
+        vk = ca.SX.sym("vk", 4)  # speed, curvature, disturbance d_y, d_psi
 
         def f(z):
             beta = ca.atan(lr * ca.tan(z[2]) / L)
-            return ca.vertcat(vk[0] * ca.sin(z[1] + beta),
-                              vk[0] * ca.cos(beta) * ca.tan(z[2]) / L
-                              - vk[0] * vk[1] * ca.cos(z[1] + beta) / (1 - vk[1] * z[0]),
+            return ca.vertcat(vk[0] * ca.sin(z[1] + beta) + vk[2],
+                              vk[0] * ca.cos(beta) * ca.tan(z[2])
+                              / (L + m.understeer_gradient * vk[0] ** 2)
+                              - vk[0] * vk[1] * ca.cos(z[1] + beta) / (1 - vk[1] * z[0])
+                              + vk[3],
                               (u - z[2]) / tau)
 
         k1 = f(x)
@@ -96,13 +108,15 @@ class NonlinearMPC(RecedingHorizon):
 
         X = ca.SX.sym("X", 3, N + 1)
         U = ca.SX.sym("U", N)
-        # parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref, psi_ref
-        P = ca.SX.sym("P", 9)
+        # parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref, psi_ref,
+        # disturbance d_y, d_psi
+        P = ca.SX.sym("P", _N_PARAMETERS)
+        model_p = ca.vertcat(P[3:5], P[9:11])
         g = [X[:, 0] - P[0:3]]
         J = 0
         prev = P[5]
         for k in range(N):
-            g.append(X[:, k + 1] - rk4(X[:, k], U[k], P[3:5]))
+            g.append(X[:, k + 1] - rk4(X[:, k], U[k], model_p))
             g.append(U[k] - prev)
             J += (P[6] * X[0, k + 1] ** 2 + s.weight_heading * (X[1, k + 1] - P[8]) ** 2
                   + s.weight_steer * (U[k] - P[7]) ** 2 + s.weight_rate * ((U[k] - prev) / h) ** 2)
@@ -128,17 +142,15 @@ class NonlinearMPC(RecedingHorizon):
                 "ipopt.warm_start_init_point": "yes", "error_on_fail": False})
         return solver, G.shape[0]
 
-    def _box(self, speed: float, u_ref: float, psi_ref: float,
-             psi0: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the decision vector: heading about psi_ref (at least the current one),
-        steering angle, and the command within the lateral-acceleration band about the
-        curve's feed-forward."""
+    def _box(self, x0: np.ndarray, speed: float, u_ref: float, psi_ref: float,
+             last_u: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the decision vector: the heading bound and the command's band of
+        :func:`~hybrid_drive.planners.lateral.comfort_limits` (widened so they can be met),
+        and the steering angle."""
         s, vp = self.settings, self.vehicle
         N = s.horizon_steps
-        lat = lateral_steer_bound(s.max_lateral_accel_mps2, speed, vp.wheelbase_m)
-        lo = max(-vp.max_steer_rad, u_ref - lat)
-        hi = min(vp.max_steer_rad, u_ref + lat)
-        head = max(s.max_heading_rad, abs(psi0 - psi_ref) + 1e-3)
+        lo, hi, head = comfort_limits(self.model, s, vp, x0, speed, u_ref, psi_ref, last_u,
+                                      self.in_flight.dt)
         lbx = np.concatenate([np.tile([-np.inf, psi_ref - head, -vp.max_steer_rad], N + 1),
                               np.full(N, lo)])
         ubx = np.concatenate([np.tile([np.inf, psi_ref + head, vp.max_steer_rad], N + 1),
@@ -166,7 +178,7 @@ class NonlinearMPC(RecedingHorizon):
         self._lam_g = np.zeros(self._ng)
 
     def _rollout(self, x0: np.ndarray, speed: float, curvature: float,
-                 u: float) -> np.ndarray:
+                 u: float, disturbance: np.ndarray) -> np.ndarray:
         """A cold start that meets the dynamics: ``u`` (the curve's feed-forward) held over
         the horizon (a single real-time iteration from zeros can leave a large manoeuvre's
         dynamics violated)."""
@@ -174,21 +186,25 @@ class NonlinearMPC(RecedingHorizon):
         N = s.horizon_steps
         states = [np.asarray(x0, dtype=float)]
         for _ in range(N):
-            states.append(self.model.step(states[-1], u, speed, curvature, s.step_s))
+            states.append(self.model.step(states[-1], u, speed, curvature, s.step_s,
+                                          disturbance))
         return np.concatenate([np.ravel(states), np.full(N, u)])
 
-    def solve(self, x0: np.ndarray, speed: float, curvature: float,
-              last_u: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
-        """One solve from ``x0``: (commands (N,), states (N+1, 3), ok, seconds)."""
+    def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float,
+              disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        """One solve from ``x0``: (commands (N,), states (N+1, 3), ok, seconds), with the
+        constant ``disturbance`` [d_y, d_psi] in the model and the feed-forward."""
         s = self.settings
         N = s.horizon_steps
-        u_ref, psi_ref = self.model.feedforward(curvature)
+        d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+        u_ref, psi_ref = self.model.feedforward(curvature, speed, d)
         p = np.array([*x0, speed, curvature, last_u,
-                      speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref])
-        lbx, ubx = self._box(speed, u_ref, psi_ref, float(x0[1]))
+                      speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref,
+                      *d])
+        lbx, ubx = self._box(x0, speed, u_ref, psi_ref, last_u)
         cold = self._w is None
         if cold:
-            self._w = self._rollout(x0, speed, curvature, u_ref)
+            self._w = self._rollout(x0, speed, curvature, u_ref, d)
         w0 = np.clip(self._w, lbx, ubx)
         w0[:3] = x0
         lam_x, lam_g = self._lam_x, self._lam_g
@@ -220,7 +236,7 @@ class NonlinearMPC(RecedingHorizon):
         else:  # a warm start that failed fails again: start cold, at once if it was warm
             self._reset_solver()
             if not cold:
-                u, states, ok, more = self.solve(x0, speed, curvature, last_u)
+                u, states, ok, more = self.solve(x0, speed, curvature, last_u, d)
                 return u, states, ok, seconds + more
         states = w[:3 * (N + 1)].reshape(N + 1, 3)
         return w[3 * (N + 1):], states, ok, seconds

@@ -27,6 +27,27 @@ class MPCSettings:
         Speed at which ``weight_offset`` applies unscaled [m/s].
     max_lateral_accel_mps2 : float
         Lateral acceleration the plan may add to the curve's [m/s^2].
+    max_heading_rad : float
+        Bound on the planned heading to the lane about the curve's e_psi_ref [rad] (the
+        approach angle of a lane change); widened to the current heading when that is larger.
+        Without it a change begun slowly (behind a blocked lane) builds a heading that the
+        lateral-acceleration limit cannot take back once the car has sped up; and a real car,
+        slower to turn than the model, overshoots a change driven at a steep angle.
+    comfort_penalty : float
+        rho, the exact L1 penalty on the soft comfort limits' violation (the lateral-
+        acceleration band and ``max_heading_rad``) [1/rad]: above their multipliers, so the
+        limits hold wherever they can, and never make a solve infeasible.
+    model_understeer : bool
+        Predict with the car's understeer gradient (the yaw rate v tan(delta) / (L + K_us v^2),
+        :mod:`~hybrid_drive.planners.lateral`); False: the pure kinematic bicycle.
+    offset_free : bool
+        Estimate constant disturbances and plan with them (offset-free MPC,
+        :mod:`~hybrid_drive.planners.disturbance`); False: the nominal model alone.
+    disturbance_walk_lateral_mps, disturbance_walk_yaw_radps : float
+        Random-walk densities of the lateral-drift and yaw-rate disturbances
+        [m/s/sqrt(s)], [rad/s/sqrt(s)]: how fast the estimate follows a change.
+    estimate_offset_std_m, estimate_heading_std_rad : float
+        Noise of the measured offset and heading, as the estimate weighs them [m, rad].
     """
 
     horizon_steps: int = 20
@@ -37,6 +58,14 @@ class MPCSettings:
     weight_rate: float = 0.3
     reference_speed_mps: float = 11.0
     max_lateral_accel_mps2: float = 2.5
+    max_heading_rad: float = 0.18
+    comfort_penalty: float = 1.0e4
+    model_understeer: bool = True
+    offset_free: bool = True
+    disturbance_walk_lateral_mps: float = 0.05
+    disturbance_walk_yaw_radps: float = 0.02
+    estimate_offset_std_m: float = 0.05
+    estimate_heading_std_rad: float = 0.005
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
@@ -44,7 +73,10 @@ class MPCSettings:
                              f"[2, 200], got {self.horizon_steps!r}")
         prefix = f"{type(self).__name__} "
         require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset"), prefix)
+                                "weight_offset", "disturbance_walk_lateral_mps",
+                                "disturbance_walk_yaw_radps", "estimate_offset_std_m",
+                                "estimate_heading_std_rad", "max_heading_rad",
+                                "comfort_penalty"), prefix)
         require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 
@@ -62,22 +94,15 @@ class NMPCSettings(MPCSettings):
     max_lateral_accel_mps2 : float
         As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
         automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
-    max_heading_rad : float
-        Bound on the planned heading to the lane about the curve's e_psi_ref [rad] (the
-        approach angle of a lane change); widened to the current heading when that is larger.
-        Without it a change begun slowly (behind a blocked lane) builds a heading that the
-        lateral-acceleration limit cannot take back once the car has sped up.
     """
 
     solver: str = "sqp"
     max_sqp_iter: int = 1
     max_lateral_accel_mps2: float = 0.8
-    max_heading_rad: float = 0.18
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
-        require_positive(self, ("max_heading_rad",), "NMPCSettings ")
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
 
@@ -85,7 +110,17 @@ class NMPCSettings(MPCSettings):
 @dataclass(frozen=True)
 class LMPCSettings(MPCSettings):
     """Settings of :class:`LinearMPC`: those of
-    :class:`~hybrid_drive.planners.lateral.MPCSettings`."""
+    :class:`~hybrid_drive.planners.lateral.MPCSettings`, with
+
+    Attributes
+    ----------
+    max_lateral_accel_mps2 : float
+        1.5 m/s^2 by default: with the shared 2.5 m/s^2 its lane changes at 60 km/h overshoot
+        by a metre on a dynamic plant (the car turns in later than the model) and leave the
+        road (docs/plants.md).
+    """
+
+    max_lateral_accel_mps2: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -108,6 +143,9 @@ class LQRSettings:
     max_integral_steer_rad : float
         Anti-windup: the integral's share of the command is limited to this [rad]; it does not
         integrate while the offset error is beyond ``max_offset_m`` (a lane change).
+    model_understeer : bool
+        As the MPCs' ``model_understeer``: the gain is designed on the model with the car's
+        understeer gradient.
     """
 
     weight_offset: float = 1.0
@@ -119,6 +157,7 @@ class LQRSettings:
     max_offset_m: float = 0.5
     weight_integral: float = 0.0
     max_integral_steer_rad: float = 0.1
+    model_understeer: bool = True
 
     def __post_init__(self) -> None:
         require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",

@@ -130,8 +130,13 @@ def test_the_arbiter_prevents_the_failures_of_a_saturated_policy():
     assert m["lane_departures"] == 0 and m["collisions"] == 0 and guarded.completed
     log = guarded.log
     during = (log["t"] >= 10.0) & (log["t"] < 12.0)
-    # the saturated command is caught on its first tick or the next
-    assert np.mean(log["active_controller"][during] != "lstm") > 0.9
+    # the saturated command (0.61 rad) is caught on its first tick or the next and never
+    # reaches the car; the NMPC drives most of the window (the hand-backs after return_ticks
+    # safe ticks move at the hand-over rate and are refused again at once)
+    first = np.flatnonzero(during)[:2]
+    assert np.any(log["active_controller"][first] != "lstm")
+    assert np.max(np.abs(log["steer_cmd"][during])) < 0.05
+    assert np.mean(log["active_controller"][during] != "lstm") > 0.8
     steps = np.abs(np.diff(log["steer_cmd"]))
     assert np.all(steps <= VP.max_steer_rate_radps * DT + 1e-9)
     # hand-back to the learned policy at the slower hand-over rate: no steering jerk

@@ -40,10 +40,11 @@ def test_fault_runs_that_used_to_end_in_an_incident(drive, scenario, seed, fault
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot(drive):
     """paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
     around the first stopped car begins; the check hands over once the drift is unsafe, and
-    the comfort envelope alone (0.8 m/s^2) is too slow from there."""
-    comfort_only = run_metrics(drive("arbiter", "paper-f", 5, "policy-wrong-sign",
-                                     arbiter__emergency=False))
-    assert comfort_only["collisions"] == 1
+    the comfort envelope alone (0.8 m/s^2) is too slow from there: it hit the car (before the
+    NMPC's model had the car's understeer and its band the matching steering), and now stops
+    short of it without getting round (not completed)."""
+    comfort = drive("arbiter", "paper-f", 5, "policy-wrong-sign", arbiter__emergency=False)
+    assert not comfort.completed and comfort.collisions == 0 and comfort.lane_departures == 0
     assert ArbiterSettings().emergency  # on by default
     result = drive("arbiter", "paper-f", 5, "policy-wrong-sign")
     m = run_metrics(result)

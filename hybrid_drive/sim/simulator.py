@@ -322,7 +322,7 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
     plant = settings.plant
     vehicle = Vehicle(real, plant.model or scenario.vehicle_model, settings.physics_dt_s, state,
                       plant.friction or scenario.road_friction, plant.steer_offset_rad,
-                      plant.crosswind_n)
+                      plant.crosswind_n, plant.kinematic_understeer)
     nav = _Navigator(scenario.navigation)
 
     dt = settings.control_dt_s

@@ -49,12 +49,18 @@ class PlantSettings:
     crosswind_n : float
         A constant lateral force on the body at the centre of gravity, positive to the left
         [N] (crosswind, or the downhill pull of a banked road); dynamic plants only.
+    kinematic_understeer : bool
+        The ``kinematic`` plant turns with the car's steady-state, speed-dependent understeer
+        (yaw rate v cos(beta) tan(delta) / (L + K_us v^2), :attr:`VehicleParams.
+        understeer_gradient`), as the tyre models do in a steady curve; False: the pure
+        kinematic bicycle, which turns a third harder at 80 km/h than the car it stands for.
     """
 
     model: str | None = None
     friction: float | None = None
     steer_offset_rad: float = 0.0
     crosswind_n: float = 0.0
+    kinematic_understeer: bool = False
 
     def __post_init__(self) -> None:
         if self.model is not None and self.model not in VEHICLE_MODELS:
@@ -115,11 +121,13 @@ class Vehicle:
         Road wheels this much left of the reported steering angle [rad].
     crosswind_n : float
         Constant lateral force at the centre of gravity, positive left [N] (dynamic models).
+    kinematic_understeer : bool
+        The kinematic model turns with the car's understeer gradient (``PlantSettings``).
     """
 
     def __init__(self, params: VehicleParams, model: str, dt: float, state: np.ndarray,
                  friction: float = 1.0, steer_offset_rad: float = 0.0,
-                 crosswind_n: float = 0.0) -> None:
+                 crosswind_n: float = 0.0, kinematic_understeer: bool = False) -> None:
         if model not in VEHICLE_MODELS:
             raise ValueError(f"vehicle model must be one of {VEHICLE_MODELS}, got {model!r}")
         if not (math.isfinite(dt) and 0 < dt <= 0.05):
@@ -134,6 +142,7 @@ class Vehicle:
                              "kinematic bicycle has no tyre forces to balance it")
         self.params, self.model, self.dt = params, model, dt
         self.steer_offset, self.crosswind = steer_offset_rad, crosswind_n
+        self._understeer = params.understeer_gradient if kinematic_understeer else 0.0
         g = GRAVITY * params.mass_kg / params.wheelbase_m
         # static axle loads times mu (the single track has no lateral load transfer)
         self._mu_fz = (friction * g * params.cg_to_rear_m, friction * g * params.cg_to_front_m)
@@ -193,7 +202,7 @@ class Vehicle:
         p = self.params
         tan_d = math.tan(delta)
         beta = math.atan(p.cg_to_rear_m * tan_d / p.wheelbase_m)
-        r = v * math.cos(beta) * tan_d / p.wheelbase_m
+        r = v * math.cos(beta) * tan_d / (p.wheelbase_m + self._understeer * v * v)
         yaw_mid = st[YAW] + 0.5 * r * dt
         st[X] += v * dt * math.cos(yaw_mid + beta)
         st[Y] += v * dt * math.sin(yaw_mid + beta)

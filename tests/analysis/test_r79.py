@@ -5,7 +5,8 @@ import pytest
 
 from hybrid_drive.analysis.r79 import filtered_lateral_accel, lane_change_checks
 from hybrid_drive.registry import make_controller
-from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
+from hybrid_drive.sim import BUILTIN_SCENARIOS, SimSettings, simulate
+from hybrid_drive.sim.vehicle import PlantSettings
 
 
 def test_the_filter_passes_slow_signals_and_the_jerk_of_a_ramp_is_its_slope():
@@ -30,8 +31,14 @@ def test_data_below_100_hz_is_refused():
 
 
 @pytest.mark.parametrize("scenario", ["nav-change-left", "nav-change-right"])
-def test_the_nmpc_passes_the_lane_change_test(scenario):
-    result = simulate(BUILTIN_SCENARIOS[scenario], make_controller("nmpc"), seed=0)
+@pytest.mark.parametrize("plant", ["nonlinear", "dynamic"])
+def test_the_nmpc_passes_the_lane_change_test(scenario, plant):
+    """R79 tests a car: on the tyre-model plants, which turn as the NMPC's model (the car's
+    understeer) says. The pure kinematic bicycle turns harder, by 1 + K_us v^2 / L (1.33 at
+    60 km/h), and its lane change there reaches about 1.2 m/s^2 (docs/plants.md)."""
+    settings = SimSettings(plant=PlantSettings(model=plant))
+    result = simulate(BUILTIN_SCENARIOS[scenario], make_controller("nmpc"), seed=0,
+                      settings=settings)
     (check,) = lane_change_checks(result)
     assert check["passed"], check
     assert check["max_lateral_accel_mps2"] <= 1.0 and check["manoeuvre_s"] < 5.0

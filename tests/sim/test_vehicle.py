@@ -9,10 +9,14 @@ from hybrid_drive.sim.vehicle import Vehicle, VehicleParams
 from hybrid_drive.types import LAT_VEL, SPEED, STATE_SIZE, STEER, X, Y, YAW_RATE
 
 
-def _car(model="kinematic", speed=10.0, steer=0.0, **params):
+def _state(speed, steer):
     state = np.zeros(STATE_SIZE)
     state[SPEED], state[STEER] = speed, steer
-    return Vehicle(VehicleParams(**params), model, 0.01, state)
+    return state
+
+
+def _car(model="kinematic", speed=10.0, steer=0.0, **params):
+    return Vehicle(VehicleParams(**params), model, 0.01, _state(speed, steer))
 
 
 def test_kinematic_circle_matches_the_closed_form_radius():
@@ -40,6 +44,22 @@ def test_dynamic_steady_state_yaw_rate_has_the_understeer_gradient():
     expected = v * delta / (p.wheelbase_m + k_us * v * v)
     assert car.state[YAW_RATE] == pytest.approx(expected, rel=2e-3)
     assert k_us > 0  # the default car understeers
+    assert p.understeer_gradient == pytest.approx(k_us)
+
+
+def test_the_kinematic_plant_with_understeer_turns_as_the_tyre_model_in_a_steady_curve():
+    v, delta = 20.0, 0.02
+    cars = {}
+    for model, understeer in (("dynamic", False), ("kinematic", True), ("kinematic", False)):
+        car = Vehicle(VehicleParams(), model, 0.01, _state(v, delta),
+                      kinematic_understeer=understeer)
+        car.advance(delta, v, 1000)
+        cars[(model, understeer)] = car.state[YAW_RATE]
+    assert cars[("kinematic", True)] == pytest.approx(cars[("dynamic", False)], rel=5e-3)
+    # the pure kinematic bicycle turns 1 + K_us v^2 / L harder (1.48 at 20 m/s)
+    p = VehicleParams()
+    assert cars[("kinematic", False)] / cars[("dynamic", False)] == pytest.approx(
+        1 + p.understeer_gradient * v * v / p.wheelbase_m, rel=5e-3)
 
 
 def test_steering_rate_limit_and_angle_limit():
