@@ -33,10 +33,6 @@ class MPCSettings:
         Without it a change begun slowly (behind a blocked lane) builds a heading that the
         lateral-acceleration limit cannot take back once the car has sped up; and a real car,
         slower to turn than the model, overshoots a change driven at a steep angle.
-    comfort_penalty : float
-        rho, the exact L1 penalty on the soft comfort limits' violation (the lateral-
-        acceleration band and ``max_heading_rad``) [1/rad]: above their multipliers, so the
-        limits hold wherever they can, and never make a solve infeasible.
     model_understeer : bool
         Predict with the car's understeer gradient (the yaw rate v tan(delta) / (L + K_us v^2),
         :mod:`~hybrid_drive.planners.lateral`); False: the pure kinematic bicycle.
@@ -59,7 +55,6 @@ class MPCSettings:
     reference_speed_mps: float = 11.0
     max_lateral_accel_mps2: float = 2.5
     max_heading_rad: float = 0.18
-    comfort_penalty: float = 1.0e4
     model_understeer: bool = True
     offset_free: bool = True
     disturbance_walk_lateral_mps: float = 0.05
@@ -75,8 +70,7 @@ class MPCSettings:
         require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
                                 "weight_offset", "disturbance_walk_lateral_mps",
                                 "disturbance_walk_yaw_radps", "estimate_offset_std_m",
-                                "estimate_heading_std_rad", "max_heading_rad",
-                                "comfort_penalty"), prefix)
+                                "estimate_heading_std_rad", "max_heading_rad"), prefix)
         require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 

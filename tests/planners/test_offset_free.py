@@ -1,0 +1,142 @@
+"""Steering on plants beyond the controllers' own model: the disturbance estimate of offset-free
+MPC against the disturbance that made the data, the exact feed-forward, the comfort limits that
+never fail a solve, and the closed loop on every plant."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybrid_drive.config import RunConfig
+from hybrid_drive.runs import RunRequest, run_by_name
+from hybrid_drive.sim.vehicle import VehicleParams
+from hybrid_drive.planners.disturbance import JUMP_OFFSET_M, DisturbanceObserver
+from hybrid_drive.planners.lateral import LateralModel, lateral_steer_bound
+from hybrid_drive.planners.lmpc import LinearMPC
+from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
+
+VP = VehicleParams()
+DT = 0.05
+MODEL = LateralModel.of(VP)
+
+
+def _observe(d, speed, curvature=0.0, ticks=600, jump_at=None):
+    """Drive the model with the constant disturbance ``d`` under a weaving steering and feed
+    the observer what a sensor would measure; the last estimate."""
+    observer = DisturbanceObserver(MODEL, DT, NMPCSettings())
+    u_ff, psi_ff = MODEL.feedforward(curvature, speed, d)
+    x = np.array([0.1, psi_ff, u_ff])  # the steady state, so the offset stays below the freeze
+    shift = 0.0
+    for k in range(ticks):
+        u = u_ff + 0.002 * math.sin(0.7 * k * DT)
+        x = MODEL.step(x, u, speed, curvature, DT, d)
+        if jump_at is not None and k == jump_at:
+            shift = 3.5  # a lane change's new target
+        observer.update(x + np.array([shift, 0.0, 0.0]), speed, curvature)
+    return observer.estimate
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(-0.08, 0.08), st.floats(6.0, 30.0),
+       st.floats(-1 / 300, 1 / 300))
+def test_the_estimate_converges_to_the_disturbance_that_made_the_data(d_y, d_psi, speed, kappa):
+    d = np.array([d_y, d_psi])
+    estimate = _observe(d, speed, kappa)
+    assert estimate == pytest.approx(d, abs=0.01 * max(1.0, speed / 10) + 1e-3)
+
+
+def test_a_target_that_jumps_is_not_a_disturbance():
+    d = np.array([0.1, 0.02])
+    assert _observe(d, 15.0, jump_at=300) == pytest.approx(_observe(d, 15.0), abs=2e-3)
+    assert JUMP_OFFSET_M < 3.5 / 2
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-0.01, 0.01), st.floats(1.0, 35.0), st.floats(-0.5, 0.5),
+       st.floats(-0.1, 0.1), st.booleans())
+def test_the_feedforward_is_the_models_steady_state(kappa, speed, d_y, d_psi, understeer):
+    model = LateralModel.of(VP, understeer)
+    d = np.array([d_y, d_psi])
+    delta, psi = model.feedforward(kappa, speed, d)
+    rates = model.rates(np.array([0.0, psi]), delta, max(speed, 0.5), kappa, d)
+    assert np.abs(rates) == pytest.approx(np.zeros(2), abs=1e-9)
+
+
+def test_the_understeer_model_steers_as_the_single_track_car_in_a_steady_curve():
+    """Gillespie eq. 6-15: delta = (L + K_us v^2) kappa; the pure kinematic bicycle: L kappa."""
+    v, kappa = 22.0, 1 / 250
+    with_us = LateralModel.of(VP).feedforward(kappa, v)[0]
+    without = LateralModel.of(VP, understeer=False).feedforward(kappa, v)[0]
+    assert with_us == pytest.approx((VP.wheelbase_m + VP.understeer_gradient * v * v) * kappa,
+                                    rel=1e-3)
+    assert without == pytest.approx(VP.wheelbase_m * kappa, rel=1e-3)
+
+
+@pytest.mark.parametrize("mpc", [NonlinearMPC, LinearMPC])
+@settings(max_examples=15, deadline=None)
+@given(speed=st.floats(12.0, 30.0), beyond=st.floats(0.002, 0.04), sign=st.sampled_from([-1, 1]),
+       kappa=st.floats(-1 / 400, 1 / 400))
+def test_a_last_command_outside_the_band_never_fails_the_solve(mpc, speed, beyond, sign, kappa):
+    """The band moves with speed, curve and disturbance; a command the rate limit cannot bring
+    back into it in one step must not make the problem infeasible (the band's near edge moves
+    to what is reachable), and the plan heads back towards the band."""
+    controller = mpc(VP, DT)
+    band = lateral_steer_bound(controller.settings.max_lateral_accel_mps2, speed,
+                               controller.model.yaw_wheelbase(speed))
+    u_ref = controller.model.feedforward(kappa, speed)[0]
+    u0 = u_ref + sign * (band + VP.max_steer_rate_radps * DT + beyond)  # out of reach
+    u, _, ok, _ = controller.solve(np.array([0.0, 0.0, u0]), speed, kappa, u0)
+    assert ok
+    assert abs(u[0] - u0) <= VP.max_steer_rate_radps * DT + 1e-4  # to the solvers' tolerance
+    assert abs(u[-1] - u_ref) < abs(u0 - u_ref)
+
+
+PLANTS = {
+    "kinematic-offset": {"plant.steer_offset_rad": math.radians(0.5)},
+    "dynamic-crosswind": {"plant.model": "dynamic", "plant.crosswind_n": 800.0},
+    "nonlinear-wet-offset": {"plant.model": "nonlinear", "plant.friction": 0.6,
+                             "plant.steer_offset_rad": math.radians(0.5)},
+}
+
+
+def _run(scenario, controller, values):
+    config = RunConfig().with_values(values)
+    return run_by_name(RunRequest(scenario, controller, 0, "truth", None, "", config)).result
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+@pytest.mark.parametrize("controller", ["nmpc", "lmpc", "lqr"])
+def test_a_constant_disturbance_leaves_no_steady_offset(controller, plant):
+    """Every model-based controller, on every plant: the nominal controller is centimetres
+    off the centre under the disturbance; the offset-free one (the LQR: its integral action)
+    is within 2 mm."""
+    def steady_error(values):
+        result = _run("lane-keep-straight", controller, {**PLANTS[plant], **values})
+        assert result.lane_departures == 0 and result.completed
+        t, e = result.log["t"], result.log["lateral_error"]
+        return float(np.abs(e[t > t[-1] - 10.0]).mean())
+
+    nominal, offset_free = ({f"{controller}.offset_free": flag} for flag in (False, True))
+    if controller == "lqr":
+        nominal, offset_free = {"lqr.weight_integral": 0.0}, {"lqr.weight_integral": 0.5}
+    assert steady_error(nominal) > 0.01
+    assert steady_error(offset_free) < 0.002
+
+
+@pytest.mark.parametrize("plant", [{}, {"plant.model": "dynamic"},
+                                   {"plant.model": "nonlinear", "plant.friction": 1.0},
+                                   {"plant.model": "nonlinear", "plant.friction": 0.6,
+                                    "plant.steer_offset_rad": math.radians(0.5)}],
+                         ids=["kinematic", "dynamic", "nonlinear-dry", "nonlinear-wet-offset"])
+def test_the_nmpc_holds_curved_highway_within_10_cm_on_every_plant(plant):
+    """curved-highway at 80 km/h (R 250 m and R 400 m): the kinematic NMPC alone drifted
+    across the lanes on the tyre-model plants."""
+    from hybrid_drive.analysis.metrics import run_metrics
+
+    result = _run("curved-highway", "nmpc", plant)
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+    assert m["rms_lateral_error_m"] <= 0.10
+    assert all(math.isfinite(v) for v in m.values() if isinstance(v, float))
