@@ -40,8 +40,11 @@ the comfort plan (docs/decisions.md). The obstacles it sees are the pipeline's c
 accepted. On by default; ``ArbiterSettings(emergency=False)`` drives with the comfort
 envelope alone.
 
-The NMPC "fails" when its solve fails (or a fault says so); perception that has been
-unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
+The NMPC "fails" when its solve fails (or a fault says so), and when it fails while its solves
+succeed: the fallback monitor (:mod:`~hybrid_drive.fallback_monitor`) compares its plans'
+predictions with the offset the car then has, and a lasting divergence starts the minimal-risk
+manoeuvre for the rest of the run (``mpc_diverging``; the LQR law steers). Perception that has
+been unhealthy for ``blind_s``, and a D_o that points into no perceived lane (a corrupted map
 can send Algorithm 2's target off the road), also trigger the minimal-risk manoeuvre: neither
 controller can be given the target then. Its steering is the NMPC on the ego lane's centre
 (the LQR law if the NMPC failed), within ``minimal_risk_steer_rad`` of the curve's
@@ -67,6 +70,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._checks import require_int_at_least, require_non_negative, require_positive
+from .fallback_monitor import FallbackMonitor
 from .types import ControlObservation, SteeringCommand
 
 MODES = ("simplex", "learned-only", "mpc-only")
@@ -121,6 +125,12 @@ class ArbiterSettings:
         the present speed, but not below this [m/s]: the check and the NMPC predict at the
         present speed, and a car that speeds up under them with a large heading drifts off
         the road; the floor keeps a car that stopped that way from standing for ever.
+    monitor_lookahead_s, monitor_divergence_m, monitor_ticks : float, float, int
+        The fallback monitor (:mod:`~hybrid_drive.fallback_monitor`): while the NMPC drives,
+        its plan's offset ``monitor_lookahead_s`` ahead is compared with the measured one when
+        that time comes; a divergence beyond ``monitor_divergence_m`` on ``monitor_ticks``
+        comparisons in a row is a failing fallback, and the minimal-risk manoeuvre takes the
+        car for the rest of the run, steering with the LQR law (not the NMPC) [s, m, -].
     """
 
     mode: str = "simplex"
@@ -139,6 +149,9 @@ class ArbiterSettings:
     emergency_ticks: int = 3
     emergency: bool = True
     recovery_speed_mps: float = 2.0
+    monitor_lookahead_s: float = 1.0
+    monitor_divergence_m: float = 0.5
+    monitor_ticks: int = 5
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -147,12 +160,14 @@ class ArbiterSettings:
         prefix = "ArbiterSettings "
         require_positive(self, ("max_lateral_accel_mps2", "handover_rate_radps",
                                 "obstacle_half_width_m", "minimal_risk_steer_rad",
-                                "emergency_lateral_accel_mps2", "emergency_heading_rad"),
+                                "emergency_lateral_accel_mps2", "emergency_heading_rad",
+                                "monitor_lookahead_s", "monitor_divergence_m"),
                          prefix)
         require_non_negative(self, ("commit_s", "corridor_margin_m", "obstacle_margin_m",
                                     "max_perception_age_s", "blind_s",
                                     "recovery_speed_mps"), prefix)
-        require_int_at_least(self, ("return_ticks", "emergency_ticks"), 1, prefix)
+        require_int_at_least(self, ("return_ticks", "emergency_ticks", "monitor_ticks"), 1,
+                             prefix)
 
 
 def _lanes(cmap):
@@ -259,8 +274,10 @@ class Arbiter:
     -----
     Diagnostics each tick: ``learned_steer``, ``mpc_steer`` (both commands), ``arbiter_state``
     (0 learned, 1 NMPC, 2 minimal risk), ``reason`` (why: ``safe``, ``hysteresis``, a check
-    failure, ``mode``, ``mpc_failed``, ``blind``, ``bad_target``), ``learned_safe``, ``mpc_status``,
-    ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives).
+    failure, ``mode``, ``mpc_failed``, ``mpc_diverging``, ``blind``, ``bad_target``),
+    ``learned_safe``, ``mpc_status``,
+    ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives),
+    ``fallback_divergence_m`` (the fallback monitor's comparison, NaN on ticks without one).
     """
 
     def __init__(self, learned, mpc, recovery, lane_hold, vehicle,
@@ -270,6 +287,9 @@ class Arbiter:
         self.vehicle = vehicle
         self.settings = settings or ArbiterSettings()
         self.faults = faults
+        s = self.settings
+        self.monitor = FallbackMonitor(s.monitor_lookahead_s, s.monitor_divergence_m,
+                                       s.monitor_ticks, vehicle.actuation_delay_s)
         self.name = "arbiter" if self.settings.mode == "simplex" else \
             f"arbiter-{self.settings.mode}"
         self.reset()
@@ -288,6 +308,8 @@ class Arbiter:
         self._handing_over = False
         self._conflict_ticks = 0
         self._emergency = False
+        self.monitor.reset()
+        self._fallback_failing = False
 
     # --- the check ----------------------------------------------------------------------------
     def _healthy(self, obs: ControlObservation) -> str:
@@ -374,6 +396,9 @@ class Arbiter:
         injected = self.faults is not None and self.faults.mpc_fails(obs.t)
         mpc_cmd = self.mpc.hold_plan(mpc_obs, "injected_failure") if injected \
             else self.mpc.step(mpc_obs)
+        bias = self.faults.mpc_bias(obs.t) if self.faults is not None else 0.0
+        if bias:  # nmpc-drift: the command is off, the solve reports success
+            mpc_cmd = SteeringCommand(mpc_cmd.steer + bias, mpc_cmd.source, mpc_cmd.diagnostics)
         mpc_status = int(mpc_cmd.diagnostics.get("status", 0))
         mpc_failed = injected or (mpc_status != 0 and x_act is not None) \
             or not math.isfinite(mpc_cmd.steer)
@@ -414,6 +439,9 @@ class Arbiter:
 
         if s.mode == "learned-only":
             state, reason = LEARNED, unsafe or "safe"
+        elif self._fallback_failing:
+            state, reason = MINIMAL_RISK, "mpc_diverging"
+            mpc_failed = True  # the lane hold steers with the LQR law, not the NMPC
         elif hold_lane:
             state, reason = MINIMAL_RISK, "blind" if blind else "bad_target"
         elif not unsafe and (self._state == LEARNED or self._safe_run >= s.return_ticks
@@ -446,6 +474,11 @@ class Arbiter:
         emergency = self._emergency
         if emergency:
             mpc_cmd = emergency_cmd
+        # the fallback monitor: the driving NMPC's predictions against the measured offset
+        self.monitor.update(obs.t, float(x[0]), obs.cmap.d_o, self.mpc.plan,
+                            self.mpc.settings.step_s,
+                            s.mode != "learned-only" and state == MPC and not emergency)
+        self._fallback_failing = self._fallback_failing or self.monitor.failing
         if state == LEARNED:
             u = candidate if math.isfinite(candidate) else last
             self._handing_over = handing_over and abs(u - u_learned) > 1e-9
@@ -467,7 +500,8 @@ class Arbiter:
             max_speed = min(max_speed, max(obs.speed, s.recovery_speed_mps))
         self._state = state
         self._last_sent = u
-        self.mpc.sent_instead(u)
+        # nmpc-drift: the NMPC believes it sent its own command; the car got it biased
+        self.mpc.sent_instead(u - bias if state == MPC and not emergency else u)
         if stepped:
             self.emergency.sent_instead(u)
         elif self.emergency is not None:
@@ -476,6 +510,7 @@ class Arbiter:
                 "emergency": int(emergency),
                 "arbiter_state": state, "reason": reason, "learned_safe": int(not unsafe),
                 "mpc_status": mpc_status, "check_time_s": check_s,
+                "fallback_divergence_m": self.monitor.divergence,
                 "mpc_solve_time_s": float(mpc_cmd.diagnostics.get("solve_time_s", math.nan))}
         source = {LEARNED: self.learned.name, MPC: self.mpc.name,
                   MINIMAL_RISK: "minimal_risk"}[state]

@@ -21,6 +21,9 @@ Kinds (where they act):
                        ``hz`` (default 2 Hz)
 ``policy-wrong-sign``  learned policy: commands the negative of its output
 ``nmpc-fail``          NMPC: every solve fails (main plan and the arbiter's recovery check)
+``nmpc-drift``         NMPC: its command reaches the car ``bias`` rad off (default 0.03) while
+                       every solve reports success (a wrong calibration or model): the
+                       failure the arbiter's fallback monitor is there for
 ``actuator-lag``       vehicle: steering time constant ``factor`` times the modelled one
                        (default 4: 0.4 s against the controllers' 0.1 s), whole run
 =====================  ==========================================================================
@@ -43,10 +46,10 @@ from .camera import VIEWS
 
 PERCEPTION_KINDS = ("dropout", "frozen", "nan", "wrong", "latency")
 POLICY_KINDS = ("policy-saturated", "policy-oscillating", "policy-wrong-sign")
-KINDS = PERCEPTION_KINDS + POLICY_KINDS + ("nmpc-fail", "actuator-lag")
+KINDS = PERCEPTION_KINDS + POLICY_KINDS + ("nmpc-fail", "nmpc-drift", "actuator-lag")
 #: The kinds that act inside the arbiter (they need the learned policy and the NMPC).
-ARBITER_KINDS = POLICY_KINDS + ("nmpc-fail",)
-_KEYS = {"start", "duration", "views", "delay", "amplitude", "hz", "factor"}
+ARBITER_KINDS = POLICY_KINDS + ("nmpc-fail", "nmpc-drift")
+_KEYS = {"start", "duration", "views", "delay", "amplitude", "hz", "factor", "bias"}
 #: Window the start of a fault is drawn from when the spec gives none [s].
 START_WINDOW_S = (5.0, 25.0)
 
@@ -85,9 +88,9 @@ class Fault:
         [s]
     views : tuple of int
         Camera indices (0 left, 1 middle, 2 right).
-    delay_s, amplitude_rad, hz, factor : float
+    delay_s, amplitude_rad, hz, factor, bias_rad : float
         ``latency``'s delay [s], ``policy-oscillating``'s amplitude [rad] and frequency [Hz],
-        ``actuator-lag``'s factor on the steering time constant.
+        ``actuator-lag``'s factor on the steering time constant, ``nmpc-drift``'s bias [rad].
     """
 
     kind: str
@@ -98,6 +101,7 @@ class Fault:
     amplitude_rad: float = 0.2
     hz: float = 2.0
     factor: float = 4.0
+    bias_rad: float = 0.03
 
     def active(self, t: float) -> bool:
         """The fault acts at time ``t`` [s]."""
@@ -158,6 +162,8 @@ def parse_faults(spec: str) -> tuple[Fault, ...]:
                 values["amplitude_rad"] = _number(value, key, where, 0.0, 1.0)
             elif key == "hz":
                 values["hz"] = _number(value, key, where, 0.01, 10.0)
+            elif key == "bias":
+                values["bias_rad"] = _number(value, key, where, -0.6, 0.6)
             else:
                 values["factor"] = _number(value, key, where, 1.0, 50.0)
         faults.append(Fault(kind, **values))
@@ -263,6 +269,10 @@ class FaultPlan:
     def mpc_fails(self, t: float) -> bool:
         """Every NMPC solve fails at ``t``."""
         return bool(self._active("nmpc-fail", t))
+
+    def mpc_bias(self, t: float) -> float:
+        """What ``nmpc-drift`` adds to the NMPC's command at ``t`` [rad] (its solves succeed)."""
+        return sum(f.bias_rad for f in self._active("nmpc-drift", t))
 
     def active_kinds(self, t: float) -> list[str]:
         """The kinds acting at ``t`` (for the log)."""

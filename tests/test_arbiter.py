@@ -170,3 +170,48 @@ def test_arbiter_metrics_of_a_log():
     assert m == {"arbiter_switches": 4, "time_on_learned_fraction": 0.5,
                  "fallback_reasons": {"blind": 1, "corridor": 1, "hysteresis": 1},
                  "minimal_risk_activations": 1}
+
+
+def test_a_fallback_that_reports_success_while_the_error_grows_is_caught():
+    """nmpc-drift: the NMPC's command reaches the car 0.03 rad off while every solve
+    succeeds. Unwatched, the car drifts off the road at 80 km/h; the fallback monitor sees
+    the plans' predictions part from the measured offset and stops the car in its lane."""
+    spec = "nmpc-drift:start=5,duration=60,bias=0.03"
+    unwatched = _run("arbiter-mpc-only", "curved-highway", faults=spec,
+                     arbiter_settings=ArbiterSettings(mode="mpc-only", monitor_ticks=10 ** 6))
+    assert run_metrics(unwatched)["lane_departures"] > 0  # the failure is real
+    result = _run("arbiter-mpc-only", "curved-highway", faults=spec,
+                  arbiter_settings=ArbiterSettings(mode="mpc-only"))
+    m = run_metrics(result)
+    assert m["lane_departures"] == 0 and m["collisions"] == 0
+    log = result.log
+    caught = np.flatnonzero(log["diag_reason"] == "mpc_diverging")
+    assert caught.size and 5.0 < log["t"][caught[0]] < 6.5
+    before = (log["t"] >= 5.0) & (log["t"] < log["t"][caught[0]])
+    assert np.all(log["diag_mpc_status"][before] == 0)  # the solver reported success
+    # from then on the minimal-risk manoeuvre for the rest of the run: stopped in the lane
+    assert set(log["active_controller"][caught[0]:]) == {"minimal_risk"}
+    assert log["speed"][-1] < 0.5 and not result.completed
+
+
+def test_the_fallback_monitor_compares_like_with_like():
+    from hybrid_drive.fallback_monitor import FallbackMonitor
+
+    def drive(measured, d_o_jump_at=None, ticks=60, dt=0.05):
+        monitor = FallbackMonitor(1.0, 0.5, 5, 0.05)
+        states = np.zeros((21, 3))
+        for k in range(ticks):
+            d_o = 3.5 if d_o_jump_at is not None and k >= d_o_jump_at else 0.0
+            monitor.update(k * dt, measured(k), d_o, (np.zeros(20), states), 0.1, True)
+            if monitor.failing:
+                return k
+        return None
+
+    assert drive(lambda k: 0.0) is None  # predictions met
+    assert drive(lambda k: 0.03 * k) is not None  # a growing error the plans did not predict
+    # a new target every tick (a lane change each tick) drops what was pending: never compared
+    monitor = FallbackMonitor(1.0, 0.5, 5, 0.05)
+    for k in range(60):
+        monitor.update(k * 0.05, 3.0, 3.5 * (k % 2), (np.zeros(20), np.zeros((21, 3))), 0.1,
+                       True)
+    assert not monitor.failing
