@@ -33,7 +33,7 @@ Linearised about the lane (e_psi, delta, beta small)::
     e_psi' = (v / L_u(v)) delta - v kappa
     delta' = (u - delta) / tau
 
-Steady state on a curve (curvature feed-forward): delta ~ atan(L kappa), e_psi = -beta
+Steady state on a curve (curvature feed-forward): delta ~ atan(L_u(v) kappa), e_psi = -beta
 (:meth:`LateralModel.feedforward`, exact, and with the disturbance of offset-free MPC).
 
 Offset-free tracking (:mod:`~hybrid_drive.planners.disturbance`): constant disturbances d_y,
@@ -53,6 +53,7 @@ from scipy.linalg import expm
 from hybrid_drive.types import ControlObservation, SteeringCommand
 from hybrid_drive.vehicle_params import VehicleParams
 
+from .disturbance import DisturbanceObserver
 from .settings import MPCSettings
 
 #: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
@@ -283,8 +284,6 @@ class RecedingHorizon:
 
     def __init__(self, vehicle: VehicleParams, control_dt_s: float,
                  settings: MPCSettings) -> None:
-        from .disturbance import DisturbanceObserver
-
         self.settings = settings
         self.vehicle = vehicle
         self.model = LateralModel.of(vehicle, settings.model_understeer)

@@ -85,6 +85,11 @@ class NMPCSettings(MPCSettings):
         ``sqp`` (fast, real-time iteration) or ``ipopt`` (reference).
     max_sqp_iter : int
         SQP iterations per tick for ``sqp``.
+    step_s : float
+        As in ``MPCSettings``, but 0.15 s by default: a 3 s horizon. At 0.8 m/s^2 a lane change
+        takes about 4.5 s, and a 2 s horizon saw the end of one too late to take the heading
+        back within the band on the tyre plants (a metre's overshoot off the road at 60 km/h
+        on the wet one, docs/plants.md); the same 20 steps, so the same solve time.
     max_lateral_accel_mps2 : float
         As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
         automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
@@ -92,6 +97,7 @@ class NMPCSettings(MPCSettings):
 
     solver: str = "sqp"
     max_sqp_iter: int = 1
+    step_s: float = 0.15
     max_lateral_accel_mps2: float = 0.8
 
     def __post_init__(self) -> None:

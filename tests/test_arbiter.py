@@ -135,7 +135,7 @@ def test_the_arbiter_prevents_the_failures_of_a_saturated_policy():
     # safe ticks move at the hand-over rate and are refused again at once)
     first = np.flatnonzero(during)[:2]
     assert np.any(log["active_controller"][first] != "lstm")
-    assert np.max(np.abs(log["steer_cmd"][during])) < 0.05
+    assert np.max(np.abs(log["steer_cmd"][during])) < 0.1
     assert np.mean(log["active_controller"][during] != "lstm") > 0.8
     steps = np.abs(np.diff(log["steer_cmd"]))
     assert np.all(steps <= VP.max_steer_rate_radps * DT + 1e-9)

@@ -182,10 +182,12 @@ def parse_metric(text: str) -> tuple[str, str, str]:
     return label, column, agg
 
 
-def sweep_table(folder: Path, by: list[str], metrics: list[tuple[str, str, str]]) -> str:
-    """A table of a sweep's finished ``ok`` rows: one row per combination of the ``by``
-    columns (in the sweep's order), one column per ``(label, column, aggregation)``; NaN
-    values are left out of a median, mean, min or max; ``share`` is the mean of a flag in %.
+def sweep_table(folder: Path, by: list[str], metrics: list[tuple[str, str, str]],
+                where: dict | None = None) -> str:
+    """A table of a sweep's finished ``ok`` rows (those whose ``where`` columns have the given
+    text, if any): one row per combination of the ``by`` columns (in the sweep's order), one
+    column per ``(label, column, aggregation)``; NaN values are left out of a median, mean,
+    min or max; ``share`` is the mean of a flag in %.
 
     Raises
     ------
@@ -199,10 +201,13 @@ def sweep_table(folder: Path, by: list[str], metrics: list[tuple[str, str, str]]
     table = read_rows(Path(folder))
     if table.num_rows == 0 or "status" not in table.column_names:
         raise DocsError(f"{folder} holds no sweep results")
-    missing = [c for c in [*by, *(m[1] for m in metrics)] if c not in table.column_names]
+    where = where or {}
+    missing = [c for c in [*by, *(m[1] for m in metrics), *where]
+               if c not in table.column_names]
     if missing:
         raise DocsError(f"the results in {folder} have no column {missing[0]!r}")
-    rows = [r for r in table.to_pylist() if r["status"] == "ok"]
+    rows = [r for r in table.to_pylist() if r["status"] == "ok"
+            and all(str(r[c]) == v for c, v in where.items())]
     groups: dict[tuple, list] = {}
     for r in rows:
         groups.setdefault(tuple(r[c] for c in by), []).append(r)

@@ -103,10 +103,17 @@ def _cmd_docs_sweep(args) -> int:
         metrics = [parse_metric(m) for m in args.metric]
     except DocsError as exc:
         raise InputError(str(exc)) from None
+    where = {}
+    for item in args.where:
+        column, eq, value = item.partition("=")
+        if not eq or not column:
+            raise InputError(f"--where {item!r}: expected COLUMN=VALUE")
+        where[column] = value
     spec = _read_json(args.results / "sweep.json", "the sweep description").get("spec", {})
     command = (f"`hybrid-drive docs sweep --results {args.results.name} --by "
-               f"{' '.join(args.by)} --metric " + " ".join(repr(m) for m in args.metric) + "`")
-    return _rewrite(args, lambda: sweep_table(args.results, args.by, metrics),
+               f"{' '.join(args.by)} --metric " + " ".join(repr(m) for m in args.metric)
+               + "".join(f" --where {w}" for w in args.where) + "`")
+    return _rewrite(args, lambda: sweep_table(args.results, args.by, metrics, where),
                     f"the sweep {spec.get('name', args.results.name)!r} by {command}",
                     args.results)
 
@@ -163,5 +170,7 @@ def add_commands(sub) -> None:
     w.add_argument("--metric", nargs="+", required=True, metavar="LABEL=COLUMN:AGG",
                    help="a table column: its label, the results' column and count, sum, "
                         "median, mean, min, max or share")
+    w.add_argument("--where", nargs="+", default=[], metavar="COLUMN=VALUE",
+                   help="only the rows whose column has this value (its text)")
     _page_flags(w)
     w.set_defaults(func=_cmd_docs_sweep)

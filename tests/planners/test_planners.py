@@ -43,7 +43,7 @@ def test_fast_nmpc_agrees_with_ipopt(x0, speed, curvature):
 
 def test_nmpc_and_linear_mpc_agree_near_the_lane():
     nmpc = NonlinearMPC(VP, DT)
-    lmpc = LinearMPC(VP, DT)
+    lmpc = LinearMPC(VP, DT, LMPCSettings(step_s=nmpc.settings.step_s))
     x0 = np.array([-0.05, 0.002, 0.0])
     u_n, x_n = _converged(nmpc, x0, 15.0, 0.0)
     u_l, x_l, ok, _ = lmpc.solve(x0, 15.0, 0.0, 0.0)

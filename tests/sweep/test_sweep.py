@@ -323,7 +323,13 @@ def test_a_docs_table_aggregates_the_sweeps_rows(local_sweep, tmp_path):
     assert float(cells[4]) == pytest.approx(
         float(np.median([r["rms_lateral_error_m"] for r in lqr])), rel=5e-3)
     assert cells[5] == f"{100 * np.mean([r['completed'] for r in lqr]):.1f} %"
+    only = sweep_table(folder, ["param.road.lane_width_m"], [parse_metric("runs=run_index:count")],
+                       where={"controller": "lqr"}).splitlines()
+    assert [line.split("|")[2].strip() for line in only[2:]] == ["2", "2"]  # lqr's rows alone
     with pytest.raises(DocsError, match="no column 'speed'"):
         sweep_table(folder, ["speed"], [parse_metric("runs=run_index:count")])
+    with pytest.raises(DocsError, match="no column 'speed'"):
+        sweep_table(folder, ["controller"], [parse_metric("runs=run_index:count")],
+                    where={"speed": "1"})
     with pytest.raises(DocsError, match="expected LABEL=COLUMN:AGG"):
         parse_metric("runs=run_index:mode")
