@@ -5,7 +5,7 @@ model of :class:`~hybrid_drive.planners.lateral.LateralModel` at the current spe
 x_0 is the state predicted at the end of the actuation delay. Equalities
 x_k+1 = Ad x_k + Bd u_k + Ed kappa + (the disturbance estimate of offset-free MPC,
 :mod:`~hybrid_drive.planners.disturbance`, over a step); bounds |u| <= delta_max,
-|delta - u_ref| <= delta_lat(v),
+|u - u_ref| <= delta_lat(v),
 |u_k - u_k-1| <= rate h (rate dt for the first, a control period after the last command
 sent), |e_psi,k - e_psi_ref| <= max_heading_rad (the comfort limits widened where they
 cannot be met, :func:`~hybrid_drive.planners.lateral.comfort_limits`); cost as the
