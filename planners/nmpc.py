@@ -41,6 +41,11 @@ from .settings import NMPCSettings
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
+#: Most active-set iterations of one QP (qrqp's default 1000): in a lane change with the
+#: heading bound and the band active, the 3 s horizon's QPs took up to 18 ms at the default;
+#: stopped at 30, the real-time iteration's plan still meets the constraints (the solve is
+#: judged on them) and the next tick goes on from it, with the same closed loop (p99 0.7 ms).
+QP_MAX_ITER = 30
 #: The problem's parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref,
 #: psi_ref, disturbance (2).
 _N_PARAMETERS = 11
@@ -134,7 +139,7 @@ class NonlinearMPC(RecedingHorizon):
                     "print_header": False, "print_iteration": False, "print_status": False,
                     "print_time": False, "error_on_fail": False,
                     "qpsol_options": {"print_iter": False, "print_header": False,
-                                      "error_on_fail": False}}
+                                      "max_iter": QP_MAX_ITER, "error_on_fail": False}}
             solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
         else:
             solver = ca.nlpsol("nmpc", "ipopt", nlp, {
