@@ -2,24 +2,32 @@
 
 State (lane frame of the lane the car is in, SI units)::
 
-    x = [e_y, e_psi, w, kappa]
+    x = [e_y, e_psi, w, kappa, b]
         e_y    lateral offset of the centre of gravity from the lane centre, left positive [m]
         e_psi  heading of the car relative to the lane, positive left [rad]
         w      lane width [m]
         kappa  road curvature, positive turning left [1/m]
+        b      side-slip correction: the car's side slip beyond the model's beta [rad]
 
-Process model (kinematic bicycle at the centre of gravity, control period dt, speed v, yaw rate
-r and side-slip beta = atan(l_r tan(delta) / L) from the vehicle states of the cognitive map,
-each the mean of its values at the two ends of the tick)::
+Process model (bicycle at the centre of gravity, control period dt, speed v, yaw rate r and
+side slip beta from the vehicle states of the cognitive map, each the mean of its values at the
+two ends of the tick)::
 
-    e_y'   = e_y + v dt (e_psi + beta) + v dt^2 / 2 (r - v kappa)
+    e_y'   = e_y + v dt (e_psi + beta + b) + v dt^2 / 2 (r - v kappa)
     e_psi' = e_psi + dt (r - v kappa)
-    w'     = w,  kappa' = kappa           (random walks)
+    w'     = w,  kappa' = kappa,  b' = b  (random walks)
 
 i.e. ``x' = F x + B u`` with u = [r, beta]; Q is diagonal per tick (documented in
 :class:`LaneFilterSettings`). Curvature is in the state because on curves the heading would
 otherwise carry a bias of v kappa / (dt gain); docs/lane-filter.md quotes the measured
-difference.
+difference. The side slip beta is the kinematic bicycle's, atan(l_r tan(delta) / L)
+(``side_slip = "kinematic"``), or the steady-state side slip of the single-track model with
+linear tyres, beta = l_r r / v - k_beta v r with the sideslip gradient k_beta = m l_f / (L C_r)
+(``"tyre"``; Milliken & Milliken, *Race Car Vehicle Dynamics*, ch. 5). The lines measure the
+car's heading, not the direction it moves in, so an unmodelled slip moves the offset estimate
+away from the lines' for as long as it lasts: 0.01 rad at 25 m/s is 0.25 m/s. The state b
+takes up what the model leaves out (tyres that are not the model's, transients), as the
+disturbance observer of the MPCs does for the steering (``q_slip_rad = 0`` turns it off).
 
 Measurements: every boundary line a camera reports (the paper's p_lt, p_lb or p_rt, p_rb) gives
 its distance d (eq. 4, signed) and the heading V_a it implies (eq. 5), in the vehicle frame:
@@ -82,7 +90,7 @@ class LaneEstimate:
     offset, heading, lane_width, curvature : float
         The state (see the module docstring) [m, rad, m, 1/m].
     covariance : numpy.ndarray
-        4x4 covariance of the state.
+        5x5 covariance of the state.
     healthy : bool
     lane_shift : int
         +1 / -1 when the car crossed into the lane to its left / right this tick, else 0.
@@ -101,6 +109,8 @@ class LaneEstimate:
         reading, so :class:`hybrid_drive.tracking.ObstacleTracker` trusts a new obstacle only
         from a consistent view (a camera reporting implausible lanes reports implausible
         obstacles too).
+    slip : float
+        The side-slip correction b [rad].
     """
 
     offset: float
@@ -117,6 +127,7 @@ class LaneEstimate:
     nis: float
     nis_dof: int
     views_consistent: tuple[bool, bool, bool] = (False, False, False)
+    slip: float = 0.0
 
 
 @dataclass
@@ -135,36 +146,46 @@ class LaneKalmanFilter:
     rig : CameraRig
         Calibration of the cameras whose labels are fused.
     wheelbase_m, cg_to_rear_m : float
-        The car's geometry, for the side-slip angle of the kinematic model [m].
+        The car's geometry, for the side-slip angle [m].
     settings : LaneFilterSettings, optional
+    sideslip_gradient : float, optional
+        k_beta of the ``tyre`` side-slip model [rad/(m/s^2)]
+        (:attr:`~hybrid_drive.vehicle_params.VehicleParams.sideslip_gradient`); 0 makes it the
+        kinematic side slip written with the yaw rate.
     """
 
     name = "kf"
 
     def __init__(self, rig: CameraRig, wheelbase_m: float, cg_to_rear_m: float,
-                 settings: LaneFilterSettings | None = None) -> None:
+                 settings: LaneFilterSettings | None = None,
+                 sideslip_gradient: float = 0.0) -> None:
         if not (math.isfinite(wheelbase_m) and wheelbase_m > 0 and 0 < cg_to_rear_m
                 < wheelbase_m):
             raise ValueError(f"estimator needs 0 < cg_to_rear_m < wheelbase_m, got "
                              f"{cg_to_rear_m!r} and {wheelbase_m!r}")
+        if not (math.isfinite(sideslip_gradient) and 0 <= sideslip_gradient < 0.1):
+            raise ValueError(f"estimator sideslip_gradient must be in [0, 0.1) rad/(m/s^2), "
+                             f"got {sideslip_gradient!r}")
         self.rig = rig
         self.settings = settings or LaneFilterSettings()
         self.wheelbase_m, self.cg_to_rear_m = wheelbase_m, cg_to_rear_m
+        self.sideslip_gradient = sideslip_gradient
         s = self.settings
         self._q = np.diag(np.square([s.q_offset_m, s.q_heading_rad, s.q_width_m,
-                                     s.q_curvature_per_m if s.curvature else 0.0]))
+                                     s.q_curvature_per_m if s.curvature else 0.0,
+                                     s.q_slip_rad]))
         self.reset()
 
     # --- life cycle --------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Forget everything; the next tick with lines initialises the state."""
-        self.kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.kf = KalmanFilter(dim_x=5, dim_z=2)
         self.kf.Q = self._q.copy()       # process noise per tick
         self.kf.R = np.eye(2)            # overridden per line
         self._initialised = False
         self._last_input: tuple[float, float, float] | None = None
         self.restarts = 0
-        self._kept_curvature = 0.0  # carried through a restart (lines alone give none)
+        self._kept = (0.0, 0.0)  # curvature and slip, carried through a restart
         self._since_accept_s = math.inf
         self._relock: tuple[np.ndarray, int] | None = None  # (last candidate state, ticks)
         self._window: deque[tuple[int, int]] = deque(maxlen=self.settings.window_ticks)
@@ -173,20 +194,31 @@ class LaneKalmanFilter:
     def transition(self, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """State transition F and input matrix B (u = [yaw rate, side slip]) for one tick."""
         v = speed
-        F = np.array([[1.0, v * dt, 0.0, -0.5 * v * v * dt * dt],
-                      [0.0, 1.0, 0.0, -v * dt],
-                      [0.0, 0.0, 1.0, 0.0],
-                      [0.0, 0.0, 0.0, 1.0]])
+        F = np.array([[1.0, v * dt, 0.0, -0.5 * v * v * dt * dt, v * dt],
+                      [0.0, 1.0, 0.0, -v * dt, 0.0],
+                      [0.0, 0.0, 1.0, 0.0, 0.0],
+                      [0.0, 0.0, 0.0, 1.0, 0.0],
+                      [0.0, 0.0, 0.0, 0.0, 1.0]])
         if not self.settings.curvature:
             F[:, 3] = 0.0
             F[3, 3] = 1.0
-        B = np.array([[0.5 * v * dt * dt, v * dt], [dt, 0.0], [0.0, 0.0], [0.0, 0.0]])
+        if self.settings.q_slip_rad == 0.0:
+            F[0, 4] = 0.0
+        B = np.array([[0.5 * v * dt * dt, v * dt], [dt, 0.0], [0.0, 0.0], [0.0, 0.0],
+                      [0.0, 0.0]])
         return F, B
+
+    def side_slip(self, speed: float, yaw_rate: float, steer: float) -> float:
+        """The model's side slip beta at the centre of gravity [rad] (module docstring); the
+        ``tyre`` model below 1 m/s, where r / v is noise, is the kinematic one."""
+        if self.settings.side_slip == "tyre" and speed >= 1.0:
+            return (self.cg_to_rear_m / speed - self.sideslip_gradient * speed) * yaw_rate
+        return math.atan(self.cg_to_rear_m * math.tan(steer) / self.wheelbase_m)
 
     @staticmethod
     def line_H(boundary: int) -> np.ndarray:
         """Measurement matrix of one line: rows d_k = (k - 1/2) w - e_y and V_a = e_psi."""
-        return np.array([[-1.0, 0.0, boundary - 0.5, 0.0], [0.0, 1.0, 0.0, 0.0]])
+        return np.array([[-1.0, 0.0, boundary - 0.5, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0, 0.0]])
 
     def line_measurement(self, view: int, top_x: float, bottom_x: float):
         """(z = [d, V_a], R) of one line: eq. 2-5 and its pixel noise pushed through them."""
@@ -231,7 +263,7 @@ class LaneKalmanFilter:
                                             or self._rejecting()):
             if self._relocks(lines, speed, dt):
                 self._initialised = False  # stale or locked out: start again from them
-                self._kept_curvature = float(kf.x[3])
+                self._kept = (float(kf.x[3]), float(kf.x[4]))
                 self._window.clear()
                 self.restarts += 1
         else:
@@ -239,7 +271,7 @@ class LaneKalmanFilter:
         if not self._initialised and not lines:
             self._last_input = None
             return self._estimate(0, 0, 0, invalid, missing, math.nan, 0, (False,) * 3)
-        beta = math.atan(self.cg_to_rear_m * math.tan(steer) / self.wheelbase_m)
+        beta = self.side_slip(speed, yaw_rate, steer)
         if self._initialised and self._last_input is not None:
             # trapezoidal rule: the mean of the vehicle states at both ends of the tick
             v0, r0, b0 = self._last_input
@@ -251,7 +283,7 @@ class LaneKalmanFilter:
         shift = self._association(lines)
         accepted, rejected = [], invalid
         # per-line gate with the prior; H = [[-1, 0, c, 0], [0, 1, 0, 0]], written out
-        (e_y, e_psi, w, _), P = kf.x.tolist(), kf.P
+        (e_y, e_psi, w, _, _), P = kf.x.tolist(), kf.P
         p00, p01, p02, p11, p12, p22 = P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]
         for line in lines:
             c = line.boundary + shift - 0.5
@@ -309,17 +341,18 @@ class LaneKalmanFilter:
 
     def _initial_state(self, lines: list[_Line]) -> np.ndarray:
         """The state the lines alone give: width from a pair of the middle camera, else
-        assumed; offset and heading their medians; curvature the estimate before a restart
-        (the road bends on as before: lines give none, and 0 would steer a car in a curve
-        straight), else 0."""
+        assumed; offset and heading their medians; curvature and slip the estimates before a
+        restart (the road bends on as before: lines give none, and 0 would steer a car in a
+        curve straight), else 0."""
         s = self.settings
         by_k = {line.boundary: line.z for line in lines}
         width = by_k[1][0] - by_k[0][0] if 0 in by_k and 1 in by_k else s.initial_width_m
         if not 2.0 <= width <= 6.0:
             width = s.initial_width_m
         offsets = [(k - 0.5) * width - z[0] for k, z in by_k.items()]
+        curvature, slip = self._kept
         return np.array([_median(offsets), _median([z[1] for z in by_k.values()]), width,
-                         self._kept_curvature if self.settings.curvature else 0.0])
+                         curvature if s.curvature else 0.0, slip if s.q_slip_rad else 0.0])
 
     def _relocks(self, lines: list[_Line], speed: float, dt: float) -> bool:
         """Whether the lines have agreed with themselves for ``relock_ticks`` ticks (the
@@ -343,7 +376,8 @@ class LaneKalmanFilter:
         """Start from the state ``x`` with the initial uncertainty."""
         s, kf = self.settings, self.kf
         kf.x = x
-        kf.P = np.diag([0.5 ** 2, 0.05 ** 2, 0.3 ** 2, (1e-3 if s.curvature else 1e-12) ** 2])
+        kf.P = np.diag([0.5 ** 2, 0.05 ** 2, 0.3 ** 2, (1e-3 if s.curvature else 1e-12) ** 2,
+                        (s.initial_slip_std_rad if s.q_slip_rad else 1e-12) ** 2])
         self._initialised = True
 
     def _association(self, lines: list[_Line]) -> int:
@@ -366,7 +400,7 @@ class LaneKalmanFilter:
         if abs(e_y) <= 0.5 * w:
             return 0
         shift = 1 if e_y > 0 else -1
-        T = np.eye(4)
+        T = np.eye(5)
         T[0, 2] = -shift  # e_y' = e_y - shift * w
         kf.x = T @ kf.x
         kf.P = T @ kf.P @ T.T
@@ -394,10 +428,10 @@ class LaneKalmanFilter:
                    and (done + bad == 0 or bad / (done + bad) <= s.max_rejected_fraction)
                    and self._since_accept_s <= s.stale_s)
         x = kf.x if self._initialised else np.array([math.nan, math.nan, s.initial_width_m,
-                                                     0.0])
+                                                     0.0, 0.0])
         return LaneEstimate(float(x[0]), float(x[1]), float(x[2]), float(x[3]), P, healthy,
                             shift, perception_lane, accepted, rejected, missing, nis, dof,
-                            consistent)
+                            consistent, float(x[4]))
 
 
 def _mahalanobis_2(nu: tuple[float, float], s00: float, s01: float, s11: float) -> float:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from hybrid_drive._checks import require_positive
@@ -40,7 +41,16 @@ class LaneFilterSettings:
         arrive after that re-initialise the filter (a model gone wrong would otherwise gate
         out every measurement for ever).
     curvature : bool
-        Estimate the road curvature (4 states); False keeps kappa at 0 (3 effective states).
+        Estimate the road curvature; False keeps kappa at 0.
+    side_slip : str
+        The side-slip model of the prediction: ``"kinematic"`` (from the steering angle) or
+        ``"tyre"`` (the steady state of linear tyres, from the yaw rate and the car's
+        sideslip gradient); see :mod:`hybrid_drive.estimators.lane_kf`.
+    q_slip_rad : float
+        Process noise standard deviation per tick of the side-slip correction b [rad]; 0
+        turns the state off (b stays 0).
+    initial_slip_std_rad : float
+        Standard deviation of b at a start [rad].
     relock_ticks : int
         Consecutive ticks whose measurements must agree before a restart (module docstring).
     relock_offset_m, relock_heading_rad : float
@@ -61,6 +71,9 @@ class LaneFilterSettings:
     window_ticks: int = 20
     stale_s: float = 0.5
     curvature: bool = True
+    side_slip: str = "kinematic"
+    q_slip_rad: float = 2e-3
+    initial_slip_std_rad: float = 0.01
     relock_ticks: int = 3
     relock_offset_m: float = 0.3
     relock_heading_rad: float = 0.05
@@ -69,8 +82,14 @@ class LaneFilterSettings:
         require_positive(self, ("pixel_sigma_px", "q_offset_m", "q_heading_rad", "q_width_m",
                                 "q_curvature_per_m", "gate", "initial_width_m",
                                 "max_offset_std_m", "max_heading_std_rad", "stale_s",
-                                "relock_offset_m", "relock_heading_rad"),
+                                "relock_offset_m", "relock_heading_rad",
+                                "initial_slip_std_rad"),
                          "estimator ")
+        if not (math.isfinite(self.q_slip_rad) and self.q_slip_rad >= 0):
+            raise ValueError(f"estimator q_slip_rad must be >= 0, got {self.q_slip_rad!r}")
+        if self.side_slip not in ("kinematic", "tyre"):
+            raise ValueError(f"estimator side_slip must be 'kinematic' or 'tyre', "
+                             f"got {self.side_slip!r}")
         if not 0 < self.max_rejected_fraction <= 1:
             raise ValueError(f"estimator max_rejected_fraction must be in (0, 1], "
                              f"got {self.max_rejected_fraction!r}")

@@ -215,7 +215,8 @@ def _replayed_ticks(pipe, scenario, records, frames, log, repeats: int) -> dict:
 
     ticks, rest = [], []
     pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
-                                      pipe.vehicle.cg_to_rear_m)
+                                      pipe.vehicle.cg_to_rear_m,
+                                      sideslip_gradient=pipe.vehicle.sideslip_gradient)
     for _ in range(repeats):
         pipe.reset(0)  # the filter too
         for k, (rec, images) in enumerate(zip(records, frames)):
@@ -318,7 +319,8 @@ def _kf_step_us(repeats: int) -> float:
     vp = SimSettings().vehicle
     rig = CameraRig()
     percept = exact_labels(Scene.at(Road(RoadSpec(lanes=3)), 100.0, 5.0, 0.02), rig)
-    kf = LaneKalmanFilter(rig, vp.wheelbase_m, vp.cg_to_rear_m)
+    kf = LaneKalmanFilter(rig, vp.wheelbase_m, vp.cg_to_rear_m,
+                          sideslip_gradient=vp.sideslip_gradient)
     for _ in range(50):
         kf.step(percept, 11.0, 0.01, 0.005, 0.05)
     return _median_us(lambda: kf.step(percept, 11.0, 0.01, 0.005, 0.05), 500, repeats)
@@ -326,6 +328,7 @@ def _kf_step_us(repeats: int) -> float:
 
 def _mpc_solve_ms() -> dict:
     from .config import RunConfig
+    from .planners.settings import NMPCSettings
     from .registry import ControllerContext, make_controller
     from .sim import BUILTIN_SCENARIOS, simulate
 
@@ -345,7 +348,8 @@ def _mpc_solve_ms() -> dict:
            "lmpc_solve_ms_median": round(float(np.median(times["lmpc"])), 4)}
     out["nmpc_speedup_vs_ipopt"] = round(out["nmpc_ipopt_ms_median"]
                                          / out["nmpc_solve_ms_median"], 1)
-    out["mpc_horizon"] = "20 x 0.1 s"
+    nmpc = NMPCSettings()
+    out["mpc_horizon"] = f"{nmpc.horizon_steps} x {nmpc.step_s} s"
     return out
 
 

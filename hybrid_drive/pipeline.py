@@ -387,7 +387,7 @@ class Pipeline:
         else:
             lane = LaneState(est.offset, est.heading, est.lane_width,
                              est.curvature if self.estimator.settings.curvature else curvature,
-                             est.covariance, est.healthy)
+                             est.covariance[:4, :4], est.healthy)
         obs = ControlObservation(t, cmap, lane, speed, steer, dt, age)
         cmd = self.controller.step(obs)
         u = float(cmd.steer)

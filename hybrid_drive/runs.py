@@ -55,7 +55,7 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
             settings, pixel_sigma_px=validation_pixel_sigma(perception.model))
     vehicle = config.vehicle
     return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m,
-                            settings)
+                            settings, vehicle.sideslip_gradient)
 
 
 @dataclass(frozen=True)

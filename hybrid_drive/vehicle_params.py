@@ -82,6 +82,15 @@ class VehicleParams:
         return self.mass_kg / self.wheelbase_m * (self.cg_to_rear_m / self.cornering_front_npr
                                                   - self.cg_to_front_m / self.cornering_rear_npr)
 
+    @property
+    def sideslip_gradient(self) -> float:
+        """k_beta = m l_f / (L C_r) [rad/(m/s^2)]: the steady-state side slip at the centre of
+        gravity of the single-track model with linear tyres is beta = l_r kappa - k_beta a_y,
+        the rear axle's slip angle m a_y l_f / (L C_r) taken from the kinematic l_r kappa
+        (Milliken & Milliken, *Race Car Vehicle Dynamics*, ch. 5; the default car: about
+        0.007 rad/(m/s^2))."""
+        return self.mass_kg * self.cg_to_front_m / (self.wheelbase_m * self.cornering_rear_npr)
+
     def __post_init__(self) -> None:
         positive = ("wheelbase_m", "cg_to_front_m", "length_m", "width_m", "track_m",
                     "max_steer_rad", "max_steer_rate_radps", "max_accel_mps2", "max_decel_mps2",

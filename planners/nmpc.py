@@ -43,9 +43,12 @@ from .settings import NMPCSettings
 COLD_ITERATIONS = 4
 #: Most active-set iterations of one QP (qrqp's default 1000): in a lane change with the
 #: heading bound and the band active, the 3 s horizon's QPs took up to 18 ms at the default;
-#: stopped at 30, the real-time iteration's plan still meets the constraints (the solve is
-#: judged on them) and the next tick goes on from it, with the same closed loop (p99 0.7 ms).
-QP_MAX_ITER = 30
+#: stopped early, the real-time iteration's plan still meets the constraints (the solve is
+#: judged on them) and the next tick goes on from it. 30 was too few at walking pace, where a
+#: lane change around a stopped car is a long way off the reference: its solves failed one
+#: in three and the arbiter stopped the car for good (tests/test_regressions.py); 100 clears
+#: it at a p99 of about 2.5 ms on paper-a (``hybrid-drive bench``).
+QP_MAX_ITER = 100
 #: The problem's parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref,
 #: psi_ref, disturbance (2).
 _N_PARAMETERS = 11

@@ -206,9 +206,9 @@ LOG_COLUMNS = (
     ("est_curvature", "1/m"), ("est_offset_std", "m"), ("est_heading_std", "rad"),
     ("est_lane_width_std", "m"), ("est_curvature_std", "1/m"), ("est_healthy", "-"),
     ("kf_nis", "-"), ("kf_nis_dof", "-"), ("kf_accepted", "-"), ("kf_rejected", "-"),
-    ("kf_lane_shift", "-"),
+    ("kf_lane_shift", "-"), ("est_slip", "rad"),
 )
-_NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0)
+_NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0, math.nan)
 _INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held",
                 "pipeline_healthy", "faults_active",
                 "est_healthy", "kf_nis_dof", "kf_accepted", "kf_rejected", "kf_lane_shift"}
@@ -404,7 +404,7 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
                        math.sqrt(est.covariance[0, 0]), math.sqrt(est.covariance[1, 1]),
                        math.sqrt(est.covariance[2, 2]), math.sqrt(est.covariance[3, 3]),
                        int(est.healthy), est.nis, est.nis_dof, est.accepted, est.rejected,
-                       est.lane_shift)
+                       est.lane_shift, est.slip)
         # truth error to the target: the centre of the real lane that the perceived D_o points to
         lateral_error = math.nan
         if math.isfinite(plan.d_o):

@@ -23,7 +23,8 @@ ROAD = Road(RoadSpec(lanes=3, lane_width_m=3.5))
 
 
 def _filter(**settings):
-    return LaneKalmanFilter(RIG, VP.wheelbase_m, VP.cg_to_rear_m, LaneFilterSettings(**settings))
+    return LaneKalmanFilter(RIG, VP.wheelbase_m, VP.cg_to_rear_m, LaneFilterSettings(**settings),
+                            VP.sideslip_gradient)
 
 
 def _percept(d=5.0, heading=0.0):
@@ -43,7 +44,7 @@ def test_steady_state_gain_matches_dlqe():
     R = np.zeros((12, 12))
     for i, line in enumerate(lines):
         R[2 * i:2 * i + 2, 2 * i:2 * i + 2] = line.R
-    L, P, _ = control.dlqe(F, np.eye(4), H, kf.kf.Q, R)
+    L, P, _ = control.dlqe(F, np.eye(5), H, kf.kf.Q, R)
     # dlqe's gain is the predictor form A K of the filter's update gain K
     assert np.allclose(F @ kf.kf.K, L, atol=1e-6, rtol=0)
     assert np.allclose(kf.kf.P_prior, P, atol=1e-9, rtol=1e-5)
@@ -95,6 +96,44 @@ def test_consistency_on_long_noisy_runs(name):
     assert (per_state <= 1.5).all(), per_state
     if name == "curved-highway":  # every state exercised: close to 1 each
         assert (per_state >= 0.5).all(), per_state
+
+
+@pytest.mark.parametrize("plant", ["dynamic", "nonlinear"])
+def test_the_slip_state_keeps_the_filter_consistent_on_tyre_plants(plant):
+    """The tyres' side slip is not the kinematic bicycle's; without the slip correction b
+    the offset and heading errors are many standard deviations (NEES 8-33 per state
+    measured), with it consistent as on the kinematic plant."""
+    from hybrid_drive.analysis.metrics import estimation_metrics
+    from hybrid_drive.sim.vehicle import PlantSettings
+
+    sim = SimSettings(plant=PlantSettings(model=plant))
+    nees = {}
+    for q in (0.0, LaneFilterSettings().q_slip_rad):
+        results = [simulate(BUILTIN_SCENARIOS["curved-highway"], make_controller("nmpc"),
+                            seed=seed, settings=sim, perception=make_perception("noisy"),
+                            estimator=_filter(q_slip_rad=q)) for seed in range(3)]
+        z2 = np.concatenate([_normalised_errors(r.log)[20:] for r in results])
+        nees[q] = np.nanmean(z2, axis=0)
+        if q:
+            for r in results:
+                assert estimation_metrics(r.log)["nis_in_bounds_fraction"] >= 0.9
+                assert estimation_metrics(r.log)["estimate_rms_offset_m"] < 0.03
+                assert r.lane_departures == 0
+    assert (nees[LaneFilterSettings().q_slip_rad][:2] <= 1.5).all(), nees
+    assert (nees[0.0][:2] > 3.0).all(), nees
+
+
+def test_the_tyre_side_slip_model_is_the_linear_tyres_steady_state():
+    kf = LaneKalmanFilter(RIG, VP.wheelbase_m, VP.cg_to_rear_m,
+                          LaneFilterSettings(side_slip="tyre"), VP.sideslip_gradient)
+    v, r = 20.0, 0.1
+    assert kf.side_slip(v, r, 0.3) == pytest.approx(
+        VP.cg_to_rear_m * r / v - VP.sideslip_gradient * v * r)
+    # below 1 m/s the kinematic one, from the steering angle
+    assert kf.side_slip(0.5, r, 0.1) == pytest.approx(
+        math.atan(VP.cg_to_rear_m * math.tan(0.1) / VP.wheelbase_m))
+    with pytest.raises(ValueError, match="sideslip_gradient"):
+        LaneKalmanFilter(RIG, VP.wheelbase_m, VP.cg_to_rear_m, None, -0.01)
 
 
 def test_a_lane_change_does_not_jump_the_estimate():
@@ -210,7 +249,7 @@ def test_garbage_cannot_restart_the_filter_and_true_lines_relock_it():
     for _ in range(40):
         kf.step(good, 11.0, 0.0, 0.0, 0.05)
     kf.kf.x[0] += 1.0
-    kf.kf.P = np.diag([1e-4, 1e-6, 1e-4, 1e-10])
+    kf.kf.P = np.diag([1e-4, 1e-6, 1e-4, 1e-10, 1e-8])
     restarts = []
     for _ in range(30):
         kf.step(good, 11.0, 0.0, 0.0, 0.05)
@@ -227,6 +266,8 @@ def test_garbage_cannot_restart_the_filter_and_true_lines_relock_it():
     ({"window_ticks": 0}, "window_ticks"),
     ({"relock_ticks": True}, "relock_ticks"),
     ({"relock_offset_m": 0.0}, "relock_offset_m"),
+    ({"q_slip_rad": -1e-3}, "q_slip_rad"),
+    ({"side_slip": "magic"}, "side_slip"),
 ])
 def test_settings_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -47,6 +47,19 @@ def test_dynamic_steady_state_yaw_rate_has_the_understeer_gradient():
     assert p.understeer_gradient == pytest.approx(k_us)
 
 
+def test_dynamic_steady_state_side_slip_has_the_sideslip_gradient():
+    """beta = l_r kappa - k_beta a_y at the CG of the linear-tyre car in a steady curve; the
+    kinematic bicycle's atan(l_r tan(delta) / L) has the opposite sign at 20 m/s."""
+    p = VehicleParams()
+    v, delta = 20.0, 0.02
+    car = _car("dynamic", speed=v, steer=delta)
+    car.advance(delta, v, 1000)
+    r = car.state[YAW_RATE]
+    beta = math.atan2(car.state[LAT_VEL], car.state[SPEED])
+    assert beta == pytest.approx(p.cg_to_rear_m * r / v - p.sideslip_gradient * v * r, rel=5e-3)
+    assert beta < 0 < math.atan(p.cg_to_rear_m * math.tan(delta) / p.wheelbase_m)
+
+
 def test_the_kinematic_plant_with_understeer_turns_as_the_tyre_model_in_a_steady_curve():
     v, delta = 20.0, 0.02
     cars = {}
