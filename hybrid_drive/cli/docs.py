@@ -170,7 +170,7 @@ def add_commands(sub) -> None:
     w.add_argument("--metric", nargs="+", required=True, metavar="LABEL=COLUMN:AGG",
                    help="a table column: its label, the results' column and count, sum, "
                         "median, mean, min, max or share")
-    w.add_argument("--where", nargs="+", default=[], metavar="COLUMN=VALUE",
+    w.add_argument("--where", nargs="+", action="extend", default=[], metavar="COLUMN=VALUE",
                    help="only the rows whose column has this value (its text)")
     _page_flags(w)
     w.set_defaults(func=_cmd_docs_sweep)

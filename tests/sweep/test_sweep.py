@@ -333,3 +333,15 @@ def test_a_docs_table_aggregates_the_sweeps_rows(local_sweep, tmp_path):
                     where={"speed": "1"})
     with pytest.raises(DocsError, match="expected LABEL=COLUMN:AGG"):
         parse_metric("runs=run_index:mode")
+
+
+def test_repeated_where_flags_all_filter():
+    """``--where a=1 --where b=2`` keeps both conditions (the last one used to replace the
+    others, so a page's table said it was filtered by scenario when it was not)."""
+    from hybrid_drive.cli import build_parser
+
+    args = build_parser().parse_args(
+        ["docs", "sweep", "--results", "r", "--by", "controller", "--metric", "n=run_index:count",
+         "--where", "scenario=curved-highway", "--where", "controller=nmpc", "seed=0",
+         "--page", "p.md", "--block", "b"])
+    assert args.where == ["scenario=curved-highway", "controller=nmpc", "seed=0"]
