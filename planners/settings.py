@@ -114,12 +114,18 @@ class LMPCSettings(MPCSettings):
 
     Attributes
     ----------
+    step_s : float
+        0.15 s by default, a 3 s horizon as the NMPC's: with 2 s its lane changes at 60 km/h
+        on noisy perception overshot into the road edge on the tyre plants (7 of 12 navigation
+        changes, 3 seeds on the dynamic and the dry Fiala plant; 0 with 3 s), the same 20
+        steps (docs/plants.md).
     max_lateral_accel_mps2 : float
         1.5 m/s^2 by default: with the shared 2.5 m/s^2 its lane changes at 60 km/h overshoot
         by a metre on a dynamic plant (the car turns in later than the model) and leave the
         road (docs/plants.md).
     """
 
+    step_s: float = 0.15
     max_lateral_accel_mps2: float = 1.5
 
 

@@ -30,8 +30,9 @@ BENCH_ROWS = (
      "exact labels of three views / the basic cognitive map from them, per tick"),
     (("kf_step_us",), "one step of the lane-state Kalman filter"),
     (("nmpc_solve_ms_median", "nmpc_solve_ms_p99"),
-     "fast NMPC (real-time iteration), every tick of a closed-loop `paper-a` run, 20 x 0.1 s "
-     "horizon (targets 0.3 / 1 ms)"),
+     "fast NMPC (real-time iteration), every tick of a closed-loop `paper-a` run (targets "
+     "0.3 / 1 ms)"),
+    (("mpc_horizon",), "the NMPC's and the linear MPC's horizon: steps x step"),
     (("nmpc_ipopt_ms_median", "nmpc_speedup_vs_ipopt"),
      "the same NMPC with IPOPT (the reference), and the fast one's speed-up over it"),
     (("lmpc_solve_ms_median",), "OSQP linear MPC, same horizon (target 0.1 ms)"),
