@@ -176,6 +176,14 @@ class LaneKalmanFilter:
                                      s.q_slip_rad]))
         self.reset()
 
+    @classmethod
+    def of(cls, rig: CameraRig, vehicle, settings: LaneFilterSettings | None = None
+           ) -> "LaneKalmanFilter":
+        """The filter for ``vehicle`` (:class:`~hybrid_drive.vehicle_params.VehicleParams`):
+        its geometry and sideslip gradient."""
+        return cls(rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m, settings,
+                   vehicle.sideslip_gradient)
+
     # --- life cycle --------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Forget everything; the next tick with lines initialises the state."""

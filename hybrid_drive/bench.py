@@ -214,9 +214,7 @@ def _replayed_ticks(pipe, scenario, records, frames, log, repeats: int) -> dict:
     from .types import SPEED, STEER, YAW_RATE, NavCommand
 
     ticks, rest = [], []
-    pipe.estimator = LaneKalmanFilter(pipe.rig, pipe.vehicle.wheelbase_m,
-                                      pipe.vehicle.cg_to_rear_m,
-                                      sideslip_gradient=pipe.vehicle.sideslip_gradient)
+    pipe.estimator = LaneKalmanFilter.of(pipe.rig, pipe.vehicle)
     for _ in range(repeats):
         pipe.reset(0)  # the filter too
         for k, (rec, images) in enumerate(zip(records, frames)):
@@ -319,8 +317,7 @@ def _kf_step_us(repeats: int) -> float:
     vp = SimSettings().vehicle
     rig = CameraRig()
     percept = exact_labels(Scene.at(Road(RoadSpec(lanes=3)), 100.0, 5.0, 0.02), rig)
-    kf = LaneKalmanFilter(rig, vp.wheelbase_m, vp.cg_to_rear_m,
-                          sideslip_gradient=vp.sideslip_gradient)
+    kf = LaneKalmanFilter.of(rig, vp)
     for _ in range(50):
         kf.step(percept, 11.0, 0.01, 0.005, 0.05)
     return _median_us(lambda: kf.step(percept, 11.0, 0.01, 0.005, 0.05), 500, repeats)

@@ -53,9 +53,7 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
 
         settings = dataclasses.replace(
             settings, pixel_sigma_px=validation_pixel_sigma(perception.model))
-    vehicle = config.vehicle
-    return LaneKalmanFilter(perception.rig, vehicle.wheelbase_m, vehicle.cg_to_rear_m,
-                            settings, vehicle.sideslip_gradient)
+    return LaneKalmanFilter.of(perception.rig, config.vehicle, settings)
 
 
 @dataclass(frozen=True)

@@ -146,8 +146,7 @@ def drive_data(runs: int, seed_base: int, settings: PolicyTrainSettings, rng,
             recorder = _Recorder(driver, settings.recovery_sigma_rad if noisy else 0.0,
                                  settings.recovery_time_s, sim.control_dt_s, rng)
             perception = NoisyPerception()
-            kf = LaneKalmanFilter(perception.rig, vp.wheelbase_m, vp.cg_to_rear_m,
-                                  sideslip_gradient=vp.sideslip_gradient)
+            kf = LaneKalmanFilter.of(perception.rig, vp)
             simulate(BUILTIN_SCENARIOS[name], recorder, seed=seed_base + k, settings=sim,
                      perception=perception, estimator=kf)
             if recorder.x:

@@ -23,8 +23,7 @@ ROAD = Road(RoadSpec(lanes=3, lane_width_m=3.5))
 
 
 def _filter(**settings):
-    return LaneKalmanFilter(RIG, VP.wheelbase_m, VP.cg_to_rear_m, LaneFilterSettings(**settings),
-                            VP.sideslip_gradient)
+    return LaneKalmanFilter.of(RIG, VP, LaneFilterSettings(**settings))
 
 
 def _percept(d=5.0, heading=0.0):
