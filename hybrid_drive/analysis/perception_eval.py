@@ -1,7 +1,8 @@
 """Evaluation of a perception network as the paper evaluates it (sec. V-A-2).
 
-Per scene class and per condition (the rows of the paper's tables), over the labelled views of
-a data set:
+Per scene class and per condition (the rows of the paper's tables), and per view (left, middle,
+right camera) and pose ("driven" frames against the "recovery view" frames, which the data set
+makes by a viewpoint transformation of a driven frame), over the labelled views of a data set:
 
 - **Free space** (eq. 12-14 and Table "free-space detection"): the predicted free space of a
   view is the region between its two predicted boundary lines from the bottom row up to the
@@ -230,6 +231,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
     times, samples = [], []
     errors_by_class = defaultdict(list)
     classes = table.get("scene_class", np.array(["all"] * len(recording)))
+    augmented = table.get("augmented", np.zeros(len(recording), dtype=bool))
     chosen = set()
     for name in sorted(set(map(str, classes))):
         idx = np.flatnonzero(np.asarray(classes).astype(str) == name)
@@ -251,9 +253,11 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
         for col in ("scene_class", "condition"):
             if col in table:
                 keys.append((col, str(table[col][f])))
-        rows = [groups[k] for k in keys]
+        frame_rows = [groups[k] for k in keys]
+        pose = "recovery view" if bool(augmented[f]) else "driven"
         for v in range(len(VIEWS)):
             cam = cams[v]
+            rows = frame_rows + [groups[("view", VIEWS[v])], groups[("pose", pose)]]
             if lane[v] and masks[v].any():
                 pm = free_space_mask(pred.x[v], bool(pred.lane[v]), bool(pred.obstacle[v]), cam,
                                      max_range_m)
@@ -319,7 +323,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
               "max_range_m": max_range_m, "frame_ms_median": 1e3 * frame_s,
               "frame_rate_fps": 1.0 / frame_s if frame_s > 0 else math.inf,
               "overall": groups[("overall", "all")].summary(thresholds)}
-    for col in ("scene_class", "condition"):
+    for col in ("scene_class", "condition", "view", "pose"):
         rows = {k[1]: g.summary(thresholds) for k, g in sorted(groups.items()) if k[0] == col}
         report[f"by_{col}"] = rows
     report["errors"] = {k: [float(e) for e in v] for k, v in errors_by_class.items()}
@@ -364,7 +368,7 @@ def markdown_tables(report: dict) -> str:
     for title, keys, names in sections:
         lines += [f"**{title}**", "", "| rows | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
-        for group in ("by_scene_class", "by_condition"):
+        for group in ("by_scene_class", "by_condition", "by_view", "by_pose"):
             for name, row in report.get(group, {}).items():
                 lines.append(f"| {name} | " + " | ".join(pct(row[k]) for k in keys) + " |")
         lines.append("| **all** | " + " | ".join(pct(report["overall"][k]) for k in keys) + " |")

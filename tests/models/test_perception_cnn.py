@@ -256,6 +256,12 @@ def test_evaluation_of_perfect_answers(unseen_frames):
     assert set(report["by_scene_class"]) == {"highway", "moderate_urban", "heavy_urban"}
     assert len(report["by_condition"]) == 7 and len(samples) == 9
     assert samples[0][1].shape == (240, 960, 3)
+    # each view and each pose is one row; their boundaries add up to the whole set's
+    assert set(report["by_view"]) == {"left", "middle", "right"}
+    assert set(report["by_pose"]) <= {"driven", "recovery view"}
+    for group in ("by_view", "by_pose"):
+        assert sum(r["boundaries_true"] for r in report[group].values()) == overall[
+            "boundaries_true"]
 
 
 # --- training ----------------------------------------------------------------------------
