@@ -60,7 +60,8 @@ class UnknownControllerError(ValueError):
 def _driver(ctx: ControllerContext):
     from .sim.driver import DriverModel
 
-    return DriverModel(ctx.vehicle.max_steer_rad, None, ctx.config.driver_overrides)
+    return DriverModel(ctx.vehicle.max_steer_rad, None, ctx.config.driver_overrides,
+                       ctx.vehicle.wheelbase_m)
 
 
 def _driver_nominal(ctx: ControllerContext):
@@ -70,7 +71,8 @@ def _driver_nominal(ctx: ControllerContext):
     driver can come in DTW and Frechet distance."""
     from .sim.driver import DriverModel, DriverParams
 
-    return DriverModel(ctx.vehicle.max_steer_rad, DriverParams(noise_radps=0.0))
+    return DriverModel(ctx.vehicle.max_steer_rad, DriverParams(noise_radps=0.0),
+                       wheelbase_m=ctx.vehicle.wheelbase_m)
 
 
 def _nmpc(ctx: ControllerContext):

@@ -40,7 +40,17 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   simulator's steering wheel; those do not carry over to road-wheel angles on another car, so the
   nominal gains here are tuned for a well-damped loop on the default car at 40-80 km/h, and
   scaled with speed as (v_ref / v) so that the loop's bandwidth stays near constant (drivers
-  adapt their gain to speed).
+  adapt their gain to speed),
+* and divided by the car's yaw-rate gain as the driver feels it: a human operator adapts the
+  gain to the controlled element so that the loop's crossover frequency stays put (McRuer &
+  Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
+  it sees, r = d(heading)/dt + v kappa (the view turning against the road), with the
+  kinematic car's yaw rate of its own wheel angle, v tan(delta) / L, in a least-squares ratio
+  with exponential forgetting (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic
+  car the ratio is 1 and nothing changes; an understeering car (the tyre plants: 0.6-0.7 of
+  the kinematic yaw rate at 80 km/h) gets the steering its curves need. Without adaptation
+  the nominal gains leave the loop too weak there, and it swings across the lane in the
+  curves of ``curved-highway``.
 """
 
 from __future__ import annotations
@@ -56,6 +66,13 @@ from ..types import ControlObservation, SteeringCommand
 
 #: Speed at which the nominal gains apply [m/s] (40 km/h, the paper's test speed).
 REFERENCE_SPEED_MPS = 40.0 / 3.6
+#: Memory of the felt yaw-rate gain: time constant of its exponential forgetting [s].
+YAW_GAIN_MEMORY_S = 3.0
+#: Weight of the prior gain 1, as the squared kinematic yaw rate it equals over 1 s
+#: [(rad/s)^2 s]: evidence from yaw rates above about 0.03 rad/s outweighs it.
+YAW_GAIN_PRIOR = 0.03 ** 2
+#: Range of the felt yaw-rate gain (relative to the kinematic car's).
+YAW_GAIN_RANGE = (0.4, 1.5)
 
 
 @dataclass(frozen=True)
@@ -154,13 +171,17 @@ class DriverModel:
     overrides : dict, optional
         :class:`DriverParams` fields set on top of the fixed or drawn driver (a sweep's
         ``driver.*`` parameters); a bad name or value raises ``ValueError``.
+    wheelbase_m : float, optional
+        The car's wheelbase [m]: with it the driver adapts its gains to the yaw-rate gain it
+        feels (module notes); None: no adaptation.
     """
 
     name = "driver"
 
     def __init__(self, max_steer: float, params: DriverParams | None = None,
-                 overrides: dict | None = None) -> None:
+                 overrides: dict | None = None, wheelbase_m: float | None = None) -> None:
         self.max_steer = max_steer
+        self.wheelbase_m = wheelbase_m
         self.fixed_params = params
         self.overrides = dict(overrides or {})
         unknown = sorted(set(self.overrides) - {f.name for f in fields(DriverParams)})
@@ -182,6 +203,25 @@ class DriverModel:
         self._plan_offset = 0.0  # planned position relative to the target at the plan's start
         self._plan_duration = 1.0
         self._started = False
+        self._last_heading: float | None = None
+        self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
+        self.yaw_gain = 1.0
+
+    def _feel_yaw_gain(self, obs: ControlObservation, v: float) -> None:
+        """Update :attr:`yaw_gain`, the least-squares ratio of the felt to the kinematic yaw
+        rate with forgetting (module notes)."""
+        heading, kappa = obs.lane.heading, obs.lane.curvature
+        last, self._last_heading = self._last_heading, heading
+        if last is None or not (math.isfinite(heading) and math.isfinite(last)
+                                and math.isfinite(kappa)):
+            return
+        felt = (heading - last) / obs.dt + v * kappa
+        kinematic = v * math.tan(obs.steer) / self.wheelbase_m
+        keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
+        self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt
+        self._gain_sums[1] = keep * self._gain_sums[1] + kinematic * kinematic * obs.dt
+        gain = (YAW_GAIN_PRIOR + self._gain_sums[0]) / (YAW_GAIN_PRIOR + self._gain_sums[1])
+        self.yaw_gain = min(max(gain, YAW_GAIN_RANGE[0]), YAW_GAIN_RANGE[1])
 
     def _planned(self, t: float) -> float:
         """Planned lateral position relative to the target lane centre at time ``t`` [m]."""
@@ -219,7 +259,9 @@ class DriverModel:
         theta_n, theta_f = self._seen.popleft()
         if self._prev is None:
             self._prev = (theta_n, theta_f)
-        scale = REFERENCE_SPEED_MPS / v
+        if self.wheelbase_m is not None:
+            self._feel_yaw_gain(obs, v)
+        scale = REFERENCE_SPEED_MPS / v / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n
         rate = scale * rate + p.noise_radps * float(self._rng.standard_normal())
