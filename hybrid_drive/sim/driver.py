@@ -44,9 +44,9 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
 * and divided by the car's yaw-rate gain as the driver feels it: a human operator adapts the
   gain to the controlled element so that the loop's crossover frequency stays put (McRuer &
   Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
-  it sees, r = d(heading)/dt + v kappa (the view turning against the road), with the
-  kinematic car's yaw rate of its own wheel angle, v tan(delta) / L, in a least-squares ratio
-  with exponential forgetting (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic
+  it feels (the cognitive map's measured yaw rate) with the kinematic car's yaw rate of its
+  own wheel angle, v tan(delta) / L, in a least-squares ratio with exponential forgetting
+  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic
   car the ratio is 1 and nothing changes; an understeering car (the tyre plants: 0.6-0.7 of
   the kinematic yaw rate at 80 km/h) gets the steering its curves need. Without adaptation
   the nominal gains leave the loop too weak there, and it swings across the lane in the
@@ -203,19 +203,15 @@ class DriverModel:
         self._plan_offset = 0.0  # planned position relative to the target at the plan's start
         self._plan_duration = 1.0
         self._started = False
-        self._last_heading: float | None = None
         self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
         self.yaw_gain = 1.0
 
     def _feel_yaw_gain(self, obs: ControlObservation, v: float) -> None:
         """Update :attr:`yaw_gain`, the least-squares ratio of the felt to the kinematic yaw
         rate with forgetting (module notes)."""
-        heading, kappa = obs.lane.heading, obs.lane.curvature
-        last, self._last_heading = self._last_heading, heading
-        if last is None or not (math.isfinite(heading) and math.isfinite(last)
-                                and math.isfinite(kappa)):
+        felt = obs.cmap.yaw_rate
+        if not math.isfinite(felt):
             return
-        felt = (heading - last) / obs.dt + v * kappa
         kinematic = v * math.tan(obs.steer) / self.wheelbase_m
         keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
         self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt

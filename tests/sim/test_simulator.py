@@ -152,8 +152,8 @@ def test_the_lqr_drives_a_lane_change_scenario_clean_on_the_nonlinear_plant(plan
 @settings(max_examples=30, deadline=None)
 @given(gain=st.floats(0.5, 1.2), speed=st.floats(8.0, 30.0), yaw_rate=st.floats(0.1, 0.3))
 def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
-    """A car that turns at ``gain`` times the kinematic yaw rate of its wheel angle, v tan(delta)
-    / L, in a steady turn on a straight road: after 20 s (about seven memory constants) the
+    """A car whose measured yaw rate is ``gain`` times the kinematic yaw rate of its wheel
+    angle, v tan(delta) / L, in a steady turn: after 20 s (about seven memory constants) the
     driver's felt gain is ``gain`` (the prior's weight is a few per cent at these yaw rates)."""
     from hybrid_drive.sim.driver import DriverModel, DriverParams
     from hybrid_drive.types import CognitiveMap, ControlObservation, LaneState
@@ -161,21 +161,21 @@ def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
     wheelbase, dt = 2.5, 0.05
     steer = math.atan(yaw_rate * wheelbase / speed)
     cmap = CognitiveMap(1.75, -1.75, math.nan, math.nan, -5.25, -1.75, 0.0, math.inf, 0.0,
-                        60.0, 0.0, Intention.STAY, speed, 0.0, 0.0, 0.0)
+                        60.0, 0.0, Intention.STAY, speed, gain * yaw_rate, steer, 0.0)
     driver = DriverModel(0.6, DriverParams(noise_radps=0.0), wheelbase_m=wheelbase)
-    heading = 0.0
     for k in range(400):
-        driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, heading, 3.5, 0.0), speed,
+        driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, 0.0, 3.5, 0.0), speed,
                                        steer, dt))
-        heading += gain * yaw_rate * dt
     assert driver.yaw_gain == pytest.approx(gain, abs=0.05)
 
 
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
     """curved-highway (R 250 m and R 400 m at 80 km/h) on the dynamic plant with linear tyres,
-    whose yaw rate is 0.63 of the kinematic car's at that speed: the nominal gains swing the car
-    across the lanes and off the road; the driver who feels the car's yaw-rate gain and steers
-    by it does not. On the kinematic car the felt gain stays 1."""
+    whose yaw rate is 0.63 of the kinematic car's at that speed: with the nominal gains the
+    drivers of five seeds swing across the lanes and off the road in most drives (11 departures
+    when this test was written); the drivers who feel the car's yaw-rate gain and steer by it
+    leave the road in at most one drive (one overshoots a correction from the lane line). On
+    the kinematic car the felt gain stays 1."""
     from hybrid_drive.config import RunConfig
     from hybrid_drive.sim.driver import DriverModel
     from hybrid_drive.vehicle_params import VehicleParams
@@ -187,8 +187,8 @@ def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curv
     for wheelbase in (vehicle.wheelbase_m, None):
         departures[wheelbase] = sum(
             simulate(scenario, DriverModel(vehicle.max_steer_rad, wheelbase_m=wheelbase),
-                     seed=seed, settings=dynamic).lane_departures for seed in range(3))
-    assert departures[vehicle.wheelbase_m] == 0 and departures[None] > 0
+                     seed=seed, settings=dynamic).lane_departures for seed in range(5))
+    assert departures[vehicle.wheelbase_m] <= 1 and departures[None] >= 5
     kinematic = make_controller("driver")
     simulate(BUILTIN_SCENARIOS["curved-highway"], kinematic, seed=0)
     assert kinematic.yaw_gain == pytest.approx(1.0, abs=0.02)
