@@ -2,7 +2,9 @@
 
 Data (sec. V-B: the simulator "augments the data of driver behaviors"): the built-in scenarios
 driven by human-like drivers, half sampled per run from the population
-(:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver,
+(:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver, each adapting to
+the car's yaw-rate gain as the ``driver`` controller does, on the kinematic and the two tyre
+plants in turn,
 with noisy perception and the lane-state filter (the loop the policy will drive in), seeds
 disjoint from the evaluation's (from 1000). Recovery data: in ``recovery_fraction`` of the
 runs an Ornstein-Uhlenbeck disturbance is added to the executed steering while the label stays
@@ -23,13 +25,14 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from hybrid_drive._checks import require_int_at_least, require_positive
+from hybrid_drive.sim.vehicle import VEHICLE_MODELS
 
 from .fitting import fit
 from .lstm_policy import D_O_FEATURE, N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
@@ -61,6 +64,11 @@ class PolicyTrainSettings:
         Stationary standard deviation of the disturbance [rad].
     recovery_time_s : float
         Its correlation time [s].
+    plants : tuple of str
+        Plants the drives are driven on, in turn (``plant.model`` values: kinematic, dynamic,
+        nonlinear): the policy then learns the steering of an understeering car as well as
+        the kinematic one's (its features carry the measured yaw rate and wheel angle, from
+        which the car's response can be read).
     lane_change_weight : float
         Weight in the loss of a window whose last map has |D_o| above
         ``lane_change_offset_m`` (a lane change under way: about 12 % of the ticks) relative
@@ -79,6 +87,7 @@ class PolicyTrainSettings:
     recovery_fraction: float = 0.5
     recovery_sigma_rad: float = 0.01
     recovery_time_s: float = 0.5
+    plants: tuple = VEHICLE_MODELS
     lane_change_weight: float = 1.0
     lane_change_offset_m: float = 0.5
     epochs: int = 12
@@ -97,6 +106,10 @@ class PolicyTrainSettings:
         require_positive(self, ("recovery_sigma_rad", "recovery_time_s", "learning_rate",
                                 "lane_change_weight", "lane_change_offset_m"), "train policy ")
         require_int_at_least(self, ("seed",), 0, "train policy ")
+        if not self.plants or any(p not in VEHICLE_MODELS for p in self.plants):
+            raise ValueError(f"train policy plants must be some of {VEHICLE_MODELS}, got "
+                             f"{self.plants!r}")
+        object.__setattr__(self, "plants", tuple(self.plants))
 
 
 class _Recorder:
@@ -134,15 +147,17 @@ def drive_data(runs: int, seed_base: int, settings: PolicyTrainSettings, rng,
     from hybrid_drive.sim import BUILTIN_SCENARIOS, NoisyPerception, SimSettings, simulate
     from hybrid_drive.sim.driver import DriverModel, DriverParams, sample_driver
 
-    sim = SimSettings()
-    vp = sim.vehicle
+    base = SimSettings()
+    vp = base.vehicle
     out = []
     for k in range(runs):
-        for name in TRAIN_SCENARIOS:
+        for i, name in enumerate(TRAIN_SCENARIOS):
+            plant = settings.plants[(k + i) % len(settings.plants)]
+            sim = replace(base, plant=replace(base.plant, model=plant))
             noisy = rng.random() < settings.recovery_fraction
             params = (sample_driver(rng) if rng.random() < settings.sampled_driver_fraction
                       else DriverParams())
-            driver = DriverModel(vp.max_steer_rad, params)
+            driver = DriverModel(vp.max_steer_rad, params, wheelbase_m=vp.wheelbase_m)
             recorder = _Recorder(driver, settings.recovery_sigma_rad if noisy else 0.0,
                                  settings.recovery_time_s, sim.control_dt_s, rng)
             perception = NoisyPerception()

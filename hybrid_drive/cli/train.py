@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..models.settings import ARCHITECTURES, PRECISIONS
+from ..sim.vehicle import VEHICLE_MODELS
 from ._common import InputError, Parser, build, non_negative_int, positive_int, require_suffix
 
 
@@ -13,7 +14,7 @@ def _cmd_train_policy(args) -> int:
 
     settings = build(PolicyTrainSettings, runs_per_scenario=args.runs, epochs=args.epochs,
                      seed=args.seed, recovery_fraction=args.recovery_fraction,
-                     lane_change_weight=args.lane_change_weight)
+                     lane_change_weight=args.lane_change_weight, plants=tuple(args.plants))
     require_suffix(args.out, ".pt")
     report = train_policy(args.out, settings, resume=args.resume, progress=not args.quiet)
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {report['train_windows']} "
@@ -83,6 +84,8 @@ def add_commands(sub) -> None:
     tp.add_argument("--lane-change-weight", type=float, default=1.0,
                     help="loss weight of the windows in a lane change, |D_o| > 0.5 m "
                          "(default 1.0)")
+    tp.add_argument("--plants", nargs="+", choices=VEHICLE_MODELS, default=list(VEHICLE_MODELS),
+                    help="plants the drives are driven on, in turn (default: all three)")
     tp.add_argument("--seed", type=non_negative_int, default=0)
     tp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tp.add_argument("--quiet", action="store_true", help="no progress bars")

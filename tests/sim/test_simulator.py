@@ -172,10 +172,9 @@ def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
     """curved-highway (R 250 m and R 400 m at 80 km/h) on the dynamic plant with linear tyres,
     whose yaw rate is 0.63 of the kinematic car's at that speed: with the nominal gains the
-    drivers of five seeds swing across the lanes and off the road in most drives (11 departures
-    when this test was written); the drivers who feel the car's yaw-rate gain and steer by it
-    leave the road in at most one drive (one overshoots a correction from the lane line). On
-    the kinematic car the felt gain stays 1."""
+    drivers of five seeds swing across the lanes and off the road in most drives; the drivers
+    who feel the car's yaw-rate gain and steer by it leave the road in at most one drive (one
+    overshoots a correction from the lane line). On the kinematic car the felt gain stays 1."""
     from hybrid_drive.config import RunConfig
     from hybrid_drive.sim.driver import DriverModel
     from hybrid_drive.vehicle_params import VehicleParams
