@@ -162,3 +162,21 @@ def test_lane_change_windows_weigh_more_in_the_loss():
     assert sample_weights(x, PolicyTrainSettings()).tolist() == [1.0] * 4
     with pytest.raises(ValueError, match="lane_change_weight"):
         PolicyTrainSettings(lane_change_weight=0.0)
+
+
+def test_training_drives_on_each_plant_in_turn(monkeypatch):
+    """The drives go round the plants named in the settings; an unknown plant is refused."""
+    from hybrid_drive.models import train_policy as tp
+
+    with pytest.raises(ValueError, match="plants"):
+        tp.PolicyTrainSettings(plants=("kinematic", "magic"))
+    seen = []
+
+    def record(scenario, controller, seed, settings, **kwargs):
+        seen.append(settings.plant.model)
+
+    monkeypatch.setattr("hybrid_drive.sim.simulate", record)
+    tp.drive_data(1, 0, tp.PolicyTrainSettings(plants=("kinematic", "dynamic")),
+                  np.random.default_rng(0))
+    assert len(seen) == len(tp.TRAIN_SCENARIOS)
+    assert seen[:4] == ["kinematic", "dynamic", "kinematic", "dynamic"]
