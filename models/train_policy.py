@@ -2,17 +2,16 @@
 
 Data (sec. V-B: the simulator "augments the data of driver behaviors"): the built-in scenarios
 driven by human-like drivers, half sampled per run from the population
-(:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver, each adapting to
-the car's yaw-rate gain as the ``driver`` controller does, on the kinematic and the two tyre
-plants in turn,
-with noisy perception and the lane-state filter (the loop the policy will drive in), seeds
-disjoint from the evaluation's (from 1000). Recovery data: in ``recovery_fraction`` of the
-runs an Ornstein-Uhlenbeck disturbance is added to the executed steering while the label stays
-the driver's own command, so the data hold the driver's corrections from states a clean
-demonstration never visits (a policy trained without it drifts: docs/lstm.md quotes the
-measurement). Each tick gives C^t (:func:`~hybrid_drive.models.lstm_policy.features`) and the
-driver's command; a sample is the window of the 20 maps up to a tick (the first map repeated
-before the start, as in the loop).
+(:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver, each adapting to the
+car's yaw-rate gain as the ``driver`` controller does, on the kinematic and the two tyre plants
+in turn (``plants``), with noisy perception and the lane-state filter (the loop the policy will
+drive in), seeds disjoint from the evaluation's (from 1000). Recovery data: in
+``recovery_fraction`` of the runs an Ornstein-Uhlenbeck disturbance is added to the executed
+steering while the label stays the driver's own command, so the data hold the driver's
+corrections from states a clean demonstration never visits (a policy trained without it drifts:
+docs/lstm.md quotes the measurement). Each tick gives C^t
+(:func:`~hybrid_drive.models.lstm_policy.features`) and the driver's command; a sample is the
+window of the 20 maps up to a tick (the first map repeated before the start, as in the loop).
 
 Training: Adam, mean squared error of the steering angle, validation on held-out runs each
 epoch, early stopping, a checkpoint every epoch that ``--resume`` continues from, the seed of
@@ -35,6 +34,7 @@ from hybrid_drive._checks import require_int_at_least, require_positive
 from hybrid_drive.sim.vehicle import VEHICLE_MODELS
 
 from .fitting import fit
+from .settings import POLICY_PLANTS, POLICY_RUNS
 from .lstm_policy import D_O_FEATURE, N_FEATURES, SEQUENCE_LENGTH, LSTMPolicy, features
 
 #: Scenarios the data come from (all built-ins).
@@ -66,9 +66,12 @@ class PolicyTrainSettings:
         Its correlation time [s].
     plants : tuple of str
         Plants the drives are driven on, in turn (``plant.model`` values: kinematic, dynamic,
-        nonlinear): the policy then learns the steering of an understeering car as well as
-        the kinematic one's (its features carry the measured yaw rate and wheel angle, from
-        which the car's response can be read).
+        nonlinear; a plant named twice gets twice the drives): the policy then learns the
+        steering of an understeering car as well as the kinematic one's (its features carry
+        the measured yaw rate and wheel angle, from which the car's response can be read).
+        The default drives half the runs on the kinematic bicycle, the built-in scenarios'
+        plant: with a third, the policy steered the kinematic car in long curves as it would
+        an understeering one, inside the lane (docs/lstm.md).
     lane_change_weight : float
         Weight in the loss of a window whose last map has |D_o| above
         ``lane_change_offset_m`` (a lane change under way: about 12 % of the ticks) relative
@@ -81,13 +84,13 @@ class PolicyTrainSettings:
     seed : int
     """
 
-    runs_per_scenario: int = 10
+    runs_per_scenario: int = POLICY_RUNS
     validation_runs_per_scenario: int = 2
     sampled_driver_fraction: float = 0.5
     recovery_fraction: float = 0.5
     recovery_sigma_rad: float = 0.01
     recovery_time_s: float = 0.5
-    plants: tuple = VEHICLE_MODELS
+    plants: tuple = POLICY_PLANTS
     lane_change_weight: float = 1.0
     lane_change_offset_m: float = 0.5
     epochs: int = 12

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..models.settings import ARCHITECTURES, PRECISIONS
+from ..models.settings import ARCHITECTURES, POLICY_PLANTS, POLICY_RUNS, PRECISIONS
 from ..sim.vehicle import VEHICLE_MODELS
 from ._common import InputError, Parser, build, non_negative_int, positive_int, require_suffix
 
@@ -76,16 +76,17 @@ def add_commands(sub) -> None:
     tsub = p.add_subparsers(dest="train_command", required=True, parser_class=Parser)
     tp = tsub.add_parser("policy", help="the LSTM steering policy from driver-model data")
     tp.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
-    tp.add_argument("--runs", type=positive_int, default=10,
-                    help="training drives per built-in scenario (default 10)")
+    tp.add_argument("--runs", type=positive_int, default=POLICY_RUNS,
+                    help=f"training drives per built-in scenario (default {POLICY_RUNS})")
     tp.add_argument("--epochs", type=positive_int, default=12, help="most epochs (default 12)")
     tp.add_argument("--recovery-fraction", type=float, default=0.5,
                     help="share of drives with the steering disturbance (default 0.5)")
     tp.add_argument("--lane-change-weight", type=float, default=1.0,
                     help="loss weight of the windows in a lane change, |D_o| > 0.5 m "
                          "(default 1.0)")
-    tp.add_argument("--plants", nargs="+", choices=VEHICLE_MODELS, default=list(VEHICLE_MODELS),
-                    help="plants the drives are driven on, in turn (default: all three)")
+    tp.add_argument("--plants", nargs="+", choices=VEHICLE_MODELS, default=list(POLICY_PLANTS),
+                    help="plants the drives are driven on, in turn; one named twice gets twice "
+                         f"the drives (default {' '.join(POLICY_PLANTS)})")
     tp.add_argument("--seed", type=non_negative_int, default=0)
     tp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
     tp.add_argument("--quiet", action="store_true", help="no progress bars")
