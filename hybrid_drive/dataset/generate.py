@@ -313,6 +313,8 @@ def _driving(settings: GenerateSettings, scene_class: str, condition: str,
 
     vp = sim_settings.vehicle
     if not settings.loop_controllers:
+        # no yaw-gain adaptation (wheelbase_m): these drives are on the kinematic plant,
+        # where it changes nothing, and the committed perception weights came from them
         return DriverModel(vp.max_steer_rad, sample_driver(rng)), TruthPerception(
             settings.rig), None
     from ..config import RunConfig

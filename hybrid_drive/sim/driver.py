@@ -46,11 +46,12 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
   it feels (the cognitive map's measured yaw rate) with the kinematic car's yaw rate of its
   own wheel angle, v tan(delta) / L, in a least-squares ratio with exponential forgetting
-  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic
-  car the ratio is 1 and nothing changes; an understeering car (the tyre plants: 0.6-0.7 of
-  the kinematic yaw rate at 80 km/h) gets the steering its curves need. Without adaptation
-  the nominal gains leave the loop too weak there, and it swings across the lane in the
-  curves of ``curved-highway``.
+  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic car the ratio is 1 and
+  nothing changes; an understeering car (the tyre plants: 0.6-0.7 of the kinematic yaw rate
+  at 80 km/h) gets the steering its curves need. Without adaptation the nominal gains leave
+  the loop too weak there, and it swings across the lane in the curves of
+  ``curved-highway``. The far point still sees the road ahead through the curvature at the
+  car (a constant-curvature preview), not the curvature at the far point.
 """
 
 from __future__ import annotations
