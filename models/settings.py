@@ -10,11 +10,12 @@ from dataclasses import dataclass
 ARCHITECTURES = ("rows", "paper")
 #: Arithmetic of the perception network (auto: bfloat16 where the CPU has its kernels).
 PRECISIONS = ("auto", "fp32", "bf16")
-#: Plants the LSTM's training drives go round (``plant.model`` values): the kinematic bicycle
-#: for half of them (the built-in scenarios' plant), the two tyre plants for the rest.
-POLICY_PLANTS = ("kinematic", "kinematic", "dynamic", "nonlinear")
+#: Plants the LSTM's training drives go round (``plant.model`` values): the kinematic bicycle,
+#: the built-in scenarios' plant (docs/lstm.md: a policy trained on the tyre plants too holds
+#: them but left the lane in curves on the network's reading).
+POLICY_PLANTS = ("kinematic",)
 #: Training drives per built-in scenario of the LSTM's data.
-POLICY_RUNS = 20
+POLICY_RUNS = 10
 
 
 @dataclass(frozen=True)

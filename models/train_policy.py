@@ -3,9 +3,9 @@
 Data (sec. V-B: the simulator "augments the data of driver behaviors"): the built-in scenarios
 driven by human-like drivers, half sampled per run from the population
 (:func:`~hybrid_drive.sim.driver.sample_driver`), half the nominal driver, each adapting to the
-car's yaw-rate gain as the ``driver`` controller does, on the kinematic and the two tyre plants
-in turn (``plants``), with noisy perception and the lane-state filter (the loop the policy will
-drive in), seeds disjoint from the evaluation's (from 1000). Recovery data: in
+car's yaw-rate gain as the ``driver`` controller does, on the plants of ``plants`` in turn (the
+kinematic bicycle by default), with noisy perception and the lane-state filter (the loop the
+policy will drive in), seeds disjoint from the evaluation's (from 1000). Recovery data: in
 ``recovery_fraction`` of the runs an Ornstein-Uhlenbeck disturbance is added to the executed
 steering while the label stays the driver's own command, so the data hold the driver's
 corrections from states a clean demonstration never visits (a policy trained without it drifts:
@@ -69,9 +69,9 @@ class PolicyTrainSettings:
         nonlinear; a plant named twice gets twice the drives): the policy then learns the
         steering of an understeering car as well as the kinematic one's (its features carry
         the measured yaw rate and wheel angle, from which the car's response can be read).
-        The default drives half the runs on the kinematic bicycle, the built-in scenarios'
-        plant: with a third, the policy steered the kinematic car in long curves as it would
-        an understeering one, inside the lane (docs/lstm.md).
+        The default is the kinematic bicycle alone, the built-in scenarios' plant: policies
+        trained on the tyre plants too held those plants but steered the kinematic car in
+        long curves as an understeering one (docs/lstm.md).
     lane_change_weight : float
         Weight in the loss of a window whose last map has |D_o| above
         ``lane_change_offset_m`` (a lane change under way: about 12 % of the ticks) relative

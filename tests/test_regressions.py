@@ -38,21 +38,20 @@ def test_fault_runs_that_used_to_end_in_an_incident(drive, scenario, seed, fault
 
 
 def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot(drive):
-    """paper-b seed 8: the policy's sign flips (the seed's draw) while the car closes on the
-    stopped car; the check hands over once the drift is unsafe, and with a 2 s horizon the
-    comfort envelope alone (0.8 m/s^2) is too slow from there: the car hits the stopped car.
-    The 3 s horizon of the default sees it in time: no incident, with or without the emergency
-    authority, which is not needed then. (Until the policy was retrained on the tyre plants
-    the case was paper-f seed 5, where the comfort NMPC stopped short of the car; the new
-    policy's drift under the fault is another, and that seed no longer needs the emergency.)"""
+    """paper-f seed 5: the policy's sign flips (at 13.4 s, the seed's draw) as the lane change
+    around the first stopped car begins; the check hands over once the drift is unsafe, and
+    with a 2 s horizon the comfort envelope alone (0.8 m/s^2) is too slow from there: it hit
+    the car (with the pure kinematic model), and stops short of it (with the car's
+    understeer in the model). The 3 s horizon of the default sees it in time: no incident,
+    with or without the emergency authority, which is not needed then."""
     for emergency in (True, False):
-        clean = drive("arbiter", "paper-b", 8, "policy-wrong-sign", arbiter__emergency=emergency)
+        clean = drive("arbiter", "paper-f", 5, "policy-wrong-sign", arbiter__emergency=emergency)
         assert clean.completed and clean.collisions == 0 and clean.lane_departures == 0
-    comfort = drive("arbiter", "paper-b", 8, "policy-wrong-sign", arbiter__emergency=False,
+    comfort = drive("arbiter", "paper-f", 5, "policy-wrong-sign", arbiter__emergency=False,
                     nmpc__step_s=0.1)
-    assert comfort.collisions > 0 or not comfort.completed
+    assert not comfort.completed and comfort.collisions == 0 and comfort.lane_departures == 0
     assert ArbiterSettings().emergency  # on by default
-    result = drive("arbiter", "paper-b", 8, "policy-wrong-sign", nmpc__step_s=0.1)
+    result = drive("arbiter", "paper-f", 5, "policy-wrong-sign", nmpc__step_s=0.1)
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
     log = result.log
@@ -62,4 +61,4 @@ def test_the_emergency_nmpc_clears_a_stopped_car_the_comfort_nmpc_cannot(drive):
     assert np.max(np.abs(log["lat_accel"][emergency])) <= \
         ArbiterSettings().emergency_lateral_accel_mps2 + 0.5
     # without faults the comfort plans are never refused
-    assert not np.any(drive("arbiter", "paper-b", 8, nmpc__step_s=0.1).log["diag_emergency"])
+    assert not np.any(drive("arbiter", "paper-f", 5, nmpc__step_s=0.1).log["diag_emergency"])
