@@ -28,7 +28,11 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
     """The lane-state filter by name (``kf`` or ``none``); the default is ``kf`` for noisy and
     cnn perception, ``none`` otherwise. Its settings are ``config.kf``; with ``cnn``
     perception the pixel error it assumes is the network's own validation error unless
-    ``kf.pixel_sigma_px`` is set.
+    ``kf.pixel_sigma_px`` is set, and its side-slip state is off unless ``kf.q_slip_rad`` is
+    set: in a curve the network reads the heading with a bias (about 0.02 rad in
+    curved-highway's R 250 m curve), which that state takes up as side slip instead of
+    correcting the heading, and the LSTM then drifted across the lane line there
+    (docs/lane-filter.md, "Side slip").
 
     Raises
     ------
@@ -53,6 +57,8 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
 
         settings = dataclasses.replace(
             settings, pixel_sigma_px=validation_pixel_sigma(perception.model))
+    if perception.renders and "kf.q_slip_rad" not in config.explicit:
+        settings = dataclasses.replace(settings, q_slip_rad=0.0)
     return LaneKalmanFilter.of(perception.rig, config.vehicle, settings)
 
 

@@ -78,6 +78,16 @@ def test_a_set_key_beats_the_cnn_modes_own_filter_noise():
     assert set_.estimator.settings.pixel_sigma_px == 3.0
 
 
+def test_the_cnn_mode_turns_the_side_slip_state_off_unless_it_is_set():
+    from hybrid_drive.estimators.settings import LaneFilterSettings
+
+    assert _built(perception="cnn", estimator="kf").estimator.settings.q_slip_rad == 0.0
+    assert _built(perception="noisy", estimator="kf").estimator.settings.q_slip_rad == \
+        LaneFilterSettings().q_slip_rad > 0
+    set_ = _built(perception="cnn", estimator="kf", **{"kf.q_slip_rad": 1e-3})
+    assert set_.estimator.settings.q_slip_rad == 1e-3
+
+
 @pytest.mark.parametrize("text, message", [
     ("nmpc.horizn=3", "unknown configuration key 'nmpc.horizn' (nmpc keys: horizon_steps"),
     ("mpc.horizon_steps=3", "unknown configuration key 'mpc.horizon_steps' (sections: sim"),
