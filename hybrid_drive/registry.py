@@ -61,7 +61,7 @@ def _driver(ctx: ControllerContext):
     from .sim.driver import DriverModel
 
     return DriverModel(ctx.vehicle.max_steer_rad, None, ctx.config.driver_overrides,
-                       ctx.vehicle.wheelbase_m)
+                       wheelbase_m=ctx.vehicle.wheelbase_m)
 
 
 def _driver_nominal(ctx: ControllerContext):

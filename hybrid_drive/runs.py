@@ -52,13 +52,14 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
     from .estimators import LaneKalmanFilter
 
     settings = config.kf
-    if perception.renders and "kf.pixel_sigma_px" not in config.explicit:
+    if perception.renders:
         from .models.perception_cnn import validation_pixel_sigma
 
-        settings = dataclasses.replace(
-            settings, pixel_sigma_px=validation_pixel_sigma(perception.model))
-    if perception.renders and "kf.q_slip_rad" not in config.explicit:
-        settings = dataclasses.replace(settings, q_slip_rad=0.0)
+        # the network's own defaults, each yielding to a key the user set
+        own = {"pixel_sigma_px": lambda: validation_pixel_sigma(perception.model),
+               "q_slip_rad": lambda: 0.0}
+        settings = dataclasses.replace(settings, **{
+            key: value() for key, value in own.items() if f"kf.{key}" not in config.explicit})
     return LaneKalmanFilter.of(perception.rig, config.vehicle, settings)
 
 

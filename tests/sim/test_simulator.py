@@ -189,5 +189,5 @@ def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curv
                      seed=seed, settings=dynamic).lane_departures for seed in range(5))
     assert departures[vehicle.wheelbase_m] <= 1 and departures[None] >= 5
     kinematic = make_controller("driver")
-    simulate(BUILTIN_SCENARIOS["curved-highway"], kinematic, seed=0)
+    simulate(scenario, kinematic, seed=0)
     assert kinematic.yaw_gain == pytest.approx(1.0, abs=0.02)
