@@ -131,9 +131,13 @@ class ArbiterSettings:
         that time comes; a divergence beyond ``monitor_divergence_m`` on ``monitor_ticks``
         comparisons in a row is a failing fallback, and the minimal-risk manoeuvre takes the
         car for the rest of the run, steering with the LQR law (not the NMPC) [s, m, -].
+    learned : str
+        The learned side: ``lstm`` (the paper's policy, default) or ``policy:FILE``, a
+        policy from a file (:mod:`hybrid_drive.models.external_policy`).
     """
 
     mode: str = "simplex"
+    learned: str = "lstm"
     commit_s: float = 0.25
     corridor_margin_m: float = 0.0
     obstacle_half_width_m: float = 1.0
@@ -157,6 +161,9 @@ class ArbiterSettings:
         if self.mode not in MODES:
             raise ValueError(f"ArbiterSettings mode must be one of {', '.join(MODES)}, "
                              f"got {self.mode!r}")
+        if self.learned != "lstm" and not self.learned.startswith("policy:"):
+            raise ValueError(f"ArbiterSettings learned must be lstm or policy:FILE, got "
+                             f"{self.learned!r}")
         prefix = "ArbiterSettings "
         require_positive(self, ("max_lateral_accel_mps2", "handover_rate_radps",
                                 "obstacle_half_width_m", "minimal_risk_steer_rad",
@@ -274,7 +281,8 @@ class Arbiter:
     -----
     Diagnostics each tick: ``learned_steer``, ``mpc_steer`` (both commands), ``arbiter_state``
     (0 learned, 1 NMPC, 2 minimal risk), ``reason`` (why: ``safe``, ``hysteresis``, a check
-    failure, ``mode``, ``mpc_failed``, ``mpc_diverging``, ``blind``, ``bad_target``),
+    failure, ``learned_nan``, ``learned_out_of_range``, ``mode``, ``mpc_failed``,
+    ``mpc_diverging``, ``blind``, ``bad_target``),
     ``learned_safe``, ``mpc_status``,
     ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives),
     ``fallback_divergence_m`` (the fallback monitor's comparison, NaN on ticks without one).
@@ -428,6 +436,8 @@ class Arbiter:
             unsafe = "mode"
         elif not math.isfinite(u_learned):
             unsafe = "learned_nan"
+        elif abs(u_learned) > vp.max_steer_rad * (1.0 + 1e-9):
+            unsafe = "learned_out_of_range"
         elif health:
             unsafe = health
         elif x_act is None:

@@ -99,6 +99,8 @@ def run_bench(repeats: int = 5) -> dict:
     control_tick_ms_*_bf16
         The same figures with the network in bfloat16 on PyTorch (None without bfloat16
         kernels).
+    env_step_us, env_simulate_tick_us, env_step_vs_simulate_tick, python_loop_ns
+        The Gymnasium environment against the loop it wraps (:func:`run_env_bench`).
     """
     from .registry import make_controller
     from .sim import BUILTIN_SCENARIOS, SimSettings, Vehicle, simulate
@@ -147,6 +149,7 @@ def run_bench(repeats: int = 5) -> dict:
         result = simulate(scenario, controller, seed=0, perception=make_perception("cnn"))
         cnn["sim_realtime_factor_cnn"] = round(result.sim_time_s / result.wall_time_s, 2)
         cnn.update(_control_tick(repeats))
+    env = run_env_bench(repeats)
     return {
         "sim_realtime_factor": round(statistics.median(factors), 1),
         "sim_realtime_factor_min": round(min(factors), 1),
@@ -168,6 +171,7 @@ def run_bench(repeats: int = 5) -> dict:
         "render_fps_2proc": round(fps2, 1),
         "render_size": "320x240",
         **cnn,
+        **env,
         "repeats": repeats,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "platform": platform.platform()},
@@ -472,6 +476,80 @@ def _lstm_step_ms(repeats: int) -> dict:
 #: The sweep benchmark's workload: ``runs`` seeds of this, without driver references.
 SWEEP_BENCH_SPEC = {"scenarios": ["paper-a"], "controllers": ["nmpc"], "perception": "truth",
                     "reference": False}
+
+
+class _Replay:
+    """A controller that sends recorded commands, one a tick (no cost of its own)."""
+
+    name = "replay"
+
+    def __init__(self, commands) -> None:
+        self.commands = list(commands)
+
+    def reset(self, seed=None) -> None:
+        self._i = 0
+
+    def step(self, obs):
+        from .types import SteeringCommand
+
+        u = self.commands[min(self._i, len(self.commands) - 1)]
+        self._i += 1
+        return SteeringCommand(u, self.name)
+
+
+def run_env_bench(repeats: int = 5) -> dict:
+    """The Gymnasium environment's step against the simulator's tick it wraps.
+
+    Figures
+    -------
+    env_step_us
+        One ``step`` of ``hybrid_drive/LaneChange-v0`` in ``map`` mode on truth perception,
+        over a whole ``paper-a`` episode (median over ``repeats`` episodes) [us].
+    env_simulate_tick_us
+        One tick of :func:`~hybrid_drive.sim.simulate` of the same run (same perception,
+        filter and tracker), the same commands sent by a controller that replays them [us].
+    env_step_vs_simulate_tick
+        The ratio of the two (target <= 2).
+    python_loop_ns
+        One iteration of a plain Python loop, the machine's speed in the same run [ns].
+
+    None for every figure when gymnasium is not installed (the ``.[gym]`` extra).
+    """
+    try:
+        from .envs import LaneChangeEnv
+    except ImportError:
+        return {"env_step_us": None, "env_simulate_tick_us": None,
+                "env_step_vs_simulate_tick": None, "python_loop_ns": None}
+    from .runs import RunRequest, compose
+    from .sim import simulate
+
+    reference = compose(RunRequest("paper-a", "driver"))
+    drive = simulate(reference.scenario, seed=0, settings=reference.settings,
+                     perception=reference.perception, pipeline=reference.pipeline)
+    commands = drive.log["steer_cmd"]
+    replay = compose(RunRequest("paper-a", "driver"), controller=_Replay(commands))
+    env = LaneChangeEnv("paper-a", observation="map", perception="truth")
+    env_us, sim_us = [], []
+    for _ in range(repeats + 1):  # the first of each is a warm-up
+        env.reset(seed=0)
+        t0, n, done = time.perf_counter(), 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step([commands[min(n, len(commands) - 1)]])
+            n += 1
+            done = terminated or truncated
+        env_us.append((time.perf_counter() - t0) / n * 1e6)
+        result = simulate(replay.scenario, seed=0, settings=replay.settings,
+                          perception=replay.perception, pipeline=replay.pipeline)
+        sim_us.append(result.wall_time_s / len(result.log["t"]) * 1e6)
+    env_step, sim_tick = statistics.median(env_us[1:]), statistics.median(sim_us[1:])
+
+    def loop() -> None:
+        for _ in range(100_000):
+            pass
+
+    return {"env_step_us": round(env_step, 1), "env_simulate_tick_us": round(sim_tick, 1),
+            "env_step_vs_simulate_tick": round(env_step / sim_tick, 3),
+            "python_loop_ns": round(_median_us(loop, 3, repeats) * 1e3 / 100_000, 2)}
 
 
 def run_sweep_bench(repeats: int = 3, runs: int = 32) -> dict:

@@ -112,6 +112,31 @@ class TickOutput:
     perception_age_s: float
 
 
+@dataclass(slots=True)
+class PendingTick:
+    """A tick between :meth:`Pipeline.observe` and :meth:`Pipeline.finish`.
+
+    Attributes
+    ----------
+    obs : ControlObservation
+        What the controller steps on.
+    speed_cmd : float
+        Traffic knowledge's speed command [m/s] (before the controller's cap).
+    healthy, view, plan, started_change, estimate, percept, held
+        As in :class:`TickOutput`.
+    """
+
+    obs: ControlObservation
+    speed_cmd: float
+    healthy: bool
+    view: LaneView
+    plan: PlanStep
+    started_change: Intention | None
+    estimate: object | None
+    percept: Percept | None
+    held: int
+
+
 class _Freshness:
     """Stale readings out, dropped cameras held, and the age of what is used.
 
@@ -316,11 +341,13 @@ class Pipeline:
                                           tuple(bool(v) for v in percept.lane), travelled_m)
         return replace(view, o_c=o_c, o_l=o_l, o_r=o_r)
 
-    def step(self, t: float, *, speed: float, yaw_rate: float, steer: float,
-             images: np.ndarray | None = None, percept: Percept | None = None,
-             view: LaneView | None = None, nav: NavCommand = NavCommand.STAY,
-             curvature: float = 0.0, desired_speed: float = 40.0 / 3.6) -> TickOutput:
-        """One control tick.
+    def observe(self, t: float, *, speed: float, yaw_rate: float, steer: float,
+                images: np.ndarray | None = None, percept: Percept | None = None,
+                view: LaneView | None = None, nav: NavCommand = NavCommand.STAY,
+                curvature: float = 0.0, desired_speed: float = 40.0 / 3.6) -> PendingTick:
+        """The first half of :meth:`step`: everything up to the controller's observation
+        (steps 1-4 of the module docstring). Hand the controller's command for it to
+        :meth:`finish`; an outside agent (the Gymnasium environment) steers between the two.
 
         Parameters
         ----------
@@ -343,7 +370,8 @@ class Pipeline:
 
         Returns
         -------
-        TickOutput
+        PendingTick
+            The controller's observation (``obs``) and what :meth:`finish` needs.
         """
         if sum(v is not None for v in (images, percept, view)) != 1:
             raise ValueError("give exactly one of images, percept and view")
@@ -389,12 +417,37 @@ class Pipeline:
                              est.curvature if self.estimator.settings.curvature else curvature,
                              est.covariance[:4, :4], est.healthy)
         obs = ControlObservation(t, cmap, lane, speed, steer, dt, age)
-        cmd = self.controller.step(obs)
+        return PendingTick(obs, v_cmd, healthy, view, plan, started, est, percept, held)
+
+    def finish(self, pending: PendingTick, cmd: SteeringCommand) -> TickOutput:
+        """The second half of :meth:`step`: the tick's output for the controller's command
+        ``cmd`` on ``pending.obs``."""
+        obs = pending.obs
         u = float(cmd.steer)
-        return TickOutput(steer=u if math.isfinite(u) else steer,
-                          speed=max(0.0, min(v_cmd, cmd.max_speed)),
+        return TickOutput(steer=u if math.isfinite(u) else obs.steer,
+                          speed=max(0.0, min(pending.speed_cmd, cmd.max_speed)),
                           source=cmd.source or self.controller.name,
-                          reason=str(cmd.diagnostics.get("reason", "")), healthy=healthy,
-                          command=cmd, cmap=cmap, view=view, lane=lane, plan=plan,
-                          started_change=started, estimate=est, percept=percept, held=held,
-                          perception_age_s=age)
+                          reason=str(cmd.diagnostics.get("reason", "")),
+                          healthy=pending.healthy, command=cmd, cmap=obs.cmap,
+                          view=pending.view, lane=obs.lane, plan=pending.plan,
+                          started_change=pending.started_change, estimate=pending.estimate,
+                          percept=pending.percept, held=pending.held,
+                          perception_age_s=obs.perception_age_s)
+
+    def step(self, t: float, **inputs) -> TickOutput:
+        """One control tick: :meth:`observe`, the controller, :meth:`finish`.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        **inputs
+            The readings of :meth:`observe` (``speed``, ``yaw_rate``, ``steer``, one of
+            ``images`` / ``percept`` / ``view``, ``nav``, ``curvature``, ``desired_speed``).
+
+        Returns
+        -------
+        TickOutput
+        """
+        pending = self.observe(t, **inputs)
+        return self.finish(pending, self.controller.step(pending.obs))

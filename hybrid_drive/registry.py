@@ -110,10 +110,13 @@ def _arbiter(mode: str) -> ControllerFactory:
     def build(ctx: ControllerContext):
         from .arbiter import make_arbiter
 
-        return make_arbiter(_lstm(ctx), ctx.vehicle, ctx.control_dt_s,
+        learned = ctx.config.arbiter.learned
+        return make_arbiter(_lstm(ctx) if learned == "lstm" else make_controller(learned, ctx),
+                            ctx.vehicle, ctx.control_dt_s,
                             replace(ctx.config.arbiter, mode=mode), ctx.config.nmpc, ctx.faults)
 
-    build.__doc__ = f"The arbiter in its {mode!r} mode, the LSTM as its learned side."
+    build.__doc__ = (f"The arbiter in its {mode!r} mode; its learned side is "
+                     f"``arbiter.learned`` (the LSTM by default).")
     return build
 
 
@@ -143,22 +146,52 @@ def register(name: str) -> Callable[[ControllerFactory], ControllerFactory]:
     return wrap
 
 
+#: A controller name ``policy:FILE`` runs the policy in FILE (a TorchScript or ONNX file and
+#: the JSON beside it: :mod:`hybrid_drive.models.external_policy`).
+POLICY_PREFIX = "policy:"
+
+
 def controller_names() -> list[str]:
-    """Names of all registered controllers, sorted."""
+    """Names of all registered controllers, sorted (``policy:FILE`` besides them)."""
     return sorted(_REGISTRY)
 
 
+def check_controller_name(name: str) -> None:
+    """Check that ``name`` is a registered controller or a usable ``policy:FILE`` (the file
+    is loaded and run once: :class:`~hybrid_drive.models.external_policy.FilePolicy`).
+
+    Raises
+    ------
+    UnknownControllerError
+        An unknown name.
+    ValueError
+        A policy file that cannot be used (the message names the problem).
+    """
+    if name.startswith(POLICY_PREFIX):
+        from .models.external_policy import load_policy_controller
+
+        load_policy_controller(name)
+    elif name not in _REGISTRY:
+        raise UnknownControllerError(
+            f"unknown controller {name!r} (available: {', '.join(sorted(_REGISTRY))}, "
+            f"or policy:FILE)")
+
+
 def make_controller(name: str, context: ControllerContext | None = None) -> SteeringController:
-    """Build the controller registered as ``name``.
+    """Build the controller registered as ``name``, or the policy of ``policy:FILE``.
 
     Raises
     ------
     UnknownControllerError
         If no controller has that name.
+    ValueError
+        A policy file that cannot be used.
     """
-    if name not in _REGISTRY:
-        raise UnknownControllerError(
-            f"unknown controller {name!r} (available: {', '.join(sorted(_REGISTRY))})")
+    if name.startswith(POLICY_PREFIX):
+        from .models.external_policy import load_policy_controller
+
+        return load_policy_controller(name)
+    check_controller_name(name)
     return _REGISTRY[name](context or ControllerContext())
 
 

@@ -131,8 +131,10 @@ class Composition:
     faults: object | None
 
 
-def compose(request: RunRequest) -> Composition:
-    """Build everything ``request`` names, from its configuration.
+def compose(request: RunRequest, controller=None) -> Composition:
+    """Build everything ``request`` names, from its configuration; ``controller``, when
+    given, is used instead of the one ``request.controller`` names (the Gymnasium
+    environment's agent).
 
     Raises
     ------
@@ -152,8 +154,9 @@ def compose(request: RunRequest) -> Composition:
     faults = FaultPlan.parse(request.faults) if request.faults else None
     if faults is not None:
         check_controller(faults.faults, request.controller)
-    controller = make_controller(request.controller, ControllerContext(config=config,
-                                                                       faults=faults))
+    if controller is None:
+        controller = make_controller(request.controller, ControllerContext(config=config,
+                                                                           faults=faults))
     perception = make_perception(request.perception, config)
     estimator = make_estimator(request.estimator, perception, config)
     pipeline = Pipeline(controller, settings.vehicle, perception.rig, settings.cognitive,

@@ -16,6 +16,7 @@ import numpy as np
 
 from hybrid_drive.camera import CameraRig
 from hybrid_drive.geometry import Percept
+from hybrid_drive.sim.render import SceneCameras
 from hybrid_drive.sim.scene import Scene
 
 from .perception_cnn import load_perception
@@ -46,33 +47,15 @@ class CNNPerception:
         s = self.settings
         weights = None if s.weights is None else Path(s.weights)
         self.model = load_perception(weights, self.rig, s.precision, s.arch)
-        self._renderer = None
-        self._road = None
-        self._seed = 0
-        self._rng = np.random.default_rng(0)
+        self._cameras = SceneCameras(self.rig, s.scene_class, s.condition, s.noise_sigma)
 
     def reset(self, seed: int | None = None) -> None:
         """Seed the scenery and the sensor noise."""
-        self._seed = 0 if seed is None else int(seed)
-        self._rng = np.random.default_rng(self._seed)
-        self._renderer = None
-        self._road = None
-
-    def _renderer_for(self, scene: Scene):
-        from hybrid_drive.sim.render import Renderer
-        from hybrid_drive.sim.scenery import make_scenery
-
-        if self._renderer is None or self._road is not scene.road:
-            s = self.settings
-            scenery = make_scenery(scene.road, s.scene_class, s.condition,
-                                   np.random.default_rng(self._seed), traffic=False)
-            self._renderer = Renderer(self.rig, scenery, s.noise_sigma)
-            self._road = scene.road
-        return self._renderer
+        self._cameras.reset(seed)
 
     def render(self, scene: Scene) -> np.ndarray:
         """The three camera images of ``scene`` (3, H, W, 3) BGR uint8."""
-        return self._renderer_for(scene).render(scene, self._rng)
+        return self._cameras.render(scene)
 
     def perceive(self, scene: Scene) -> Percept:
         """Render the cameras and regress X with the network."""

@@ -123,6 +123,43 @@ def load_policy(path: Path | None = None) -> LSTMPolicy:
     return policy.eval()
 
 
+class MapHistory:
+    """The last ``length`` cognitive maps as the LSTM sees them, as :func:`features` vectors.
+
+    A map with NaN in it (no reading) is not kept: the last valid map is repeated instead;
+    before the first valid map the history is empty; a history shorter than ``length`` is
+    padded with its first map. The ``lstm`` controller and the Gymnasium environment's
+    ``map`` / ``map-sequence`` observations (:mod:`hybrid_drive.envs`) read the same history.
+    """
+
+    def __init__(self, length: int = SEQUENCE_LENGTH) -> None:
+        self.length = length
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every map."""
+        self._buffer: deque[np.ndarray] = deque(maxlen=self.length)
+
+    def push(self, cmap: CognitiveMap) -> bool:
+        """Add this tick's map; False when it had NaN in it (the last valid one repeated, or
+        nothing kept before the first valid one)."""
+        c = features(cmap)
+        if np.isfinite(c).all():
+            self._buffer.append(c)
+            return True
+        if self._buffer:
+            self._buffer.append(self._buffer[-1])
+        return False
+
+    def sequence(self) -> np.ndarray | None:
+        """(length, 21) float32, oldest first; None before the first valid map."""
+        if not self._buffer:
+            return None
+        while len(self._buffer) < self.length:  # start: pad with the first map
+            self._buffer.appendleft(self._buffer[0])
+        return np.stack(self._buffer)
+
+
 class LSTMController:
     """The learned steering controller ``lstm`` (ring buffer of the last 20 maps).
 
@@ -150,23 +187,16 @@ class LSTMController:
 
     def reset(self, seed: int | None = None) -> None:
         """Empty the buffer."""
-        self._buffer: deque[np.ndarray] = deque(maxlen=SEQUENCE_LENGTH)
+        self._history = MapHistory()
 
     @torch.inference_mode()
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Steering angle from the last 20 cognitive maps."""
-        c = features(obs.cmap)
-        status = 0
-        if np.isfinite(c).all():
-            self._buffer.append(c)
-        else:
-            status = 1
-            if not self._buffer:
-                return SteeringCommand(obs.steer, self.name, {"status": 1})
-            self._buffer.append(self._buffer[-1])
-        while len(self._buffer) < SEQUENCE_LENGTH:  # start: pad with the first map
-            self._buffer.appendleft(self._buffer[0])
-        x = torch.from_numpy(np.stack(self._buffer))[None]
+        status = 0 if self._history.push(obs.cmap) else 1
+        sequence = self._history.sequence()
+        if sequence is None:
+            return SteeringCommand(obs.steer, self.name, {"status": 1})
+        x = torch.from_numpy(sequence)[None]
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:

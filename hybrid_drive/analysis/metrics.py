@@ -162,7 +162,9 @@ def arbiter_metrics(log: dict, learned: str = "lstm") -> dict:
     source = log["active_controller"]
     n = len(source)
     switches = int(np.sum(source[1:] != source[:-1])) if n > 1 else 0
-    on_learned = source == learned
+    # an arbiter says which side drives (its learned side may be any policy); else by name
+    on_learned = log["diag_arbiter_state"] == 0 if "diag_arbiter_state" in log \
+        else source == learned
     reasons: dict[str, int] = {}
     if "diag_reason" in log:
         for reason in log["diag_reason"][~on_learned]:

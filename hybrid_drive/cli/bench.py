@@ -9,10 +9,14 @@ from ._common import InputError, positive_int
 
 
 def _cmd_bench(args) -> int:
-    from ..bench import run_bench, run_sweep_bench
+    from ..bench import run_bench, run_env_bench, run_sweep_bench
     from ..sweep import BackendError
 
-    if args.sweep:
+    if args.sweep and args.env:
+        raise InputError("--sweep and --env each pick one part of the bench; give one")
+    if args.env:
+        figures = run_env_bench(repeats=args.repeats or 5)
+    elif args.sweep:
         try:
             figures = run_sweep_bench(repeats=args.repeats or 3)
         except BackendError as exc:
@@ -38,4 +42,6 @@ def add_commands(sub) -> None:
                         "--sweep)")
     p.add_argument("--sweep", action="store_true",
                    help="only the sweep's throughput: local and Ray backends, 1 and 2 workers")
+    p.add_argument("--env", action="store_true",
+                   help="only the Gymnasium environment's step against simulate's tick")
     p.set_defaults(func=_cmd_bench)

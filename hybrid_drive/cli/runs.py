@@ -63,24 +63,22 @@ DEFAULT_COMPARE_CONTROLLERS = ("driver", "deepdriving", "lqr", "lmpc", "nmpc", "
 def _cmd_compare(args) -> int:
     from ..analysis.compare import grid_requests, run_grid
     from ..analysis.report import write_report
-    from ..registry import controller_names
-    from ..faults import FaultSpecError, check_controller, parse_faults
-    from ..sim import ScenarioError, load_scenario
+    from ..registry import check_controller_name
+    from ..faults import check_controller, parse_faults
+    from ..sim import load_scenario
 
     out = args.out
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"--out {out} exists and is not an empty folder")
-    known = controller_names()
-    for name in args.controllers:
-        if name not in known:
-            raise InputError(f"unknown controller {name!r} (available: {', '.join(known)})")
     try:
+        for name in args.controllers:
+            check_controller_name(name)
         for name in args.scenarios:
             load_scenario(name)
         for spec in args.faults or ():
             for controller in args.controllers:
                 check_controller(parse_faults(spec), controller)
-    except (ScenarioError, FaultSpecError) as exc:
+    except ValueError as exc:  # scenario, controller, policy file, fault spec
         raise InputError(str(exc)) from None
     faults = list(args.faults) if args.faults else [""]
     if args.faults and not args.no_fault_free:

@@ -23,7 +23,7 @@ import numpy as np
 from ..camera import Camera, CameraRig
 from .labels import camera_station, ground_stations
 from .scene import Scene, SceneVehicle
-from .scenery import Scenery
+from .scenery import Scenery, make_scenery
 
 _SHIFT = 4
 _SCALE = float(1 << _SHIFT)
@@ -444,3 +444,39 @@ def _near_split(a: np.ndarray, b: np.ndarray, s_cam: float) -> tuple[np.ndarray,
 def _hash(n: np.ndarray, k: int) -> np.ndarray:
     """A fixed pseudo-random number in [0, 1) per dash index and boundary (worn dashes)."""
     return ((n * 2654435761 + k * 40503) % 1000003) / 1000003.0
+
+
+class SceneCameras:
+    """The three camera images of the scenes of one run: a :class:`Renderer` with the run's
+    scenery, made again when the road changes, and the run's sensor noise.
+
+    Parameters
+    ----------
+    rig : CameraRig
+    scene_class, condition : str
+        The scenery (:func:`~hybrid_drive.sim.scenery.make_scenery`) and the condition.
+    noise_sigma : float
+        Sensor noise [grey levels].
+    """
+
+    def __init__(self, rig: CameraRig, scene_class: str, condition: str,
+                 noise_sigma: float) -> None:
+        self.rig, self.scene_class, self.condition = rig, scene_class, condition
+        self.noise_sigma = noise_sigma
+        self.reset(0)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Seed the scenery and the sensor noise of the next run."""
+        self._seed = 0 if seed is None else int(seed)
+        self._rng = np.random.default_rng(self._seed)
+        self._renderer = None
+        self._road = None
+
+    def render(self, scene: Scene) -> np.ndarray:
+        """The three camera images of ``scene`` (3, H, W, 3) BGR uint8."""
+        if self._renderer is None or self._road is not scene.road:
+            scenery = make_scenery(scene.road, self.scene_class, self.condition,
+                                   np.random.default_rng(self._seed), traffic=False)
+            self._renderer = Renderer(self.rig, scenery, self.noise_sigma)
+            self._road = scene.road
+        return self._renderer.render(scene, self._rng)

@@ -35,8 +35,8 @@ from ..controllers import SteeringController
 from ..geometry import LaneView, Percept
 from ..faults import PERCEPTION_KINDS
 from ..pipeline import Pipeline
-from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap, Intention,
-                     NavCommand)
+from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
+                     ControlObservation, Intention, NavCommand, SteeringCommand)
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
 from .obstacles import Obstacle
 from .perception import Perception, TruthPerception
@@ -285,93 +285,144 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
     -------
     RunResult
     """
-    settings = settings or SimSettings()
-    wall0 = time.perf_counter()
-    vp, cog = settings.vehicle, settings.cognitive
-    seq = np.random.SeedSequence(seed)
-    world_rng = np.random.default_rng(seq.spawn(1)[0])
-    controller_seed = int(seq.generate_state(1)[0])
-    perception = perception or TruthPerception()
-    perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
-    renders = bool(perception.renders)
-    if pipeline is None:
-        if controller is None:
-            raise ValueError("simulate needs a controller or a pipeline")
-        pipeline = Pipeline(controller, vp, perception.rig, cog, estimator,
-                            perception.model if renders else None, settings.control_dt_s,
-                            settings.hold_s)
-    elif (controller is not None and controller is not pipeline.controller) \
-            or estimator is not None:
-        raise ValueError("give the controller and the estimator inside the pipeline, not "
-                         "beside it")
-    controller, estimator = pipeline.controller, pipeline.estimator
-    pipeline.reset(controller_seed)
-    if faults is not None:
-        faults.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
+    loop = ClosedLoop(scenario, controller, seed, settings, perception, observer, estimator,
+                      faults, pipeline)
+    while not loop.done:
+        loop.act(loop.controller.step(loop.observe()))
+    return loop.result()
 
-    road = Road(scenario.road)
-    obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
-                 for spec in scenario.obstacles]
-    s0, d0 = scenario.start_s_m, road.lane_centre_d(scenario.start_lane)
-    x0, y0 = road.to_cartesian(s0, d0)
-    state = np.zeros(STATE_SIZE)
-    state[X], state[Y] = float(x0), float(y0)
-    state[YAW] = float(road.heading_at(s0))
-    state[SPEED] = scenario.desired_speed_mps
-    real = faults.vehicle_params(vp) if faults is not None else vp
-    plant = settings.plant
-    vehicle = Vehicle(real, plant.model or scenario.vehicle_model, settings.physics_dt_s, state,
-                      plant.friction or scenario.road_friction, plant.steer_offset_rad,
-                      plant.crosswind_n, plant.kinematic_understeer)
-    nav = _Navigator(scenario.navigation)
 
-    dt = settings.control_dt_s
-    substeps = int(round(dt / settings.physics_dt_s))
-    offset = vp.footprint_offset_m
-    road_width = road.lanes * road.lane_width
-    lane_width = road.lane_width
-    end_s = scenario.end_s
-    n_ticks = int(math.ceil(scenario.duration_s / dt - 1e-9)) + 1
+class ClosedLoop:
+    """:func:`simulate` one tick at a time: :meth:`observe` begins a tick and returns the
+    controller's observation, :meth:`act` ends it with a steering command.
 
-    rows: list[tuple] = []
-    sources: list[str] = []
-    diagnostics: list[dict] = []
-    lane_changes: list[LaneChange] = []
-    collisions = departures = 0
-    was_off = False
-    completed = False
-    hint = -1
-    vehicles, n_revealed = (), 0
-    any_moving = any(ob.spec.speed_mps > 0 for ob in obstacles)
-    prev_lane = road.lane_of(d0)
-    st = vehicle.state
-    fine = [vehicle.lat_accel]
-    for tick in range(n_ticks):
-        t = tick * dt
-        s, d, road_heading, hint = road.to_frenet(st[X], st[Y], hint)
-        for ob in obstacles:
-            ob.update(t, dt, s)
+    :func:`simulate` steps its controller between the two; the Gymnasium environment
+    (:mod:`hybrid_drive.envs`) lets an outside agent steer there instead, so a run through
+    the environment is the same run. The parameters are :func:`simulate`'s; ``controller``
+    (or the pipeline's) is reset with the run's seed but stepped by the caller.
+
+    Attributes
+    ----------
+    scene : Scene
+        The world of the tick last observed.
+    images : numpy.ndarray or None
+        That tick's three camera images, (3, H, W, 3) BGR uint8, when the perception mode
+        renders them (None otherwise).
+    collisions, departures : int
+        Collisions and lane departures so far (counted as a tick is observed).
+    completed, done : bool
+        The car reached the end position; the run is over.
+    """
+
+    def __init__(self, scenario: Scenario, controller: SteeringController | None = None,
+                 seed: int = 0, settings: SimSettings | None = None,
+                 perception: Perception | None = None,
+                 observer: Callable[[TickRecord], None] | None = None, estimator=None,
+                 faults: FaultPlan | None = None, pipeline: Pipeline | None = None) -> None:
+        settings = settings or SimSettings()
+        self._wall0 = time.perf_counter()
+        vp, cog = settings.vehicle, settings.cognitive
+        seq = np.random.SeedSequence(seed)
+        world_rng = np.random.default_rng(seq.spawn(1)[0])
+        controller_seed = int(seq.generate_state(1)[0])
+        perception = perception or TruthPerception()
+        perception.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
+        renders = bool(perception.renders)
+        if pipeline is None:
+            if controller is None:
+                raise ValueError("simulate needs a controller or a pipeline")
+            pipeline = Pipeline(controller, vp, perception.rig, cog, estimator,
+                                perception.model if renders else None, settings.control_dt_s,
+                                settings.hold_s)
+        elif (controller is not None and controller is not pipeline.controller) \
+                or estimator is not None:
+            raise ValueError("give the controller and the estimator inside the pipeline, not "
+                             "beside it")
+        pipeline.reset(controller_seed)
+        if faults is not None:
+            faults.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
+
+        road = Road(scenario.road)
+        self.obstacles = [Obstacle(spec, float(world_rng.uniform(*spec.reveal_time_s)))
+                          for spec in scenario.obstacles]
+        s0, d0 = scenario.start_s_m, road.lane_centre_d(scenario.start_lane)
+        x0, y0 = road.to_cartesian(s0, d0)
+        state = np.zeros(STATE_SIZE)
+        state[X], state[Y] = float(x0), float(y0)
+        state[YAW] = float(road.heading_at(s0))
+        state[SPEED] = scenario.desired_speed_mps
+        real = faults.vehicle_params(vp) if faults is not None else vp
+        plant = settings.plant
+        self.vehicle = Vehicle(real, plant.model or scenario.vehicle_model,
+                               settings.physics_dt_s, state,
+                               plant.friction or scenario.road_friction, plant.steer_offset_rad,
+                               plant.crosswind_n, plant.kinematic_understeer)
+        self.scenario, self.seed, self.settings, self.road = scenario, seed, settings, road
+        self.perception, self.pipeline, self.faults, self.observer = (perception, pipeline,
+                                                                      faults, observer)
+        self.controller, self.estimator = pipeline.controller, pipeline.estimator
+        self._nav = _Navigator(scenario.navigation)
+        self._substeps = int(round(settings.control_dt_s / settings.physics_dt_s))
+        self._n_ticks = int(math.ceil(scenario.duration_s / settings.control_dt_s - 1e-9)) + 1
+        self._rows: list[tuple] = []
+        self._sources: list[str] = []
+        self._diagnostics: list[dict] = []
+        self.lane_changes: list[LaneChange] = []
+        self.collisions = self.departures = 0
+        self.completed = self.done = False
+        self._was_off = False
+        self._hint = -1
+        self._vehicles, self._n_revealed = (), 0
+        self._any_moving = any(ob.spec.speed_mps > 0 for ob in self.obstacles)
+        self._prev_lane = road.lane_of(d0)
+        self._fine = [self.vehicle.lat_accel]
+        self._tick = 0
+        self._pending = None
+        self.scene, self.images = None, None
+
+    def observe(self) -> ControlObservation:
+        """Begin the next tick (steps 1-3 of the module docstring): the controller's
+        observation.
+
+        Raises
+        ------
+        RuntimeError
+            The run is over, or the last observation has not been acted on.
+        """
+        if self.done or self._pending is not None:
+            raise RuntimeError("the run is over" if self.done else
+                               "act on the last observation before the next one")
+        vp, road, faults, pipeline = (self.settings.vehicle, self.road, self.faults,
+                                      self.pipeline)
+        perception, estimator = self.perception, self.estimator
+        st = self.vehicle.state
+        t = self._tick * self.settings.control_dt_s
+        s, d, road_heading, self._hint = road.to_frenet(st[X], st[Y], self._hint)
+        for ob in self.obstacles:
+            ob.update(t, self.settings.control_dt_s, s)
         heading = _wrap(st[YAW] - road_heading)
-        kappa = road.sample_curvature(hint)
+        kappa = road.sample_curvature(self._hint)
 
         off = wheels_off_road(d, heading, vp.cg_to_front_m, vp.cg_to_rear_m, vp.track_m,
-                              road_width)
-        departures += off and not was_off
-        was_off = off
-        hit = _collides(st, offset, vp, road, obstacles, s)
-        collisions += hit
+                              road.lanes * road.lane_width)
+        self.departures += off and not self._was_off
+        self._was_off = off
+        hit = _collides(st, vp.footprint_offset_m, vp, road, self.obstacles, s)
+        self.collisions += hit
 
-        revealed = sum(ob.revealed for ob in obstacles)
-        if revealed != n_revealed or any_moving:  # stopped obstacles stay where they appeared
-            vehicles, n_revealed = obstacle_vehicles(obstacles, road), revealed
-        scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, hint, vehicles)
-        g_navi = nav.command(t, s)
+        revealed = sum(ob.revealed for ob in self.obstacles)
+        if revealed != self._n_revealed or self._any_moving:  # stopped ones stay put
+            self._vehicles, self._n_revealed = obstacle_vehicles(self.obstacles, road), revealed
+        scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, self._hint, self._vehicles)
+        g_navi = self._nav.command(t, s)
         reading = dict(speed=st[SPEED], yaw_rate=st[YAW_RATE], steer=st[STEER], nav=g_navi,
-                       curvature=kappa, desired_speed=scenario.desired_speed_mps)
-        if renders and faults is None:
-            out = pipeline.step(t, images=perception.render(scene), **reading)
+                       curvature=kappa, desired_speed=self.scenario.desired_speed_mps)
+        self.scene = scene
+        self.images = perception.render(scene) if perception.renders else None
+        if self.images is not None and faults is None:
+            pending = pipeline.observe(t, images=self.images, **reading)
         else:
-            seen = pipeline.perceive(perception.render(scene)) if renders \
+            seen = pipeline.perceive(self.images) if self.images is not None \
                 else perception.perceive(scene)
             if isinstance(seen, LaneView):
                 if estimator is not None:
@@ -380,23 +431,42 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
                 if faults is not None and any(k in PERCEPTION_KINDS for k in faults.kinds):
                     raise ValueError(f"perception faults need camera labels; the "
                                      f"{perception.name} perception gives none")
-                out = pipeline.step(t, view=seen, **reading)
+                pending = pipeline.observe(t, view=seen, **reading)
             else:
                 if faults is not None:
                     seen = faults.percept(t, seen, perception.rig)
-                out = pipeline.step(t, percept=seen, **reading)
+                pending = pipeline.observe(t, percept=seen, **reading)
+        self._pending = (pending, t, s, d, heading, kappa, scene, g_navi, off, hit)
+        return pending.obs
+
+    def act(self, command: SteeringCommand) -> None:
+        """End the tick with ``command`` (the controller's for the last observation): log it
+        and move the car over the tick (steps 4-5).
+
+        Raises
+        ------
+        RuntimeError
+            No observation is waiting for a command.
+        """
+        if self._pending is None:
+            raise RuntimeError("observe before acting")
+        pending, t, s, d, heading, kappa, scene, g_navi, off, hit = self._pending
+        self._pending = None
+        road, faults = self.road, self.faults
+        out = self.pipeline.finish(pending, command)
         plan, view, est, cmd = out.plan, out.view, out.estimate, out.command
+        lane_changes = self.lane_changes
         lane = road.lane_of(d)
-        if lane != prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
+        if lane != self._prev_lane and lane_changes and math.isnan(lane_changes[-1].crossed_t):
             lane_changes[-1].crossed_t = t
-        prev_lane = lane
+        self._prev_lane = lane
         if out.started_change is not None:
             lane_changes.append(LaneChange(out.started_change, t))
         if plan.completed is not None:
             if not lane_changes or math.isfinite(lane_changes[-1].complete_t):
                 lane_changes.append(LaneChange(plan.completed, t))  # begun and done at once
             lane_changes[-1].complete_t = t
-            nav.completed(plan.completed, t, s)
+            self._nav.completed(plan.completed, t, s)
         if est is None:
             est_row = _NO_ESTIMATE
         else:
@@ -405,42 +475,72 @@ def simulate(scenario: Scenario, controller: SteeringController | None = None, s
                        math.sqrt(est.covariance[2, 2]), math.sqrt(est.covariance[3, 3]),
                        int(est.healthy), est.nis, est.nis_dof, est.accepted, est.rejected,
                        est.lane_shift, est.slip)
-        # truth error to the target: the centre of the real lane that the perceived D_o points to
-        lateral_error = math.nan
-        if math.isfinite(plan.d_o):
-            target = min(max(road.lane_of(d + plan.d_o), 0), road.lanes - 1)
-            lateral_error = d - road.lane_centre_d(target)
+        lateral_error = self._lateral_error(d, plan.d_o)
+        st, vehicle = self.vehicle.state, self.vehicle
         steer_cmd, v_cmd = out.steer, out.speed
-        rows.append((t, st[X], st[Y], st[YAW], st[SPEED], st[STEER], float(cmd.steer),
-                     st[YAW_RATE], vehicle.lat_accel, s, d, heading, lane, int(g_navi),
-                     int(plan.intention), plan.d_o, lateral_error, v_cmd, view.o_c, view.o_l,
-                     view.o_r, int(off), int(hit), d - road.lane_centre_d(min(max(lane, 0),
-                                                                              road.lanes - 1)),
-                     -0.5 * (view.d_m_left + view.d_m_right), view.heading, out.held,
-                     out.perception_age_s, int(out.healthy),
-                     len(faults.active_kinds(t)) if faults is not None else 0, lane_width,
-                     kappa) + est_row)
-        if observer is not None:
-            observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd, v_cmd,
-                                out.cmap, out.percept))
-        sources.append(out.source)
-        diagnostics.append(cmd.diagnostics)
+        self._rows.append((t, st[X], st[Y], st[YAW], st[SPEED], st[STEER], float(cmd.steer),
+                           st[YAW_RATE], vehicle.lat_accel, s, d, heading, lane, int(g_navi),
+                           int(plan.intention), plan.d_o, lateral_error, v_cmd, view.o_c,
+                           view.o_l, view.o_r, int(off), int(hit),
+                           d - road.lane_centre_d(min(max(lane, 0), road.lanes - 1)),
+                           -0.5 * (view.d_m_left + view.d_m_right), view.heading, out.held,
+                           out.perception_age_s, int(out.healthy),
+                           len(faults.active_kinds(t)) if faults is not None else 0,
+                           road.lane_width, kappa) + est_row)
+        if self.observer is not None:
+            self.observer(TickRecord(t, scene, np.array(st), vehicle.lat_accel, steer_cmd,
+                                     v_cmd, out.cmap, out.percept))
+        self._sources.append(out.source)
+        self._diagnostics.append(cmd.diagnostics)
+        self._tick += 1
         if hit:
-            break
-        if s >= end_s:
-            completed = True
-            break
-        if tick + 1 < n_ticks:
-            vehicle.advance(steer_cmd, v_cmd, substeps, fine)
+            self.done = True
+        elif s >= self.scenario.end_s:
+            self.completed = self.done = True
+        elif self._tick >= self._n_ticks:
+            self.done = True
+        else:
+            vehicle.advance(steer_cmd, v_cmd, self._substeps, self._fine)
 
-    log = _columns(rows, sources, diagnostics)
-    return RunResult(scenario=scenario, seed=seed, controller=controller.name, log=log,
-                     obstacles=obstacles, lane_changes=lane_changes, collisions=collisions,
-                     lane_departures=departures, completed=completed,
-                     sim_time_s=float(log["t"][-1]) if rows else 0.0,
-                     wall_time_s=time.perf_counter() - wall0, road=road, settings=settings,
-                     fine_log={"t": np.arange(len(fine)) * settings.physics_dt_s,
-                               "lat_accel": np.array(fine)})
+    def _lateral_error(self, d: float, d_o: float) -> float:
+        """The truth error to the target: the car's lateral position ``d`` to the centre of the
+        real lane that the perceived D_o points to [m] (NaN without a target)."""
+        if not math.isfinite(d_o):
+            return math.nan
+        road = self.road
+        return d - road.lane_centre_d(min(max(road.lane_of(d + d_o), 0), road.lanes - 1))
+
+    def truth(self) -> dict:
+        """The simulator's truth at the tick last observed: ``lateral_error`` [m] (to the
+        target lane's centre), ``heading_error`` [rad] (to the road), ``curvature`` [1/m],
+        ``lat_accel`` [m/s^2], ``d`` [m] (across the road) and ``s`` [m] (along it)."""
+        if self._pending is None:
+            raise RuntimeError("observe first")
+        pending, t, s, d, heading, kappa = self._pending[:6]
+        return {"lateral_error": self._lateral_error(d, pending.plan.d_o),
+                "heading_error": heading, "curvature": kappa,
+                "lat_accel": self.vehicle.lat_accel, "d": d, "s": s}
+
+    def last_row(self) -> dict:
+        """The last finished tick's log row by :data:`LOG_COLUMNS` name (empty before the
+        first)."""
+        if not self._rows:
+            return {}
+        return dict(zip((name for name, _ in LOG_COLUMNS), self._rows[-1]))
+
+    def result(self) -> RunResult:
+        """The run so far (the whole run once :attr:`done`)."""
+        log = _columns(self._rows, self._sources, self._diagnostics)
+        dt = self.settings.physics_dt_s
+        return RunResult(scenario=self.scenario, seed=self.seed, controller=self.controller.name,
+                         log=log, obstacles=self.obstacles, lane_changes=self.lane_changes,
+                         collisions=self.collisions, lane_departures=self.departures,
+                         completed=self.completed,
+                         sim_time_s=float(log["t"][-1]) if self._rows else 0.0,
+                         wall_time_s=time.perf_counter() - self._wall0, road=self.road,
+                         settings=self.settings,
+                         fine_log={"t": np.arange(len(self._fine)) * dt,
+                                   "lat_accel": np.array(self._fine)})
 
 
 def _collides(st: list, offset: float, vp: VehicleParams, road: Road, obstacles: list,

@@ -315,7 +315,7 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
     ------
     SpecError
     """
-    from ..registry import controller_names
+    from ..registry import POLICY_PREFIX, check_controller_name
     from ..faults import FaultSpecError, check_controller, parse_faults
     from ..sim import BUILTIN_SCENARIOS, ScenarioError, load_scenario
     from ..registry import PERCEPTION_MODES
@@ -340,12 +340,16 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
             raise SpecError(f"scenarios: {exc}") from None
         resolved.append(sc)
 
-    controllers = _string_list(data, "controllers")
-    known = controller_names()
-    for c in controllers:
-        if c not in known:
-            raise SpecError(f"controllers: unknown controller {c!r} (available: "
-                            f"{', '.join(known)})")
+    controllers = []
+    for c in _string_list(data, "controllers"):
+        if c.startswith(POLICY_PREFIX) and folder is not None \
+                and not Path(c[len(POLICY_PREFIX):]).is_absolute():
+            c = POLICY_PREFIX + str(folder / c[len(POLICY_PREFIX):])  # as scenario files are
+        try:
+            check_controller_name(c)
+        except ValueError as exc:
+            raise SpecError(f"controllers: {exc}") from None
+        controllers.append(c)
 
     seeds = data.get("seeds", 1)
     if isinstance(seeds, int) and not isinstance(seeds, bool):
