@@ -194,7 +194,9 @@ class FilePolicy:
         """The action for one observation of :attr:`spec`'s shape (float32)."""
         out = self._run(np.ascontiguousarray(observation, dtype=np.float32))
         if out.size != 1:
-            raise PolicyFileError(f"policy {self.path} must output one number, gives shape "
+            raise PolicyFileError(f"policy {self.path} must output one number for its "
+                                  f"{self.spec.observation} observation of shape "
+                                  f"{tuple(np.shape(observation))}, gives shape "
                                   f"{tuple(out.shape)}")
         return float(out.reshape(-1)[0])
 

@@ -241,6 +241,21 @@ class LaneChangeEnv(gym.Env):
             info["metrics"] = self._metrics
         return self._observation(), reward, bool(terminated), bool(truncated), info
 
+    @property
+    def control_observation(self) -> ControlObservation:
+        """What a registered controller would step on this tick (to drive the environment
+        with one: reset it with :attr:`controller_seed`, send its command as the action)."""
+        if self._loop is None:
+            raise RuntimeError("reset the environment first")
+        return self._obs
+
+    @property
+    def controller_seed(self) -> int:
+        """The seed ``simulate`` resets its controller with in this episode's run."""
+        if self._loop is None:
+            raise RuntimeError("reset the environment first")
+        return self._loop.controller_seed
+
     def result(self):
         """The episode so far as ``simulate``'s :class:`~hybrid_drive.sim.RunResult`."""
         if self._loop is None:

@@ -303,6 +303,8 @@ class ClosedLoop:
 
     Attributes
     ----------
+    controller_seed : int
+        The seed the run's controller was reset with (derived from ``seed``).
     scene : Scene
         The world of the tick last observed.
     images : numpy.ndarray or None
@@ -339,6 +341,7 @@ class ClosedLoop:
             raise ValueError("give the controller and the estimator inside the pipeline, not "
                              "beside it")
         pipeline.reset(controller_seed)
+        self.controller_seed = controller_seed
         if faults is not None:
             faults.reset(int(seq.spawn(1)[0].generate_state(1)[0]))
 
