@@ -19,7 +19,8 @@ CORE = ("types", "_checks", "vehicle_params", "controllers", "camera", "geometry
 ABOVE_SIM = ("hybrid_drive.models", "hybrid_drive.planners", "hybrid_drive.estimators",
              "hybrid_drive.registry", "hybrid_drive.config", "hybrid_drive.runs",
              "hybrid_drive.arbiter", "hybrid_drive.cli", "hybrid_drive.demo", "hybrid_drive.bench",
-             "hybrid_drive.analysis", "hybrid_drive.sweep", "hybrid_drive.dataset")
+             "hybrid_drive.analysis", "hybrid_drive.sweep", "hybrid_drive.dataset",
+             "hybrid_drive.envs")
 
 
 def _modules() -> dict[str, Path]:

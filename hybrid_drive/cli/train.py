@@ -70,6 +70,31 @@ def _cmd_train_perception_loop(args) -> int:
     return 0
 
 
+def _cmd_train_imitation(args) -> int:
+    from ..envs.imitation import ImitationSettings, train_imitation
+    from ..registry import check_controller_name
+    from ..sim import ScenarioError, load_scenario
+
+    scenarios = tuple(args.scenarios or ImitationSettings().scenarios)
+    settings = build(ImitationSettings, expert=args.expert, scenarios=scenarios,
+                     episodes=args.episodes, rounds=args.rounds, perception=args.perception,
+                     epochs=args.epochs, seed=args.seed)
+    if args.out.suffix not in (".onnx", ".pt"):
+        raise InputError(f"--out must end in .onnx or .pt, got {args.out.name!r}")
+    try:
+        check_controller_name(args.expert)
+        for name in scenarios:
+            load_scenario(name)
+    except (ScenarioError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    report = train_imitation(args.out, settings, progress=not args.quiet)
+    last = report["rounds"][-1]
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {last['samples']} samples in "
+          f"{len(report['rounds'])} rounds, training RMS {last['train_rms_rad']:.4f} rad, "
+          f"{report['wall_time_s'] / 60:.1f} min")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     p = sub.add_parser("train", help="train a learned model")
@@ -133,3 +158,23 @@ def add_commands(sub) -> None:
     tl.add_argument("--seed", type=non_negative_int, default=recipe.seed)
     tl.add_argument("--quiet", action="store_true", help="no progress bars")
     tl.set_defaults(func=_cmd_train_perception_loop)
+    ti = tsub.add_parser("imitation", help="a policy cloned from a controller through the "
+                                           "Gymnasium environment (DAgger), as ONNX")
+    ti.add_argument("--out", type=Path, required=True,
+                    help="policy file (.onnx, or .pt for TorchScript); its JSON goes beside it")
+    ti.add_argument("--expert", default="nmpc", help="the controller cloned (default nmpc)")
+    ti.add_argument("--scenarios", nargs="+", default=None,
+                    help="scenarios of the drives (default: paper-a, paper-c, paper-f, "
+                         "curved-highway, nav-change-left, nav-change-right, "
+                         "iso3888-double-lane-change)")
+    ti.add_argument("--episodes", type=positive_int, default=2,
+                    help="drives per scenario and round (default 2)")
+    ti.add_argument("--rounds", type=non_negative_int, default=3,
+                    help="DAgger rounds after the expert's own drives (default 3)")
+    ti.add_argument("--perception", choices=["truth", "noisy", "cnn"], default="noisy",
+                    help="perception of the drives (default noisy)")
+    ti.add_argument("--epochs", type=positive_int, default=30,
+                    help="training epochs after each round (default 30)")
+    ti.add_argument("--seed", type=non_negative_int, default=0)
+    ti.add_argument("--quiet", action="store_true", help="no progress bars")
+    ti.set_defaults(func=_cmd_train_imitation)
