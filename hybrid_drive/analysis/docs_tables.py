@@ -65,6 +65,17 @@ BENCH_ROWS = (
      "the same with the network on ONNX Runtime"),
     (("control_tick_ms_p99_without_cnn", "control_tick_ms_median_without_cnn"),
      "the same ticks without the network (hold, eq. 2-6, filter, Algorithms 1-2, arbiter)"),
+    (("env_step_us", "env_simulate_tick_us", "env_step_vs_simulate_tick"),
+     "the Gymnasium environment's step (`map`, truth) / `simulate`'s tick of the same run "
+     "/ ratio (target <= 2)"),
+)
+
+#: The rows of the environment's bench (``hybrid-drive bench --env``).
+ENV_BENCH_ROWS = (
+    (("env_step_us", "env_simulate_tick_us", "env_step_vs_simulate_tick"),
+     "the Gymnasium environment's step (`map`, truth, `paper-a`) / `simulate`'s tick of the "
+     "same run with the same commands / ratio (target <= 2)"),
+    (("python_loop_ns",), "one iteration of a plain Python loop, the machine's speed"),
 )
 
 #: The rows of the sweep bench (``hybrid-drive bench --sweep``).
@@ -127,9 +138,11 @@ def _number(value) -> str:
 
 def bench_table(figures: dict) -> str:
     """The bench table (Markdown) of one ``hybrid-drive bench --json`` output (of
-    ``--sweep``: :data:`SWEEP_BENCH_ROWS`, else :data:`BENCH_ROWS`)."""
+    ``--sweep``: :data:`SWEEP_BENCH_ROWS`, of ``--env``: :data:`ENV_BENCH_ROWS`, else
+    :data:`BENCH_ROWS`)."""
     lines = ["| figure | value | meaning |", "|---|---|---|"]
-    rows = SWEEP_BENCH_ROWS if "sweep_workload" in figures else BENCH_ROWS
+    rows = SWEEP_BENCH_ROWS if "sweep_workload" in figures else \
+        BENCH_ROWS if "sim_realtime_factor" in figures else ENV_BENCH_ROWS
     for keys, meaning in rows:
         shown = " / ".join("-" if figures.get(k) is None else _number(figures[k]) + _unit(k)
                            for k in keys)

@@ -155,7 +155,8 @@ def arbiter_metrics(log: dict, learned: str = "lstm") -> dict:
     """How a run shared the car between its controllers (issue "Arbiter").
 
     ``arbiter_switches``: changes of the active controller; ``time_on_learned_fraction``: share
-    of ticks on the learned policy; ``fallback_reasons``: ticks per reason among the ticks off
+    of ticks on the learned policy (an arbiter's learned side, the LSTM or a ``policy:FILE``
+    alone); ``fallback_reasons``: ticks per reason among the ticks off
     the learned policy (the arbiter's ``diag_reason``; empty for other controllers);
     ``minimal_risk_activations``: starts of a minimal-risk manoeuvre.
     """
@@ -164,7 +165,7 @@ def arbiter_metrics(log: dict, learned: str = "lstm") -> dict:
     switches = int(np.sum(source[1:] != source[:-1])) if n > 1 else 0
     # an arbiter says which side drives (its learned side may be any policy); else by name
     on_learned = log["diag_arbiter_state"] == 0 if "diag_arbiter_state" in log \
-        else source == learned
+        else np.array([s == learned or str(s).startswith("policy:") for s in source], bool)
     reasons: dict[str, int] = {}
     if "diag_reason" in log:
         for reason in log["diag_reason"][~on_learned]:

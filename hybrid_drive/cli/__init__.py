@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import bench, data, docs, perception, runs, sweep, train
+from . import bench, data, docs, highway, perception, runs, sweep, train
 from ._common import EXIT_BAD_INPUT, InputError, Parser
 
 __all__ = ["EXIT_BAD_INPUT", "InputError", "build_parser", "main"]
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="hybrid-drive",
                     description="The CMA model of Chen et al. as a classical-control hybrid.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for group in (runs, sweep, data, train, perception, bench, docs):
+    for group in (runs, sweep, data, train, perception, highway, bench, docs):
         group.add_commands(sub)
     return parser
 
