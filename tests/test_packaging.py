@@ -20,7 +20,8 @@ def test_import_is_light():
 
 @pytest.mark.parametrize("name", ["hybrid_drive.models", "hybrid_drive.planners",
                                   "hybrid_drive.estimators", "hybrid_drive.sim",
-                                  "hybrid_drive.analysis", "hybrid_drive.dataset"])
+                                  "hybrid_drive.analysis", "hybrid_drive.dataset",
+                                  "hybrid_drive.envs"])
 def test_subpackages_import(name):
     assert importlib.import_module(name).__doc__
 
