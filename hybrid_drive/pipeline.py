@@ -27,6 +27,10 @@ One tick (paper sec. III):
 5. the steering controller (any registered one, the ``arbiter`` included) steps on the
    :class:`~hybrid_drive.types.ControlObservation`; its ``max_speed`` caps the speed command.
 
+:meth:`Pipeline.step` is :meth:`~Pipeline.observe` (steps 1-4), the controller, and
+:meth:`~Pipeline.finish`; the Gymnasium environment calls the two halves and lets its agent
+steer between them.
+
 Example
 -------
 >>> from hybrid_drive.models.perception_cnn import load_perception

@@ -114,8 +114,9 @@ def _highway_env(action: dict, speed: float, duration_s: float):
         # the observation is not used: the cheapest that each action type allows
         "action": action, "observation": {"type": "TimeToCollision", "horizon": 1}
         if action["type"] == "DiscreteMetaAction" else {"type": "LidarObservation", "cells": 4},
-        "lanes_count": 2, "vehicles_count": 0, "initial_lane_id": 1, "simulation_frequency": _SIM_HZ,
-        "policy_frequency": _SIM_HZ, "duration": duration_s, "offroad_terminal": False})
+        "lanes_count": 2, "vehicles_count": 0, "initial_lane_id": 1,
+        "simulation_frequency": _SIM_HZ, "policy_frequency": _SIM_HZ, "duration": duration_s,
+        "offroad_terminal": False})
     env.reset(seed=0)
     car = env.unwrapped.vehicle
     car.speed = speed

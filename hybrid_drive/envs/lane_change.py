@@ -192,7 +192,7 @@ class LaneChangeEnv(gym.Env):
     # --- the episode ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Begin a run: ``seed`` is ``simulate``'s seed of it (module docstring)."""
-        from ..sim.simulator import ClosedLoop
+        from ..sim import ClosedLoop
 
         super().reset(seed=seed)
         run_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))

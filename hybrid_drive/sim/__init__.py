@@ -15,12 +15,14 @@ from .road import Road, RoadSpec, Segment
 from .scenario import BUILTIN_SCENARIOS, NavEvent, Scenario, ScenarioError, load_scenario
 from .scene import Scene, SceneVehicle
 from .scenery import CONDITIONS, SCENE_CLASSES, Scenery, make_scenery
-from .simulator import LOG_COLUMNS, LaneChange, RunResult, SimSettings, TickRecord, simulate
+from .simulator import (LOG_COLUMNS, ClosedLoop, LaneChange, RunResult, SimSettings, TickRecord,
+                        simulate)
 from .vehicle import VEHICLE_MODELS, Vehicle, VehicleParams
 
-__all__ = ["BUILTIN_SCENARIOS", "CONDITIONS", "DriverModel", "DriverParams", "LOG_COLUMNS",
-           "LabelSettings", "LaneChange", "NavEvent", "NoiseModel", "NoisyPerception", "Obstacle",
-           "ObstacleSpec", "Perception", "Renderer", "Road", "RoadSpec",
+__all__ = ["BUILTIN_SCENARIOS", "CONDITIONS", "ClosedLoop", "DriverModel", "DriverParams",
+           "LOG_COLUMNS", "LabelSettings", "LaneChange", "NavEvent", "NoiseModel",
+           "NoisyPerception", "Obstacle", "ObstacleSpec", "Perception", "Renderer", "Road",
+           "RoadSpec",
            "RunResult", "SCENE_CLASSES", "Scenario", "ScenarioError", "Scene", "SceneVehicle",
            "Scenery", "Segment", "SimSettings", "StatePerception", "TickRecord", "TruthPerception",
            "VEHICLE_MODELS", "Vehicle", "VehicleParams", "exact_labels", "free_space_masks",

@@ -18,6 +18,9 @@ Each control tick (20 Hz by default):
 
 A run ends at the scenario's end position (completed), at the first collision, or at the time
 limit. Randomness (reveal moments, the controller's seed) comes from one seed only.
+
+:class:`ClosedLoop` is the loop one tick at a time (steps 1-3 in ``observe``, 4-5 in ``act``);
+:func:`simulate` steps its controller between the two, the Gymnasium environment its agent.
 """
 
 from __future__ import annotations

@@ -165,3 +165,16 @@ def test_bad_files_are_one_line_and_exit_2(tmp_path):
 class NaNAlways(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x[:, :1] * float("nan")
+
+
+def test_a_sweep_resolves_policy_files_against_its_folder(tmp_path):
+    from hybrid_drive.sweep import SpecError, load_spec
+
+    _onnx(tmp_path, SequencePolicy(), name="p.onnx")
+    (tmp_path / "s.toml").write_text('scenarios = ["paper-a"]\n'
+                                     'controllers = ["nmpc", "policy:p.onnx"]\n')
+    spec = load_spec(tmp_path / "s.toml")
+    assert spec.controllers == ["nmpc", f"policy:{tmp_path / 'p.onnx'}"]
+    (tmp_path / "t.toml").write_text('scenarios = ["paper-a"]\ncontrollers = ["policy:q.onnx"]\n')
+    with pytest.raises(SpecError, match="controllers: policy file .*q.onnx not found"):
+        load_spec(tmp_path / "t.toml")
