@@ -124,6 +124,8 @@ def _unit(key: str) -> str:
         return " us"
     if "_ms" in key:
         return " ms"
+    if key.endswith("_ns"):
+        return " ns"
     return ""
 
 

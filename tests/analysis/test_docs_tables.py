@@ -38,6 +38,13 @@ def test_the_bench_table_shows_units_and_what_is_missing():
     assert "2 CPUs" in table and len(table.splitlines()) == len(BENCH_ROWS) + 4
 
 
+def test_the_environment_bench_table():
+    table = bench_table({"env_step_us": 250.0, "env_simulate_tick_us": 200.0,
+                         "env_step_vs_simulate_tick": 1.25, "python_loop_ns": 24.0})
+    assert "| 250.0 us / 200.0 us / 1.25 |" in table and "| 24.0 ns |" in table
+    assert "sim_realtime_factor" not in table
+
+
 def test_a_report_section_and_its_errors(tmp_path):
     report = tmp_path / "report.md"
     report.write_text("# r\n\n## Safety\n\nSums.\n\n| a |\n|---|\n| 1 |\n\n## Other\n\ntext\n")
