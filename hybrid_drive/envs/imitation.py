@@ -154,6 +154,7 @@ def train_imitation(out: Path, settings: ImitationSettings | None = None,
 
     from ..registry import make_controller
     from .lane_change import LaneChangeEnv
+    from .policy_files import write_policy
 
     settings = settings or ImitationSettings()
     torch.manual_seed(settings.seed)
@@ -195,29 +196,3 @@ def train_imitation(out: Path, settings: ImitationSettings | None = None,
               "wall_time_s": time.perf_counter() - t0}
     out.with_name(out.name + ".report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
-
-
-def write_policy(policy: nn.Module, out: Path) -> None:
-    """Write ``policy`` (map in, steering out) as ONNX (``.onnx``) or TorchScript (``.pt``)
-    with the JSON that :mod:`hybrid_drive.models.external_policy` reads, then load it back
-    as a check.
-
-    Raises
-    ------
-    ValueError
-        Another suffix, or a file that does not load back.
-    """
-    from ..models.external_policy import FilePolicy
-
-    example = torch.zeros(1, N_FEATURES)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix == ".onnx":
-        torch.onnx.export(policy, (example,), str(out), input_names=["map"],
-                          output_names=["steer"], dynamo=False)
-    elif out.suffix == ".pt":
-        torch.jit.trace(policy, example).save(str(out))
-    else:
-        raise ValueError(f"--out must end in .onnx or .pt, got {out.name!r}")
-    out.with_suffix(".json").write_text(json.dumps({"observation": "map",
-                                                    "action": "steer"}) + "\n")
-    FilePolicy(out)
