@@ -130,6 +130,24 @@ def _page_flags(p, page: str | None = None, block: str | None = None) -> None:
                                                           else ""))
 
 
+def _cmd_docs_notebooks(args) -> int:
+    import tempfile
+
+    from ..analysis.notebooks import NotebookError, store_outputs
+
+    for path in args.notebooks:
+        if not path.is_file() or path.suffix != ".ipynb":
+            raise InputError(f"{path} is not a notebook (.ipynb)")
+    for path in args.notebooks:
+        try:
+            with tempfile.TemporaryDirectory() as work:
+                numbers = store_outputs(path, Path(work))
+        except NotebookError as exc:
+            raise InputError(str(exc)) from None
+        print(f"executed {path} and stored its outputs ({len(numbers)} key numbers)")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     p = sub.add_parser("docs", help="rewrite a results table of docs/ from a bench JSON or a "
@@ -163,6 +181,11 @@ def add_commands(sub) -> None:
                    help="the weights' JSON (default models/weights/perception_rows.json)")
     _page_flags(c, "docs/perception.md", "recipe")
     c.set_defaults(func=_cmd_docs_recipe)
+    n = dsub.add_parser("notebooks", help="execute notebooks and store them with their "
+                                          "outputs (their key numbers are then checked)")
+    n.add_argument("notebooks", type=Path, nargs="+", metavar="NOTEBOOK",
+                   help="notebooks/*.ipynb with a cell tagged key-numbers")
+    n.set_defaults(func=_cmd_docs_notebooks)
     w = dsub.add_parser("sweep", help="a table of a sweep's results: rows by columns, metrics "
                                       "aggregated")
     w.add_argument("--results", type=Path, required=True, help="the sweep's folder")
