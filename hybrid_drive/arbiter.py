@@ -436,7 +436,7 @@ class Arbiter:
             unsafe = "mode"
         elif not math.isfinite(u_learned):
             unsafe = "learned_nan"
-        elif abs(u_learned) > vp.max_steer_rad * (1.0 + 1e-9):
+        elif abs(u_learned) > vp.max_steer_rad * (1.0 + 1e-6):  # float32 policies at the limit
             unsafe = "learned_out_of_range"
         elif health:
             unsafe = health

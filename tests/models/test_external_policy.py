@@ -178,3 +178,17 @@ def test_a_sweep_resolves_policy_files_against_its_folder(tmp_path):
     (tmp_path / "t.toml").write_text('scenarios = ["paper-a"]\ncontrollers = ["policy:q.onnx"]\n')
     with pytest.raises(SpecError, match="controllers: policy file .*q.onnx not found"):
         load_spec(tmp_path / "t.toml")
+
+
+class AtTheLimit(nn.Module):
+    """Commands the steering limit itself, in float32 (a clipped policy's saturation)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(x[:, :1], 0.61)
+
+
+def test_a_float32_command_at_the_limit_is_not_out_of_range(tmp_path, drive):
+    path = _torchscript(tmp_path, AtTheLimit())
+    result = drive("arbiter", "paper-a", 0, arbiter__learned=f"policy:{path}")
+    assert "learned_out_of_range" not in set(result.log["diag_reason"])
+    assert result.collisions == 0 and result.lane_departures == 0
