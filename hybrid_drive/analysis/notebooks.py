@@ -16,6 +16,10 @@ import math
 from pathlib import Path
 
 KEY_TAG = "key-numbers"
+#: Notebook metadata ``{"hybrid_drive": {"size": "small"}}``: stored and checked at the small
+#: size (a study whose full size runs past the test suite's budget; its text says where the
+#: full-size figures are).
+SIZE_KEY = "hybrid_drive"
 
 
 class NotebookError(ValueError):
@@ -60,6 +64,11 @@ def execute(path: Path, workdir: Path, small: bool = False, timeout_s: int = 300
         else:
             os.environ["HYBRID_DRIVE_NOTEBOOK_SMALL"] = old
     return nb
+
+
+def stored_small(nb) -> bool:
+    """Whether ``nb`` is stored (and checked) at its small size."""
+    return nb.metadata.get(SIZE_KEY, {}).get("size") == "small"
 
 
 def has_outputs(nb) -> bool:
@@ -113,11 +122,12 @@ def check_key_numbers(path: Path, workdir: Path) -> dict:
         No key numbers stored, a cell failed, or numbers that moved (named).
     """
     nbformat, _ = _libraries()
-    stored = key_numbers(nbformat.read(path, as_version=4))
+    nb = nbformat.read(path, as_version=4)
+    stored = key_numbers(nb)
     if stored is None:
         raise NotebookError(f"{path.name} is stored without the output of its "
                             f"'{KEY_TAG}' cell")
-    fresh = key_numbers(execute(path, workdir))
+    fresh = key_numbers(execute(path, workdir, small=stored_small(nb)))
     bad = compare(fresh or {}, stored)
     if bad:
         raise NotebookError(f"{path.name}: key numbers moved (run hybrid-drive docs notebooks "
@@ -126,8 +136,8 @@ def check_key_numbers(path: Path, workdir: Path) -> dict:
 
 
 def store_outputs(path: Path, workdir: Path) -> dict:
-    """Execute ``path`` at full size and write it back with its outputs; returns its key
-    numbers.
+    """Execute ``path`` (at full size, or small where its metadata says so) and write it back
+    with its outputs; returns its key numbers.
 
     Raises
     ------
@@ -135,7 +145,7 @@ def store_outputs(path: Path, workdir: Path) -> dict:
         A cell failed, or the notebook has no ``key-numbers`` cell.
     """
     nbformat, _ = _libraries()
-    nb = execute(path, workdir)
+    nb = execute(path, workdir, small=stored_small(nbformat.read(path, as_version=4)))
     numbers = key_numbers(nb)
     if numbers is None:
         raise NotebookError(f"{path.name} has no code cell tagged '{KEY_TAG}' that prints a "
