@@ -38,3 +38,13 @@ def test_the_key_number_comparison():
     assert compare({"a": 1.0004, "b": {"c": 2.0, "d": "x"}}, stored) == []
     bad = compare({"a": 1.1, "b": {"c": 2.0, "d": "y"}, "e": 1}, stored)
     assert bad == ["e", "a: 1.1 now, 1.0 stored", "b.d: 'y' now, 'x' stored"]
+
+
+def test_docs_notebooks_refuses_what_is_not_a_notebook(tmp_path, capsys):
+    from hybrid_drive.cli import main
+
+    path = tmp_path / "notes.txt"
+    path.write_text("x")
+    assert main(["docs", "notebooks", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a notebook" in err[0]
