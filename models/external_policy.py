@@ -111,6 +111,12 @@ def read_spec(path: Path) -> PolicySpec:
     return PolicySpec(observation, action)
 
 
+def _first_line(exc: Exception) -> str:
+    """The first line of an error from a runtime (its messages run to many lines)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 class _TorchScript:
     def __init__(self, path: Path) -> None:
         import torch
@@ -119,8 +125,8 @@ class _TorchScript:
         try:
             self._module = torch.jit.load(str(path), map_location="cpu").eval()
         except Exception as exc:  # torch raises several types for a file it cannot read
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise PolicyFileError(f"policy {path} is not a TorchScript file: {first}") from None
+            raise PolicyFileError(f"policy {path} is not a TorchScript file: {_first_line(exc)}") \
+                from None
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         torch = self._torch
@@ -136,8 +142,8 @@ class _Onnx:
         try:
             self._session = onnx_session(path, threads=1)
         except Exception as exc:  # onnxruntime raises its own types for a bad file
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise PolicyFileError(f"policy {path} is not an ONNX file: {first}") from None
+            raise PolicyFileError(f"policy {path} is not an ONNX file: {_first_line(exc)}") \
+                from None
         inputs = self._session.get_inputs()
         if len(inputs) != 1:
             raise PolicyFileError(f"policy {path} must take one input, takes {len(inputs)}")
@@ -184,9 +190,9 @@ class FilePolicy:
         except PolicyFileError:
             raise
         except Exception as exc:  # a graph that cannot take this input
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise PolicyFileError(f"policy {path} does not take its {self.spec.observation} "
-                                  f"observation of shape {self.spec.shape}: {first}") from None
+                                  f"observation of shape {self.spec.shape}: "
+                                  f"{_first_line(exc)}") from None
         if not math.isfinite(u):
             raise PolicyFileError(f"policy {path} gives {u} for a car at rest in its lane")
 
