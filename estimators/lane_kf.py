@@ -236,6 +236,16 @@ class LaneKalmanFilter:
             else _numerical_line_jacobian(camera, top_x, bottom_x, d, heading)
         return np.array([d, heading]), J @ J.T * self.settings.pixel_sigma_px ** 2
 
+    def measurement_model(self, percept: Percept) -> tuple[np.ndarray, np.ndarray]:
+        """(H, R) of the finite lines of ``percept`` stacked as an update fuses them (before
+        the gate): for a steady-state analysis of the filter against ``control.dlqe``."""
+        lines, _, _, _ = self._lines(percept.x, percept.lane)
+        H = np.vstack([self.line_H(line.boundary) for line in lines])
+        R = np.zeros((2 * len(lines), 2 * len(lines)))
+        for i, line in enumerate(lines):
+            R[2 * i:2 * i + 2, 2 * i:2 * i + 2] = line.R
+        return H, R
+
     # --- one tick ----------------------------------------------------------------------------
     def step(self, percept: Percept, speed: float, yaw_rate: float, steer: float,
              dt: float) -> LaneEstimate:

@@ -38,11 +38,8 @@ def test_steady_state_gain_matches_dlqe():
         est = kf.step(percept, speed, 0.0, 0.0, dt)
     assert est.accepted == 6
     F, _ = kf.transition(speed, dt)
-    lines, _, _, _ = kf._lines(percept.x, percept.lane)
-    H = np.vstack([kf.line_H(line.boundary) for line in lines])
-    R = np.zeros((12, 12))
-    for i, line in enumerate(lines):
-        R[2 * i:2 * i + 2, 2 * i:2 * i + 2] = line.R
+    H, R = kf.measurement_model(percept)
+    assert H.shape == (12, 5) and R.shape == (12, 12)
     L, P, _ = control.dlqe(F, np.eye(5), H, kf.kf.Q, R)
     # dlqe's gain is the predictor form A K of the filter's update gain K
     assert np.allclose(F @ kf.kf.K, L, atol=1e-6, rtol=0)
