@@ -145,7 +145,7 @@ class LaneChangeEnv(gym.Env):
                  faults: str = "", config: RunConfig | dict | None = None,
                  reward: RewardWeights | dict | None = None, render_mode: str | None = None,
                  render_view: str = "top") -> None:
-        from ..models.lstm_policy import FEATURES, MapHistory
+        from ..models.lstm_policy import FEATURES, SEQUENCE_LENGTH, MapHistory
 
         for name, value, allowed in (("observation", observation, OBSERVATIONS),
                                      ("action", action, ACTIONS),
@@ -172,7 +172,8 @@ class LaneChangeEnv(gym.Env):
         width, height = c.perception.rig.image_size
         self.observation_space = {
             "map": spaces.Box(-np.inf, np.inf, (len(FEATURES),), np.float32),
-            "map-sequence": spaces.Box(-np.inf, np.inf, (20, len(FEATURES)), np.float32),
+            "map-sequence": spaces.Box(-np.inf, np.inf, (SEQUENCE_LENGTH, len(FEATURES)),
+                                       np.float32),
             "cameras": spaces.Box(0, 255, (3, height, width, 3), np.uint8),
             "state": spaces.Box(-np.inf, np.inf, (len(STATE_FEATURES),), np.float32),
         }[observation]
