@@ -70,6 +70,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._checks import require_int_at_least, require_non_negative, require_positive
+from .controllers import POLICY_PREFIX
 from .fallback_monitor import FallbackMonitor
 from .types import ControlObservation, SteeringCommand
 
@@ -161,7 +162,7 @@ class ArbiterSettings:
         if self.mode not in MODES:
             raise ValueError(f"ArbiterSettings mode must be one of {', '.join(MODES)}, "
                              f"got {self.mode!r}")
-        if self.learned != "lstm" and not self.learned.startswith("policy:"):
+        if self.learned != "lstm" and not self.learned.startswith(POLICY_PREFIX):
             raise ValueError(f"ArbiterSettings learned must be lstm or policy:FILE, got "
                              f"{self.learned!r}")
         prefix = "ArbiterSettings "

@@ -13,6 +13,11 @@ from typing import Protocol, runtime_checkable
 
 from .types import ControlObservation, SteeringCommand
 
+#: A controller name ``policy:FILE`` runs the policy in FILE, a TorchScript or ONNX file and the
+#: JSON beside it (:mod:`hybrid_drive.models.external_policy`); the registry, the arbiter's
+#: ``learned`` setting and the metrics recognise it by this prefix.
+POLICY_PREFIX = "policy:"
+
 
 @runtime_checkable
 class SteeringController(Protocol):

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .config import RunConfig
-from .controllers import SteeringController
+from .controllers import POLICY_PREFIX, SteeringController
 from .vehicle_params import VehicleParams
 
 
@@ -144,11 +144,6 @@ def register(name: str) -> Callable[[ControllerFactory], ControllerFactory]:
         return factory
 
     return wrap
-
-
-#: A controller name ``policy:FILE`` runs the policy in FILE (a TorchScript or ONNX file and
-#: the JSON beside it: :mod:`hybrid_drive.models.external_policy`).
-POLICY_PREFIX = "policy:"
 
 
 def controller_names() -> list[str]:

@@ -38,11 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_drive.controllers import POLICY_PREFIX
 from hybrid_drive.types import CognitiveMap, ControlObservation, Intention, SteeringCommand
 
 from .lstm_policy import SEQUENCE_LENGTH, MapHistory, features
 
-PREFIX = "policy:"
 #: Observation modes a file policy may read (the environment's controller-side ones).
 OBSERVATIONS = ("map", "map-sequence")
 ACTIONS = ("steer", "steer-rate")
@@ -225,7 +225,7 @@ class FilePolicyController:
 
     def __init__(self, policy: FilePolicy, name: str | None = None) -> None:
         self.policy = policy
-        self.name = name or f"{PREFIX}{policy.path}"
+        self.name = name or f"{POLICY_PREFIX}{policy.path}"
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -260,7 +260,7 @@ def load_policy_controller(name: str) -> FilePolicyController:
     PolicyFileError
         The name lacks a file, or the file cannot be used.
     """
-    path = name[len(PREFIX):] if name.startswith(PREFIX) else name
-    if not path:
+    path = name.removeprefix(POLICY_PREFIX)
+    if path == name or not path:
         raise PolicyFileError(f"controller {name!r}: give a file, policy:FILE")
-    return FilePolicyController(FilePolicy(path), name if name.startswith(PREFIX) else None)
+    return FilePolicyController(FilePolicy(path), name)

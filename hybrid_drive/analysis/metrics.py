@@ -7,6 +7,8 @@ import math
 import numpy as np
 from scipy import signal
 
+from ..controllers import POLICY_PREFIX
+
 #: Lateral error under which a lane change counts as settled in the target lane [m].
 LANE_CHANGE_SETTLED_M = 0.2
 
@@ -165,7 +167,7 @@ def arbiter_metrics(log: dict, learned: str = "lstm") -> dict:
     switches = int(np.sum(source[1:] != source[:-1])) if n > 1 else 0
     # an arbiter says which side drives (its learned side may be any policy); else by name
     on_learned = log["diag_arbiter_state"] == 0 if "diag_arbiter_state" in log \
-        else np.array([s == learned or str(s).startswith("policy:") for s in source], bool)
+        else np.array([s == learned or str(s).startswith(POLICY_PREFIX) for s in source], bool)
     reasons: dict[str, int] = {}
     if "diag_reason" in log:
         for reason in log["diag_reason"][~on_learned]:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..controllers import POLICY_PREFIX
 from ..models.lstm_policy import N_FEATURES
 
 #: The scenarios of the default training drives: lane keeping, both lane changes, curves.
@@ -70,7 +71,7 @@ class ImitationSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.expert.startswith("arbiter") or self.expert.startswith("policy:"):
+        if self.expert.startswith("arbiter") or self.expert.startswith(POLICY_PREFIX):
             raise ValueError(f"expert must be a plain registered controller, got "
                              f"{self.expert!r}")
         if not self.scenarios:

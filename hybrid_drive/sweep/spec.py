@@ -315,7 +315,8 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
     ------
     SpecError
     """
-    from ..registry import POLICY_PREFIX, check_controller_name
+    from ..controllers import POLICY_PREFIX
+    from ..registry import check_controller_name
     from ..faults import FaultSpecError, check_controller, parse_faults
     from ..sim import BUILTIN_SCENARIOS, ScenarioError, load_scenario
     from ..registry import PERCEPTION_MODES
@@ -342,9 +343,9 @@ def spec_from_dict(data: dict, default_name: str = "sweep", folder: Path | None 
 
     controllers = []
     for c in _string_list(data, "controllers"):
-        if c.startswith(POLICY_PREFIX) and folder is not None \
-                and not Path(c[len(POLICY_PREFIX):]).is_absolute():
-            c = POLICY_PREFIX + str(folder / c[len(POLICY_PREFIX):])  # as scenario files are
+        path = c.removeprefix(POLICY_PREFIX)
+        if path != c and folder is not None and not Path(path).is_absolute():
+            c = POLICY_PREFIX + str(folder / path)  # resolved as scenario files are
         try:
             check_controller_name(c)
         except ValueError as exc:
