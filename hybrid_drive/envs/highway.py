@@ -40,6 +40,7 @@ import numpy as np
 #: highway-env's car: the distance between its axles (its LENGTH; the CG midway) and width [m].
 HIGHWAY_WHEELBASE_M, HIGHWAY_WIDTH_M = 5.0, 2.0
 HIGHWAY_LANE_WIDTH_M = 4.0
+_LANES = 2  # the road's lanes; the car starts in the right one
 OWN = "highway-env"
 _SIM_HZ, _TICK = 100, 5  # highway-env steps per second, and per control tick of ours
 _SETTLED_M = 0.2
@@ -114,7 +115,7 @@ def _highway_env(action: dict, speed: float, duration_s: float):
         # the observation is not used: the cheapest that each action type allows
         "action": action, "observation": {"type": "TimeToCollision", "horizon": 1}
         if action["type"] == "DiscreteMetaAction" else {"type": "LidarObservation", "cells": 4},
-        "lanes_count": 2, "vehicles_count": 0, "initial_lane_id": 1,
+        "lanes_count": _LANES, "vehicles_count": 0, "initial_lane_id": _LANES - 1,
         "simulation_frequency": _SIM_HZ, "policy_frequency": _SIM_HZ, "duration": duration_s,
         "offroad_terminal": False})
     env.reset(seed=0)
@@ -132,11 +133,10 @@ def _state(car) -> tuple[float, float, int]:
     of highway-env's car, in our frame (left positive)."""
     lane = car.road.network.get_lane(car.lane_index)
     s, lateral = lane.local_coordinates(car.position)
-    lane_id = car.lane_index[2]
-    lanes = 2
-    d = (lanes - 1 - lane_id) * HIGHWAY_LANE_WIDTH_M + 0.5 * HIGHWAY_LANE_WIDTH_M - lateral
+    ours = _LANES - 1 - car.lane_index[2]  # highway-env counts its lanes from the left
+    d = (ours + 0.5) * HIGHWAY_LANE_WIDTH_M - lateral
     heading = -((car.heading - lane.heading_at(s) + math.pi) % (2 * math.pi) - math.pi)
-    return float(d), float(heading), lanes - 1 - lane_id
+    return float(d), float(heading), ours
 
 
 def highway_lane_change(driver: str, speed_mps: float = 40 / 3.6, change_at_s: float = 2.0,
@@ -182,7 +182,7 @@ def highway_lane_change(driver: str, speed_mps: float = 40 / 3.6, change_at_s: f
                     nav = NavCommand.LEFT
                 w = HIGHWAY_LANE_WIDTH_M
                 e = d - (lane + 0.5) * w  # to the ego lane's centre, left positive
-                left, right = lane < 1, lane > 0
+                left, right = lane < _LANES - 1, lane > 0
                 nan = math.nan
                 view = LaneView(0.5 * w - e, -0.5 * w - e,
                                 1.5 * w - e if left else nan, 0.5 * w - e if left else nan,

@@ -276,7 +276,8 @@ class LaneChangeEnv(gym.Env):
     def _observe(self) -> None:
         """Begin the next tick of the run (what the next observation is made of)."""
         self._obs = self._loop.observe()
-        self._truth = self._loop.truth()
+        # the truth only the state observation reads (after a run's last tick it is gone)
+        self._truth = self._loop.truth() if self.observation_mode == "state" else None
         self._images = None
         self._new_map = True
 
