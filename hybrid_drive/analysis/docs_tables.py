@@ -138,13 +138,24 @@ def _number(value) -> str:
         else f"{value:.1f}"
 
 
+def bench_part(figures: dict) -> tuple[str, tuple] | None:
+    """(the ``hybrid-drive bench`` flag, the table's rows) of one bench output: ``--sweep``
+    (:data:`SWEEP_BENCH_ROWS`), the whole bench (:data:`BENCH_ROWS`, which holds the
+    environment's figures too) or ``--env`` (:data:`ENV_BENCH_ROWS`), told apart by a key only
+    that part writes; None for anything else."""
+    for key, flag, rows in (("sweep_workload", " --sweep", SWEEP_BENCH_ROWS),
+                            ("sim_realtime_factor", "", BENCH_ROWS),
+                            ("env_step_us", " --env", ENV_BENCH_ROWS)):
+        if key in figures:
+            return flag, rows
+    return None
+
+
 def bench_table(figures: dict) -> str:
-    """The bench table (Markdown) of one ``hybrid-drive bench --json`` output (of
-    ``--sweep``: :data:`SWEEP_BENCH_ROWS`, of ``--env``: :data:`ENV_BENCH_ROWS`, else
-    :data:`BENCH_ROWS`)."""
+    """The bench table (Markdown) of one ``hybrid-drive bench --json`` output
+    (:func:`bench_part`)."""
     lines = ["| figure | value | meaning |", "|---|---|---|"]
-    rows = SWEEP_BENCH_ROWS if "sweep_workload" in figures else \
-        BENCH_ROWS if "sim_realtime_factor" in figures else ENV_BENCH_ROWS
+    _, rows = bench_part(figures) or ("", ENV_BENCH_ROWS)
     for keys, meaning in rows:
         shown = " / ".join("-" if figures.get(k) is None else _number(figures[k]) + _unit(k)
                            for k in keys)

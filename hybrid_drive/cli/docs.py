@@ -31,14 +31,13 @@ def _rewrite(args, make, source: str, origin) -> int:
 
 
 def _cmd_docs_bench(args) -> int:
-    from ..analysis.docs_tables import bench_table
+    from ..analysis.docs_tables import bench_part, bench_table
 
     figures = _read_json(args.json, "the bench output")
-    if not isinstance(figures, dict) or not ({"sim_realtime_factor", "sweep_workload",
-                                              "env_step_us"} & set(figures)):
+    part = bench_part(figures) if isinstance(figures, dict) else None
+    if part is None:
         raise InputError(f"{args.json} is not the output of hybrid-drive bench --json")
-    flag = " --sweep" if "sweep_workload" in figures else \
-        "" if "sim_realtime_factor" in figures else " --env"
+    flag = part[0]
     return _rewrite(args, lambda: bench_table(figures),
                     f"`hybrid-drive bench{flag} --json {args.json.name}`", args.json)
 
