@@ -52,10 +52,11 @@ def run_bench(repeats: int = 5) -> dict:
         One step of the lane-state Kalman filter (prediction, six lines measured, gated and
         fused) [us], and that as a share of the 50 ms control period.
     nmpc_solve_ms_median, nmpc_solve_ms_p99, nmpc_ipopt_ms_median, lmpc_solve_ms_median
-        Solve times of the same problem (horizon 20 x 0.1 s = 2 s) over every tick of a
-        closed-loop ``paper-a`` run (lane keeping and both lane changes) driven by each:
-        the fast NMPC (real-time iteration, sqpmethod + qrqp), the NMPC with IPOPT, and the
-        OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is the ratio of the medians.
+        Solve times of the same problem (the NMPC's horizon, ``mpc_horizon``) over every tick
+        of three closed-loop ``paper-a`` runs (lane keeping and both lane changes) driven by
+        each, the three solvers in turn: the fast NMPC (real-time iteration, one qrqp QP a
+        tick), the NMPC with IPOPT, and the OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is
+        the ratio of the medians.
     lstm_step_ms, lstm_stateful_step_ms
         One control tick of the ``lstm`` controller (features, ring buffer of 20 maps, the
         network at batch 1) [ms]; and, for comparison, one step of the same network carrying
@@ -140,7 +141,7 @@ def run_bench(repeats: int = 5) -> dict:
         camera_modes[mode] = statistics.median(rates)
     labels_us, geometry_us = _perception_us(repeats)
     kf_us = _kf_step_us(repeats)
-    mpc = _mpc_solve_ms()
+    mpc = _mpc_solve_ms(rounds=3)
     lstm = _lstm_step_ms(repeats)
     fps = _render_fps(repeats)
     fps2 = _render_fps_parallel(repeats)
@@ -327,22 +328,26 @@ def _kf_step_us(repeats: int) -> float:
     return _median_us(lambda: kf.step(percept, 11.0, 0.01, 0.005, 0.05), 500, repeats)
 
 
-def _mpc_solve_ms() -> dict:
+def _mpc_solve_ms(rounds: int = 1) -> dict:
+    """Solve times over ``rounds`` runs of each solver, taken in turn (the machine's speed
+    drifts within a bench run: the fast NMPC's ratio to IPOPT comes from the same minutes)."""
     from .config import RunConfig
     from .planners.settings import NMPCSettings
     from .registry import ControllerContext, make_controller
     from .sim import BUILTIN_SCENARIOS, simulate
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
-    times = {}
-    for key, name, settings in (
-            ("nmpc", "nmpc", {}),
-            ("nmpc_ipopt", "nmpc", {"nmpc.solver": "ipopt"}),
-            ("lmpc", "lmpc", {})):
-        controller = make_controller(name, ControllerContext(
-            config=RunConfig().with_values(settings)))
-        log = simulate(scenario, controller, seed=0).log
-        times[key] = log["diag_solve_time_s"] * 1e3
+    times = {"nmpc": [], "nmpc_ipopt": [], "lmpc": []}
+    for _ in range(rounds):
+        for key, name, settings in (
+                ("nmpc", "nmpc", {}),
+                ("nmpc_ipopt", "nmpc", {"nmpc.solver": "ipopt"}),
+                ("lmpc", "lmpc", {})):
+            controller = make_controller(name, ControllerContext(
+                config=RunConfig().with_values(settings)))
+            log = simulate(scenario, controller, seed=0).log
+            times[key].append(log["diag_solve_time_s"] * 1e3)
+    times = {key: np.concatenate(t) for key, t in times.items()}
     out = {"nmpc_solve_ms_median": round(float(np.median(times["nmpc"])), 4),
            "nmpc_solve_ms_p99": round(float(np.percentile(times["nmpc"], 99)), 4),
            "nmpc_ipopt_ms_median": round(float(np.median(times["nmpc_ipopt"])), 4),

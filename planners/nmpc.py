@@ -19,14 +19,24 @@ limits (delta_lat, psi_max = ``max_heading_rad``) are widened where the car's pr
 could not meet them (:func:`~hybrid_drive.planners.lateral.comfort_limits`), so they never make
 the problem infeasible.
 
-Solvers: ``sqp`` (default, fast) is CasADi's ``sqpmethod`` with the ``qrqp`` QP solver and a
-Gauss-Newton Hessian (the cost's, constant) for ``max_sqp_iter`` iterations a tick (1: the
-real-time iteration), warm-started from the shifted last solution and multipliers. The first
-solve starts cold from a rollout of the feed-forward, which meets the dynamics, with up to
-:data:`COLD_ITERATIONS` times the iterations; a warm solve that fails is repeated so at once.
-``ipopt`` is the reference (solved to convergence, also warm-started). A failed or non-finite
-solve falls back to the next command of the last good plan (or the feed-forward) and says so in
-the diagnostics (``status`` 0 = ok, 1 = fallback).
+Layout: the decision vector is stage-wise, [s_0, u_0, s_1, u_1, ..., s_N] with the stage state
+s_k = [e_y, e_psi, delta, u_k-1] (the command before is a state, s_k+1[3] = u_k), and s_0 is
+fixed by its bounds to [x0, last command]. Every constraint then couples one stage with the
+next (the structure of optimal-control QP solvers such as HPIPM): with the rate rows coupling
+u_k and u_k-1 directly, qrqp's active set cycled at the corner where the band and the rate
+limit meet, about 1.5 % of the QPs of a paper-a run never converged, and those ticks took the
+full iteration cap (docs/decisions.md).
+
+Solvers: ``sqp`` (default, fast) is the real-time iteration (Diehl et al. 2002): ``max_sqp_iter``
+full Gauss-Newton steps a tick (the Hessian is the cost's, constant), each one QP of CasADi's
+``qrqp`` on the linearisation, composed with it in one CasADi Function, warm-started from the
+shifted last solution and multipliers. (CasADi's ``sqpmethod`` with the same QP gives the same
+iterate but spends as long again on its own bookkeeping.) The first solve starts cold from a
+rollout of the feed-forward, which meets the dynamics, with up to :data:`COLD_ITERATIONS` times
+the iterations; a warm solve that fails is repeated so at once. ``ipopt`` is the reference
+(solved to convergence, also warm-started). A failed or non-finite solve falls back to the next
+command of the last good plan (or the feed-forward) and says so in the diagnostics
+(``status`` 0 = ok, 1 = fallback).
 """
 
 from __future__ import annotations
@@ -41,17 +51,18 @@ from .settings import NMPCSettings
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
-#: Most active-set iterations of one QP (qrqp's default 1000): in a lane change with the
-#: heading bound and the band active, the 3 s horizon's QPs took up to 18 ms at the default;
-#: stopped early, the real-time iteration's plan still meets the constraints (the solve is
-#: judged on them) and the next tick goes on from it. 30 was too few at walking pace, where a
-#: lane change around a stopped car is a long way off the reference: its solves failed one
-#: in three and the arbiter stopped the car for good (tests/test_regressions.py); 100 clears
-#: it at a p99 of about 2.5 ms on paper-a (``hybrid-drive bench``).
-QP_MAX_ITER = 100
-#: The problem's parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref,
-#: psi_ref, disturbance (2).
-_N_PARAMETERS = 11
+#: Most active-set iterations of one QP (qrqp's default 1000). Warm-started QPs of the stage-wise
+#: layout take a few (at most about 20 in the scenarios' lane changes); the cap only bounds a
+#: tick whose QP does not converge, whose plan is then judged on the constraints (the next tick
+#: goes on from it). 30 was too few for the earlier layout at walking pace around a stopped car
+#: (tests/test_regressions.py).
+QP_MAX_ITER = 30
+#: The stage state: e_y, e_psi, delta and the command before.
+_NS = 4
+#: The problem's parameters: speed, curvature, lateral weight, u_ref, psi_ref, disturbance (2).
+_N_PARAMETERS = 7
+#: Constraint rows per step: the dynamics (3), the command carried on (1), the rate row (1).
+_ROWS = 5
 
 
 class NonlinearMPC(RecedingHorizon):
@@ -69,29 +80,29 @@ class NonlinearMPC(RecedingHorizon):
 
     def __init__(self, vehicle, control_dt_s: float, settings: NMPCSettings | None = None):
         super().__init__(vehicle, control_dt_s, settings or NMPCSettings())
-        s = self.settings
-        self._solver, self._ng = self._build()
-        self._nx = 3 * (s.horizon_steps + 1) + s.horizon_steps
+        N = self.settings.horizon_steps
+        # where the stage states' [e_y, e_psi, delta], the commands before and the commands
+        # sit in the decision vector [s_0, u_0, ..., s_N]
+        first = (_NS + 1) * np.arange(N + 1)
+        self._state_at = first[:, None] + np.arange(3)
+        self._before_at = first + 3
+        self._command_at = first[:N] + _NS
+        self._nx = (_NS + 1) * N + _NS
+        self._ng = _ROWS * N
         self._constraint_bounds()
-        self._step = self._packed()
+        self._step = self._build()
+        # evaluated through CasADi's copy-free buffer: a plain call spends as long converting
+        # the vectors as the linearisation takes
+        self._arg = np.zeros(self._step.size1_in(0))
+        self._res = np.zeros(self._step.size1_out(0))
+        self._buffer, self._evaluate = self._step.buffer()
+        self._buffer.set_arg(0, memoryview(self._arg))
+        self._buffer.set_res(0, memoryview(self._res))
         self.reset()
 
-    def _packed(self) -> ca.Function:
-        """The solver as one Function of one vector [w0, p, lbx, ubx, lam_x0, lam_g0] giving
-        [w, g, lam_x, lam_g]: one conversion per call instead of eight (half the time of a
-        real-time iteration here is the Python-side argument handling)."""
-        nx, ng = self._nx, self._ng
-        npar = _N_PARAMETERS
-        z = ca.MX.sym("z", 4 * nx + npar + ng)
-        parts = ca.vertsplit(z, [0, nx, nx + npar, 2 * nx + npar, 3 * nx + npar,
-                                 4 * nx + npar, 4 * nx + npar + ng])
-        r = self._solver(x0=parts[0], p=parts[1], lbx=parts[2], ubx=parts[3], lbg=self._lbg,
-                         ubg=self._ubg, lam_x0=parts[4], lam_g0=parts[5])
-        return ca.Function("nmpc_step", [z], [ca.vertcat(r["x"], r["g"], r["lam_x"],
-                                                        r["lam_g"])])
-
     # --- problem -----------------------------------------------------------------------------
-    def _build(self):
+    def _nlp(self) -> dict:
+        """The NLP in the stage-wise layout: decision vector, parameters, cost, constraints."""
         s, m = self.settings, self.model
         N, h = s.horizon_steps, s.step_s
         L, lr, tau = m.wheelbase_m, m.cg_to_rear_m, m.steer_time_constant_s
@@ -114,70 +125,106 @@ class NonlinearMPC(RecedingHorizon):
         k4 = f(x + h * k3)
         rk4 = ca.Function("rk4", [x, u, vk], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
-        X = ca.SX.sym("X", 3, N + 1)
-        U = ca.SX.sym("U", N)
-        # parameters: x0 (3), speed, curvature, last command, lateral weight, u_ref, psi_ref,
-        # disturbance d_y, d_psi
+        S = ca.SX.sym("S", _NS, N + 1)
+        U = ca.SX.sym("U", 1, N)
+        # parameters: speed, curvature, lateral weight, u_ref, psi_ref, disturbance d_y, d_psi
         P = ca.SX.sym("P", _N_PARAMETERS)
-        model_p = ca.vertcat(P[3:5], P[9:11])
-        g = [X[:, 0] - P[0:3]]
+        model_p = ca.vertcat(P[0:2], P[5:7])
+        g = []
         J = 0
-        prev = P[5]
         for k in range(N):
-            g.append(X[:, k + 1] - rk4(X[:, k], U[k], model_p))
-            g.append(U[k] - prev)
-            J += (P[6] * X[0, k + 1] ** 2 + s.weight_heading * (X[1, k + 1] - P[8]) ** 2
-                  + s.weight_steer * (U[k] - P[7]) ** 2 + s.weight_rate * ((U[k] - prev) / h) ** 2)
-            prev = U[k]
-        w = ca.vertcat(ca.vec(X), U)
-        G = ca.vertcat(*g)
-        nlp = {"x": w, "p": P, "f": J, "g": G}
-        if s.solver == "sqp":
-            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", G.shape[0])
-            gauss_newton = ca.Function("hess_lag", [w, P, lam_f, lam_g],
-                                       [lam_f * ca.hessian(J, w)[0]],
-                                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-            opts = {"qpsol": "qrqp", "max_iter": s.max_sqp_iter, "hess_lag": gauss_newton,
-                    "max_iter_ls": 0,  # real-time iteration: the full Newton step
-                    "print_header": False, "print_iteration": False, "print_status": False,
-                    "print_time": False, "error_on_fail": False,
-                    "qpsol_options": {"print_iter": False, "print_header": False,
-                                      "max_iter": QP_MAX_ITER, "error_on_fail": False}}
-            solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
-        else:
+            g.append(rk4(S[:3, k], U[k], model_p) - S[:3, k + 1])
+            g.append(U[k] - S[3, k + 1])
+            g.append(U[k] - S[3, k])
+            J += (P[2] * S[0, k + 1] ** 2 + s.weight_heading * (S[1, k + 1] - P[4]) ** 2
+                  + s.weight_steer * (U[k] - P[3]) ** 2
+                  + s.weight_rate * ((U[k] - S[3, k]) / h) ** 2)
+        w = ca.vertcat(ca.vec(ca.vertcat(S[:, :N], U)), S[:, N])
+        return {"x": w, "p": P, "f": J, "g": ca.vertcat(*g)}
+
+    def _build(self) -> ca.Function:
+        """The solver as one Function of one vector [w0, p, lbx, ubx, lam_x0, lam_g0] giving
+        [w, g(w), lam_x, lam_g]."""
+        s = self.settings
+        nlp = self._nlp()
+        nx, ng, npar = self._nx, self._ng, _N_PARAMETERS
+        z = ca.MX.sym("z", 4 * nx + npar + ng)
+        w0, p, lbx, ubx, lam_x, lam_g = ca.vertsplit(z, [
+            0, nx, nx + npar, 2 * nx + npar, 3 * nx + npar, 4 * nx + npar, 4 * nx + npar + ng])
+        lbg, ubg = ca.DM(self._lbg), ca.DM(self._ubg)
+        constraints = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
+        if s.solver == "ipopt":
             solver = ca.nlpsol("nmpc", "ipopt", nlp, {
                 "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                 "ipopt.warm_start_init_point": "yes", "error_on_fail": False})
-        return solver, G.shape[0]
+            r = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x,
+                       lam_g0=lam_g)
+            w, lam_x, lam_g = r["x"], r["lam_x"], r["lam_g"]
+        else:
+            linearised, qp = self._gauss_newton_qp(nlp)
+            w = w0
+            for _ in range(s.max_sqp_iter):  # full steps: the real-time iteration
+                H, grad, g, A = linearised(w, p)
+                r = qp(h=H, g=grad, a=A, lba=lbg - g, uba=ubg - g, lbx=lbx - w, ubx=ubx - w,
+                       lam_x0=lam_x, lam_a0=lam_g)
+                w, lam_x, lam_g = w + r["x"], r["lam_x"], r["lam_a"]
+        return ca.Function("nmpc_step", [z], [ca.vertcat(w, constraints(w, p), lam_x, lam_g)])
+
+    @staticmethod
+    def _gauss_newton_qp(nlp: dict, max_iter: int = QP_MAX_ITER
+                         ) -> tuple[ca.Function, ca.Function]:
+        """The QP of one Gauss-Newton step of ``nlp``: the linearisation (w, p) -> (H, gradient,
+        g, jacobian of g) (H is the cost's own Hessian: the cost is quadratic) and qrqp on
+        its sparsity."""
+        hessian = ca.hessian(nlp["f"], nlp["x"])[0]
+        jacobian = ca.jacobian(nlp["g"], nlp["x"])
+        linearised = ca.Function("linearised", [nlp["x"], nlp["p"]], [
+            hessian, ca.gradient(nlp["f"], nlp["x"]), nlp["g"], jacobian])
+        qp = ca.conic("nmpc_qp", "qrqp", {"h": hessian.sparsity(), "a": jacobian.sparsity()},
+                      {"max_iter": max_iter, "error_on_fail": False, "print_iter": False,
+                       "print_header": False, "print_info": False})
+        return linearised, qp
 
     def _box(self, x0: np.ndarray, speed: float, u_ref: float, psi_ref: float,
              last_u: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the decision vector: the heading bound and the command's band of
-        :func:`~hybrid_drive.planners.lateral.comfort_limits` (widened so they can be met),
-        and the steering angle."""
+        """Bounds of the decision vector: s_0 fixed to [x0, last_u], the heading bound and the
+        command's band of :func:`~hybrid_drive.planners.lateral.comfort_limits` (widened so
+        they can be met), and the steering angle."""
         s, vp = self.settings, self.vehicle
-        N = s.horizon_steps
         lo, hi, head = comfort_limits(self.model, s, vp, x0, speed, u_ref, psi_ref, last_u,
                                       self.in_flight.dt)
-        lbx = np.concatenate([np.tile([-np.inf, psi_ref - head, -vp.max_steer_rad], N + 1),
-                              np.full(N, lo)])
-        ubx = np.concatenate([np.tile([np.inf, psi_ref + head, vp.max_steer_rad], N + 1),
-                              np.full(N, hi)])
+        lbx, ubx = np.full(self._nx, -np.inf), np.full(self._nx, np.inf)
+        lbx[self._state_at[:, 1]], ubx[self._state_at[:, 1]] = psi_ref - head, psi_ref + head
+        lbx[self._state_at[:, 2]] = -vp.max_steer_rad
+        ubx[self._state_at[:, 2]] = vp.max_steer_rad
+        lbx[self._command_at], ubx[self._command_at] = lo, hi
+        start = np.append(self._state_at[0], self._before_at[0])
+        lbx[start] = ubx[start] = [*x0, last_u]
         return lbx, ubx
 
     def _constraint_bounds(self) -> None:
         """Bounds of g (fixed): dynamics = 0, command steps within the rate limit."""
         s, vp = self.settings, self.vehicle
-        N = s.horizon_steps
         lbg, ubg = np.zeros(self._ng), np.zeros(self._ng)
+        rows = _ROWS * np.arange(s.horizon_steps) + _ROWS - 1
         rate = vp.max_steer_rate_radps * s.step_s
-        rows = 3 + 4 * np.arange(N) + 3
         lbg[rows], ubg[rows] = -rate, rate
         # the first command follows the last one sent a control period later, not a step
         first = vp.max_steer_rate_radps * self.in_flight.dt
         lbg[rows[0]], ubg[rows[0]] = -first, first
-        self._lbg_np, self._ubg_np = lbg, ubg
-        self._lbg, self._ubg = ca.DM(lbg), ca.DM(ubg)
+        self._lbg, self._ubg = lbg, ubg
+
+    def _pack(self, states: np.ndarray, commands: np.ndarray, last_u: float) -> np.ndarray:
+        """The decision vector of a plan: states (N+1, 3), commands (N,)."""
+        w = np.empty(self._nx)
+        w[self._state_at] = states
+        w[self._command_at] = commands
+        w[self._before_at] = np.concatenate([[last_u], commands])
+        return w
+
+    def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(commands (N,), states (N+1, 3)) of a decision vector."""
+        return w[self._command_at], w[self._state_at]
 
     # --- controller interface -----------------------------------------------------------------
     def _reset_solver(self) -> None:
@@ -186,7 +233,7 @@ class NonlinearMPC(RecedingHorizon):
         self._lam_g = np.zeros(self._ng)
 
     def _rollout(self, x0: np.ndarray, speed: float, curvature: float,
-                 u: float, disturbance: np.ndarray) -> np.ndarray:
+                 u: float, last_u: float, disturbance: np.ndarray) -> np.ndarray:
         """A cold start that meets the dynamics: ``u`` (the curve's feed-forward) held over
         the horizon (a single real-time iteration from zeros can leave a large manoeuvre's
         dynamics violated)."""
@@ -196,25 +243,23 @@ class NonlinearMPC(RecedingHorizon):
         for _ in range(N):
             states.append(self.model.step(states[-1], u, speed, curvature, s.step_s,
                                           disturbance))
-        return np.concatenate([np.ravel(states), np.full(N, u)])
+        return self._pack(np.array(states), np.full(N, u), last_u)
 
     def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float,
               disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool, float]:
         """One solve from ``x0``: (commands (N,), states (N+1, 3), ok, seconds), with the
         constant ``disturbance`` [d_y, d_psi] in the model and the feed-forward."""
         s = self.settings
-        N = s.horizon_steps
         d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
         u_ref, psi_ref = self.model.feedforward(curvature, speed, d)
-        p = np.array([*x0, speed, curvature, last_u,
+        p = np.array([speed, curvature,
                       speed_weight(s.weight_offset, speed, s.reference_speed_mps), u_ref, psi_ref,
                       *d])
         lbx, ubx = self._box(x0, speed, u_ref, psi_ref, last_u)
         cold = self._w is None
         if cold:
-            self._w = self._rollout(x0, speed, curvature, u_ref, d)
-        w0 = np.clip(self._w, lbx, ubx)
-        w0[:3] = x0
+            self._w = self._rollout(x0, speed, curvature, u_ref, last_u, d)
+        w0 = np.clip(self._w, lbx, ubx)  # s_0 becomes [x0, last_u]
         lam_x, lam_g = self._lam_x, self._lam_g
         nx, ng = self._nx, self._ng
         tolerance = 1e-6 if s.solver == "ipopt" else 1e-2
@@ -222,21 +267,21 @@ class NonlinearMPC(RecedingHorizon):
         # a cold start gets up to COLD_ITERATIONS calls (each max_sqp_iter iterations), each
         # from the last; a warm one a single call (the real-time iteration)
         for _ in range(COLD_ITERATIONS if cold else 1):
-            out = self._step(np.concatenate([w0, p, lbx, ubx, lam_x, lam_g])).full().ravel()
+            self._arg[:] = np.concatenate([w0, p, lbx, ubx, lam_x, lam_g])
+            self._evaluate()
+            out = self._res.copy()
             w, g = out[:nx], out[nx:nx + ng]
             lam_x, lam_g = out[nx + ng:2 * nx + ng], out[2 * nx + ng:]
             # success judged on the result: finite, and the constraints met (IPOPT to 1e-6;
             # the real-time iteration stops after max_sqp_iter by design and leaves the
             # linearisation error of the dynamics, well below 1e-2, which a failed QP is not)
-            violation = np.max(np.maximum(self._lbg_np - g, g - self._ubg_np)) if g.size \
-                else 0.0
+            violation = np.max(np.maximum(self._lbg - g, g - self._ubg))
             ok = bool(np.isfinite(w).all()) and bool(np.isfinite(g).all()) \
                 and violation < tolerance
             if ok or not (np.isfinite(w).all() and np.isfinite(lam_x).all()
                           and np.isfinite(lam_g).all()):
                 break
             w0 = np.clip(w, lbx, ubx)
-            w0[:3] = x0
         seconds = time.perf_counter() - t0
         if ok:
             self._w = self._shift(w)
@@ -246,8 +291,8 @@ class NonlinearMPC(RecedingHorizon):
             if not cold:
                 u, states, ok, more = self.solve(x0, speed, curvature, last_u, d)
                 return u, states, ok, seconds + more
-        states = w[:3 * (N + 1)].reshape(N + 1, 3)
-        return w[3 * (N + 1):], states, ok, seconds
+        u, states = self._unpack(w)
+        return u, states, ok, seconds
 
     def _shift(self, w: np.ndarray) -> np.ndarray:
         """Warm start for the next tick: the plan moved on by one control period.
@@ -256,12 +301,11 @@ class NonlinearMPC(RecedingHorizon):
         (k + dt / h) h and the commands taken piecewise constant; the end is held.
         """
         N = self.settings.horizon_steps
-        X = w[:3 * (N + 1)].reshape(N + 1, 3)
-        U = w[3 * (N + 1):]
+        U, X = self._unpack(w)
         t = np.arange(N + 1) + self.in_flight.dt / self.settings.step_s
         i = np.minimum(np.floor(t).astype(int), N)
         frac = (t - i)[:, None]
         j = np.minimum(i + 1, N)
         X_shift = X[i] + frac * (X[j] - X[i])
         U_shift = U[np.minimum(i[:N], N - 1)]
-        return np.concatenate([X_shift.ravel(), U_shift])
+        return self._pack(X_shift, U_shift, U_shift[0])

@@ -41,6 +41,79 @@ def test_fast_nmpc_agrees_with_ipopt(x0, speed, curvature):
     assert np.max(np.abs(x_fast[:, 0] - x_ref[:, 0])) < 1e-3
 
 
+def test_real_time_iteration_is_casadis_sqp_step():
+    """One call of the fast NMPC is one full Gauss-Newton SQP step: CasADi's ``sqpmethod``
+    with the same QP solver, one iteration and no line search, from the same warm start,
+    gives the same iterate and multipliers."""
+    import casadi as ca
+
+    nmpc = NonlinearMPC(VP, DT)
+    x0, speed, curvature = np.array([-1.2, 0.03, 0.01]), 15.0, 1 / 400
+    for _ in range(3):  # a warm start with multipliers
+        nmpc.solve(x0, speed, curvature, 0.0)
+    w0 = nmpc._w.copy()
+    u_ref, psi_ref = nmpc.model.feedforward(curvature, speed, np.zeros(2))
+    lbx, ubx = nmpc._box(x0, speed, u_ref, psi_ref, 0.0)
+    w0 = np.clip(w0, lbx, ubx)
+    p = np.array([speed, curvature, speed_weight(nmpc.settings.weight_offset, speed,
+                                                 nmpc.settings.reference_speed_mps),
+                  u_ref, psi_ref, 0.0, 0.0])
+    nlp = nmpc._nlp()
+    w, lam_f, lam_g = nlp["x"], ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].shape[0])
+    hess = ca.Function("hess_lag", [w, nlp["p"], lam_f, lam_g],
+                       [lam_f * ca.hessian(nlp["f"], w)[0]],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    sqp = ca.nlpsol("sqp", "sqpmethod", nlp, {
+        "qpsol": "qrqp", "max_iter": 1, "max_iter_ls": 0, "hess_lag": hess,
+        "print_header": False, "print_iteration": False, "print_status": False,
+        "print_time": False, "error_on_fail": False,
+        "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}})
+    ref = sqp(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=nmpc._lbg, ubg=nmpc._ubg,
+              lam_x0=nmpc._lam_x, lam_g0=nmpc._lam_g)
+    nmpc._arg[:] = np.concatenate([w0, p, lbx, ubx, nmpc._lam_x, nmpc._lam_g])
+    nmpc._evaluate()
+    nx, ng = nmpc._nx, nmpc._ng
+    out = nmpc._res
+    np.testing.assert_allclose(out[:nx], ref["x"].full().ravel(), atol=1e-9)
+    np.testing.assert_allclose(out[nx:nx + ng], ref["g"].full().ravel(), atol=1e-9)
+    np.testing.assert_allclose(out[nx + ng:2 * nx + ng], ref["lam_x"].full().ravel(), atol=1e-7)
+
+
+def test_nmpc_qps_converge_through_a_closed_loop_run():
+    """Every QP of a paper-a run (a lane change around a stopped car at walking pace, where
+    the earlier layout's QPs cycled in the active set and never converged) converges well
+    within the iteration cap. At the exact equilibrium of a noise-free run (gradient about
+    1e-13) qrqp dithers over constraints with zero steps; its iterate is already the
+    optimum there, so those ticks are left out."""
+    from hybrid_drive.planners.nmpc import QP_MAX_ITER, _N_PARAMETERS
+
+    c = make_controller("nmpc", ControllerContext(config=RunConfig()))
+    args = []
+    evaluate = c._evaluate
+
+    def recording():
+        args.append(c._arg.copy())
+        evaluate()
+
+    c._evaluate = recording
+    simulate(BUILTIN_SCENARIOS["paper-a"], c, seed=0)
+    linearised, qp = c._gauss_newton_qp(c._nlp(), max_iter=1000)
+    nx, npar = c._nx, _N_PARAMETERS
+    iterations = []
+    for z in args:
+        w0, p = z[:nx], z[nx:nx + npar]
+        lbx, ubx = z[nx + npar:2 * nx + npar], z[2 * nx + npar:3 * nx + npar]
+        H, grad, g, A = linearised(w0, p)
+        if np.max(np.abs(grad.full())) < 1e-9:
+            continue
+        qp(h=H, g=grad, a=A, lba=c._lbg - g, uba=c._ubg - g, lbx=lbx - w0, ubx=ubx - w0,
+           lam_x0=z[3 * nx + npar:4 * nx + npar], lam_a0=z[4 * nx + npar:])
+        assert qp.stats()["success"]
+        iterations.append(qp.stats()["iter_count"])
+    assert len(iterations) > 0.5 * len(args)
+    assert max(iterations) < QP_MAX_ITER
+
+
 def test_nmpc_and_linear_mpc_agree_near_the_lane():
     nmpc = NonlinearMPC(VP, DT)
     lmpc = LinearMPC(VP, DT, LMPCSettings(step_s=nmpc.settings.step_s))
@@ -147,12 +220,10 @@ def test_solver_failures_fall_back_and_say_so(monkeypatch):
     nmpc = NonlinearMPC(VP, DT)
     nmpc.step(_obs())
 
-    def broken(z):  # a solver that returns NaN
-        import casadi
+    def broken():  # a solver that returns NaN
+        nmpc._res[:] = np.nan
 
-        return casadi.DM(np.full(3 * nmpc._nx + nmpc._ng, np.nan))
-
-    monkeypatch.setattr(nmpc, "_step", broken)
+    monkeypatch.setattr(nmpc, "_evaluate", broken)
     cmd = nmpc.step(_obs())
     assert math.isfinite(cmd.steer) and cmd.diagnostics["status"] == 1
     assert cmd.diagnostics["fallback_reason"] == "solver_failed"
