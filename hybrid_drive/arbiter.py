@@ -196,11 +196,15 @@ def _target_in_a_lane(cmap) -> bool:
 
 def path_violation(y: np.ndarray, psi: np.ndarray, delta: np.ndarray, u: np.ndarray,
                    travel: np.ndarray, step_s: np.ndarray, cmap, speed: float, vehicle,
-                   settings: ArbiterSettings) -> str:
+                   settings: ArbiterSettings, approaching: bool = True) -> str:
     """Why a predicted path is unsafe, or ``""`` when it is safe.
 
     The corridor is the ego lane and the target lane (the lane of D_o), with a side lane the
-    car still straddles at the path's start (the last part of a change).
+    car still straddles at the path's start while it is ``approaching`` the target (the last
+    part of a change). A car that straddles a line while it moves away from its target is
+    drifting out of its lane: the side lane is then not part of the corridor (an instant's
+    geometry does not tell the two apart: past the line of a change the car straddles the
+    lane it left, with the target on its other side, as a car that drifts does).
 
     Parameters
     ----------
@@ -218,6 +222,8 @@ def path_violation(y: np.ndarray, psi: np.ndarray, delta: np.ndarray, u: np.ndar
         [m/s]
     vehicle : VehicleParams
     settings : ArbiterSettings
+    approaching : bool, optional
+        Whether the car is getting closer to its target at the path's start (default True).
 
     Returns
     -------
@@ -239,7 +245,7 @@ def path_violation(y: np.ndarray, psi: np.ndarray, delta: np.ndarray, u: np.ndar
     extent = 0.5 * vehicle.width_m + front * np.abs(np.sin(psi))
     # the corridor: the ego lane, the target lane, and a lane the car still straddles
     lo, hi = min(ego[0], target[0]), max(ego[1], target[1])
-    for ln in lanes[1:]:
+    for ln in lanes[1:] if approaching else ():
         if ln is not None and y[0] - extent[0] < ln[1] and y[0] + extent[0] > ln[0]:
             lo, hi = min(lo, ln[0]), max(hi, ln[1])
     m = settings.corridor_margin_m
@@ -359,8 +365,10 @@ class Arbiter:
         commands = np.concatenate([[self._last_sent, u], u_rec])
         steps = np.concatenate([[0.0, dt, dt], np.full(len(u_rec) - 1, h)])
         y = xs[:, 0] + obs.cmap.d_o  # target frame to the car's frame
+        # approaching: the learned command's own part of the path ends nearer the target
+        approaching = abs(path[-1][0]) < abs(path[0][0])
         return path_violation(y, xs[:, 1], xs[:, 2], commands, speed * times, steps,
-                              obs.cmap, speed, vp, s)
+                              obs.cmap, speed, vp, s, approaching)
 
     def plan_violation(self, mpc, obs: ControlObservation) -> str:
         """Why ``mpc``'s plan of this tick is unsafe (``no_plan`` without one), or ``""``: the
@@ -474,7 +482,12 @@ class Arbiter:
             and (emergency_cmd is not None or not stepped)
         violation = self.plan_violation(self.mpc, obs) if planning else ""
         if self._emergency:
-            self._emergency = bool(violation)
+            # back inside the comfort envelope: the comfort plan clean, and the heading within
+            # the comfort bound (beyond it the comfort band turns the car back too slowly for
+            # its own plan on a car it does not model: ISO 3888 on the wet plant)
+            outside = abs(obs.lane.heading - self._feedforward(obs)[1]) \
+                > self.mpc.settings.max_heading_rad
+            self._emergency = bool(violation) or outside
             self._conflict_ticks = 0
         else:
             self._conflict_ticks = self._conflict_ticks + 1 if violation == "obstacle" else 0

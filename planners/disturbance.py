@@ -23,11 +23,15 @@ with the model linearised about the lane.
 
 A target that jumps (a lane change moves D_o by a lane width) is not a disturbance: an
 innovation beyond :data:`JUMP_OFFSET_M` or :data:`JUMP_HEADING_RAD` re-seeds the error states
-at the measurement and keeps the disturbance. Nor is a manoeuvre: while the offset error is
-beyond :data:`FREEZE_OFFSET_M` (a lane change under way) the kinematic model's transient
-mismatch (the real car's yaw and side-slip dynamics) would swing the estimate, which then
-feeds back; there the estimate is frozen and the error states follow the measurement
-(conditional integration, the anti-windup of integral action). The estimate is held within
+at the measurement and keeps the disturbance. Nor is a manoeuvre: from such a jump until the
+offset error first comes within :data:`FREEZE_OFFSET_M` (a lane change under way) the kinematic
+model's transient mismatch (the real car's yaw and side-slip dynamics) would swing the
+estimate, which then feeds back; there the estimate is frozen and the error states follow the
+measurement (conditional integration, the anti-windup of integral action). An error that grows
+beyond it afterwards is no manoeuvre but a drift (another controller drives, or the car does
+what the model does not say): the estimate goes on, since that is when the NMPC needs it (a
+frozen estimate from before a curve's change of direction centred the comfort band on the wrong
+steering, and the band then blocked the correction: docs/plants.md). The estimate is held within
 :data:`MAX_DRIFT_MPS` and :data:`MAX_YAW_RATE_RADPS` (a corrupted map must not move the
 steady state far).
 """
@@ -43,7 +47,8 @@ from filterpy.kalman import update
 JUMP_OFFSET_M = 0.5
 #: A heading innovation beyond this is a new target frame [rad].
 JUMP_HEADING_RAD = 0.1
-#: Beyond this offset error the estimate is frozen (a manoeuvre, not a disturbance) [m].
+#: Beyond this offset error after a target jump the estimate is frozen (a manoeuvre, not a
+#: disturbance), until the error first comes within it [m].
 FREEZE_OFFSET_M = 0.5
 #: Bound on the estimated lateral drift d_y [m/s].
 MAX_DRIFT_MPS = 1.0
@@ -87,6 +92,7 @@ class DisturbanceObserver:
         self._z = np.zeros(4)
         self._P = np.diag([0.0, 0.0, (0.1 * MAX_DRIFT_MPS) ** 2, (0.1 * MAX_YAW_RATE_RADPS) ** 2])
         self._last: tuple[float, float] | None = None  # (delta, speed) of the last update
+        self._manoeuvre = False  # since a target jump, the error not yet within FREEZE_OFFSET_M
 
     @property
     def estimate(self) -> np.ndarray:
@@ -107,10 +113,11 @@ class DisturbanceObserver:
         else:
             self._predict(*self._last, delta, curvature)
             innovation = x[:2] - self._z[:2]
-            if abs(innovation[0]) > JUMP_OFFSET_M or abs(innovation[1]) > JUMP_HEADING_RAD \
-                    or abs(x[0]) > FREEZE_OFFSET_M:
+            jump = abs(innovation[0]) > JUMP_OFFSET_M or abs(innovation[1]) > JUMP_HEADING_RAD
+            if jump or (self._manoeuvre and abs(x[0]) > FREEZE_OFFSET_M):
                 self._seed(x)
             else:
+                self._manoeuvre = False
                 self._z, self._P = update(self._z, self._P, x[:2], self._R, _H)
                 self._z[2] = min(max(self._z[2], -MAX_DRIFT_MPS), MAX_DRIFT_MPS)
                 self._z[3] = min(max(self._z[3], -MAX_YAW_RATE_RADPS), MAX_YAW_RATE_RADPS)
@@ -118,7 +125,9 @@ class DisturbanceObserver:
         return self.estimate
 
     def _seed(self, x: np.ndarray) -> None:
-        """The error states at the measurement, the disturbance kept."""
+        """The error states at the measurement, the disturbance kept; a manoeuvre while the
+        offset error is beyond :data:`FREEZE_OFFSET_M`."""
+        self._manoeuvre = abs(x[0]) > FREEZE_OFFSET_M
         self._z[:2] = x[:2]
         self._P[:2, :] = 0.0
         self._P[:, :2] = 0.0

@@ -75,6 +75,20 @@ def test_the_check_names_each_violation():
     assert path_violation(*hard, cmap, 11.0, VP, s) == "lateral_accel"
 
 
+def test_a_straddled_lane_is_in_the_corridor_only_while_the_car_approaches_its_target():
+    """Past the line of a lane change the car straddles the lane it left, its target on the
+    other side; a car that drifts over a line looks the same at an instant. The straddled lane
+    counts only while the car is getting closer to its target."""
+    s = ArbiterSettings()
+    # the car's centre 1.3 m left of its lane's centre (the target): its footprint is over
+    # the line into the left lane, which is straddled
+    cmap = _map(offset=1.3)
+    y, psi, delta, u, travel, steps = _straight(0.0)
+    assert path_violation(y, psi, delta, u, travel, steps, cmap, 11.0, VP, s) == ""
+    assert path_violation(y, psi, delta, u, travel, steps, cmap, 11.0, VP, s,
+                          approaching=False) == "corridor"
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"mode": "blend"}, "mode"), ({"commit_s": -1.0}, "commit_s"),
     ({"return_ticks": 0}, "return_ticks"), ({"handover_rate_radps": 0.0}, "handover_rate"),

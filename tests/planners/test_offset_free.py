@@ -53,6 +53,31 @@ def test_a_target_that_jumps_is_not_a_disturbance():
     assert JUMP_OFFSET_M < 3.5 / 2
 
 
+def test_a_drift_beyond_the_freeze_without_a_target_jump_is_a_disturbance():
+    """Another controller drives (the arbiter's learned side) and the car drifts off its target
+    under a disturbance it does not correct: the error grows past the freeze level with no
+    target jump, and the estimate goes on to the disturbance; after a jump (a lane change)
+    it stays frozen until the error is back within the freeze level."""
+    from hybrid_drive.planners.disturbance import FREEZE_OFFSET_M
+
+    speed = 20.0
+    observer = DisturbanceObserver(MODEL, DT, NMPCSettings())
+    x = np.zeros(3)  # straight road, steering held at zero: nothing corrects the drift
+    # a drift far past the freeze level, then the disturbance changes (a curve's change of
+    # direction) while the error is still beyond it
+    for d in (np.array([0.15, 0.0]), np.array([-0.05, 0.002])):
+        for _ in range(400):
+            x = MODEL.step(x, 0.0, speed, 0.0, DT, d)
+            observer.update(x, speed, 0.0)
+        assert abs(x[0]) > 2 * FREEZE_OFFSET_M
+        assert observer.estimate == pytest.approx(d, abs=0.01)
+    held = observer.estimate
+    for _ in range(100):  # a lane change's target: 3.5 m away, closing slowly
+        x = MODEL.step(x, 0.0, speed, 0.0, DT, np.zeros(2))
+        observer.update(x + np.array([3.5, 0.0, 0.0]), speed, 0.0)
+    assert observer.estimate == pytest.approx(held, abs=1e-12)
+
+
 @settings(max_examples=50, deadline=None)
 @given(st.floats(-0.01, 0.01), st.floats(1.0, 35.0), st.floats(-0.5, 0.5),
        st.floats(-0.1, 0.1), st.booleans())
@@ -140,3 +165,20 @@ def test_the_nmpc_holds_curved_highway_within_10_cm_on_every_plant(plant):
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
     assert m["rms_lateral_error_m"] <= 0.10
     assert all(math.isfinite(v) for v in m.values() if isinstance(v, float))
+
+
+@pytest.mark.parametrize("scenario", ["curved-highway", "iso3888-double-lane-change"])
+def test_the_arbiter_holds_the_wet_plant_with_misaligned_steering(scenario):
+    """curved-highway: the LSTM drifts out of the curve on the wet plant with the wheels 0.5
+    degree off. The arbiter used to let it drift over the lane line (the straddled lane
+    counted as the end of a lane change) and to hand over to an NMPC whose disturbance
+    estimate had frozen at the error's first 0.5 m, from before the curve changed direction:
+    its comfort band, centred on the wrong steering, blocked the correction. ISO 3888: after
+    the emergency swerve around the block the emergency envelope let go with the heading at
+    0.35 rad, twice the comfort bound, and the comfort band turned the car back too slowly.
+    Both left the road in every seed."""
+    from hybrid_drive.analysis.metrics import run_metrics
+
+    result = _run(scenario, "arbiter", PLANTS["nonlinear-wet-offset"])
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
