@@ -31,8 +31,8 @@ obstacle too close for that envelope, typically after a learned command drifted 
 an emergency NMPC with a wider envelope (``emergency_lateral_accel_mps2``,
 ``emergency_heading_rad``; solved from the first tick of a conflict on, cold from a rollout
 and warm after, so it has converged by the time it may drive; its delay compensation follows
-the commands sent on every tick) drives instead, for as long as the comfort plan fails
-(``diag_emergency``).
+the commands sent on every tick) drives instead, for as long as the comfort plan fails or the
+heading is beyond the comfort bound (``diag_emergency``).
 Only an obstacle conflict on a healthy, fresh map, seen ``emergency_ticks`` ticks in a row,
 counts: on a corrupted map (phantom obstacles, misplaced lanes) a swerve does more harm than
 the comfort plan (docs/decisions.md). The obstacles it sees are the pipeline's confirmed ones
@@ -476,8 +476,9 @@ class Arbiter:
         # the wider envelope drives, but only on a map that is trusted (healthy, fresh) and has
         # shown the conflict for emergency_ticks in a row: on a corrupted map (phantom
         # obstacles, wrong lanes) a swerve does more harm than the comfort plan. Once engaged
-        # it drives until the comfort plan is clean again (any violation keeps it): it has
-        # taken the car outside the comfort envelope, and must bring it back
+        # it drives until the comfort plan is clean again (any violation keeps it) and the
+        # heading is within the comfort bound: it has taken the car outside the comfort
+        # envelope, and must bring it back
         planning = state == MPC and not health and can_swerve \
             and (emergency_cmd is not None or not stepped)
         violation = self.plan_violation(self.mpc, obs) if planning else ""
