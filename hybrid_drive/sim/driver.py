@@ -46,7 +46,12 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
   it feels (the cognitive map's measured yaw rate) with the kinematic car's yaw rate of its
   own wheel angle, v tan(delta) / L, in a least-squares ratio with exponential forgetting
-  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. On the kinematic car the ratio is 1 and
+  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. The wheel angle is taken from the steering's
+  centre as the driver finds it: the angle held on a straight road while the car does not
+  turn (:data:`CENTRE_MEMORY_S`). A misaligned steering (the wheels 0.5 degree off) otherwise
+  reads as a car that does not turn at all for the angle held on a straight: the felt gain
+  fell to its lower bound and the driver's gains rose 2.5-fold, and on the wet plant the car
+  swung off the road in most drives (docs/plants.md). On the kinematic car the ratio is 1 and
   nothing changes; an understeering car (the tyre plants: 0.6-0.7 of the kinematic yaw rate
   at 80 km/h) gets the steering its curves need. Without adaptation the nominal gains leave
   the loop too weak there, and it swings across the lane in the curves of
@@ -74,6 +79,15 @@ YAW_GAIN_MEMORY_S = 3.0
 YAW_GAIN_PRIOR = 0.03 ** 2
 #: Range of the felt yaw-rate gain (relative to the kinematic car's).
 YAW_GAIN_RANGE = (0.4, 1.5)
+#: Memory of the steering's centre (the angle held on a straight road): time constant of its
+#: exponential forgetting [s]; its prior, a centre of 0, weighs as much as
+#: :data:`CENTRE_PRIOR_S` of driving straight [s].
+CENTRE_MEMORY_S = 2.0
+CENTRE_PRIOR_S = 0.1
+#: A straight road and a car that does not turn, for the centre: |curvature| [1/m] and
+#: |yaw rate| [rad/s] below these.
+STRAIGHT_CURVATURE = 1e-4
+STRAIGHT_YAW_RATE = 0.01
 
 
 @dataclass(frozen=True)
@@ -206,6 +220,9 @@ class DriverModel:
         self._started = False
         self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
         self.yaw_gain = 1.0
+        self._centre_sums = [0.0, 0.0]  # sum of the angle held straight and of the time
+        #: The steering angle that drives straight, as the driver has found it [rad].
+        self.steer_centre = 0.0
 
     def _feel_yaw_gain(self, obs: ControlObservation, v: float) -> None:
         """Update :attr:`yaw_gain`, the least-squares ratio of the felt to the kinematic yaw
@@ -213,7 +230,14 @@ class DriverModel:
         felt = obs.cmap.yaw_rate
         if not math.isfinite(felt):
             return
-        kinematic = v * math.tan(obs.steer) / self.wheelbase_m
+        kappa = obs.lane.curvature
+        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE \
+                and abs(felt) < STRAIGHT_YAW_RATE:
+            keep = math.exp(-obs.dt / CENTRE_MEMORY_S)
+            self._centre_sums[0] = keep * self._centre_sums[0] + obs.steer * obs.dt
+            self._centre_sums[1] = keep * self._centre_sums[1] + obs.dt
+            self.steer_centre = self._centre_sums[0] / (CENTRE_PRIOR_S + self._centre_sums[1])
+        kinematic = v * math.tan(obs.steer - self.steer_centre) / self.wheelbase_m
         keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
         self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt
         self._gain_sums[1] = keep * self._gain_sums[1] + kinematic * kinematic * obs.dt

@@ -169,6 +169,31 @@ def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
     assert driver.yaw_gain == pytest.approx(gain, abs=0.05)
 
 
+@settings(max_examples=20, deadline=None)
+@given(gain=st.floats(0.5, 1.2), misalignment=st.floats(-0.01, 0.01))
+def test_driver_feels_the_gain_of_a_misaligned_steering_from_its_centre(gain, misalignment):
+    """The wheels stand ``misalignment`` off the steering's reading: on a straight road the
+    car goes straight with the steering at -misalignment. The driver takes that as the centre,
+    and in the turn that follows feels the car's gain; without the centre the angle held
+    straight read as a car that does not turn (the felt gain at its lower bound)."""
+    from hybrid_drive.sim.driver import DriverModel, DriverParams
+    from hybrid_drive.types import CognitiveMap, ControlObservation, LaneState
+
+    wheelbase, dt, speed = 2.5, 0.05, 15.0
+    driver = DriverModel(0.6, DriverParams(noise_radps=0.0), wheelbase_m=wheelbase)
+    k = 0
+    for steer, kappa, ticks in ((-misalignment, 0.0, 200), (0.04, 0.01, 400)):
+        yaw_rate = gain * speed * math.tan(steer + misalignment) / wheelbase
+        cmap = CognitiveMap(1.75, -1.75, math.nan, math.nan, -5.25, -1.75, 0.0, math.inf, 0.0,
+                            60.0, 0.0, Intention.STAY, speed, yaw_rate, steer, 0.0)
+        for _ in range(ticks):
+            driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, 0.0, 3.5, kappa),
+                                           speed, steer, dt))
+            k += 1
+    assert driver.steer_centre == pytest.approx(-misalignment, abs=1e-3)
+    assert driver.yaw_gain == pytest.approx(gain, abs=0.05)
+
+
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
     """curved-highway (R 250 m and R 400 m at 80 km/h) on the dynamic plant with linear tyres,
     whose yaw rate is 0.63 of the kinematic car's at that speed: with the nominal gains the
