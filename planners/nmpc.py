@@ -31,7 +31,7 @@ Solvers: ``sqp`` (default, fast) is the real-time iteration (Diehl et al. 2002):
 full Gauss-Newton steps a tick (the Hessian is the cost's, constant), each one QP of CasADi's
 ``qrqp`` on the linearisation, composed with it in one CasADi Function, warm-started from the
 shifted last solution and multipliers. (CasADi's ``sqpmethod`` with the same QP gives the same
-iterate but spends as long again on its own bookkeeping.) The first solve starts cold from a
+iterate, about 40 % slower with its own bookkeeping.) The first solve starts cold from a
 rollout of the feed-forward, which meets the dynamics, with up to :data:`COLD_ITERATIONS` times
 the iterations; a warm solve that fails is repeated so at once. ``ipopt`` is the reference
 (solved to convergence, also warm-started). A failed or non-finite solve falls back to the next
@@ -54,8 +54,8 @@ COLD_ITERATIONS = 4
 #: Most active-set iterations of one QP (qrqp's default 1000). Warm-started QPs of the stage-wise
 #: layout take a few (at most about 20 in the scenarios' lane changes); the cap only bounds a
 #: tick whose QP does not converge, whose plan is then judged on the constraints (the next tick
-#: goes on from it). 30 was too few for the earlier layout at walking pace around a stopped car
-#: (tests/test_regressions.py).
+#: goes on from it). With the earlier layout 30 was too few at walking pace around a stopped
+#: car (tests/test_regressions.py); with this one it passes.
 QP_MAX_ITER = 30
 #: The stage state: e_y, e_psi, delta and the command before.
 _NS = 4
