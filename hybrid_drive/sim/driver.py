@@ -40,7 +40,11 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   simulator's steering wheel; those do not carry over to road-wheel angles on another car, so the
   nominal gains here are tuned for a well-damped loop on the default car at 40-80 km/h, and
   scaled with speed as (v_ref / v) so that the loop's bandwidth stays near constant (drivers
-  adapt their gain to speed),
+  adapt their gain to speed), down to :data:`MIN_GAIN_SPEED_MPS`: below it they stop growing.
+  At 5 m/s, after ISO 3888's urgent change back around the block, gains 2.2 times the
+  nominal ones made the car on the tyre plants (their lag) rebound into the block it had just
+  passed (2 of 10 seeds on each; none with the floor, and no other run of the ten scenarios
+  changed its outcome, docs/plants.md),
 * and divided by the car's yaw-rate gain as the driver feels it: a human operator adapts the
   gain to the controlled element so that the loop's crossover frequency stays put (McRuer &
   Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
@@ -72,6 +76,9 @@ from ..types import ControlObservation, SteeringCommand
 
 #: Speed at which the nominal gains apply [m/s] (40 km/h, the paper's test speed).
 REFERENCE_SPEED_MPS = 40.0 / 3.6
+#: Speed below which the gains stop growing as v_ref / v [m/s] (27 km/h: at most 1.5 times
+#: the nominal gains).
+MIN_GAIN_SPEED_MPS = 7.5
 #: Memory of the felt yaw-rate gain: time constant of its exponential forgetting [s].
 YAW_GAIN_MEMORY_S = 3.0
 #: Weight of the prior gain 1, as the squared kinematic yaw rate it equals over 1 s
@@ -282,7 +289,7 @@ class DriverModel:
             self._prev = (theta_n, theta_f)
         if self.wheelbase_m is not None:
             self._feel_yaw_gain(obs, v)
-        scale = REFERENCE_SPEED_MPS / v / self.yaw_gain
+        scale = REFERENCE_SPEED_MPS / max(v, MIN_GAIN_SPEED_MPS) / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n
         rate = scale * rate + p.noise_radps * float(self._rng.standard_normal())

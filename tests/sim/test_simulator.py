@@ -216,3 +216,17 @@ def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curv
     kinematic = make_controller("driver")
     simulate(scenario, kinematic, seed=0)
     assert kinematic.yaw_gain == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.parametrize("plant", ["dynamic", "nonlinear"])
+def test_driver_does_not_rebound_into_the_block_after_iso3888s_urgent_change(plant):
+    """ISO 3888 on the tyre plants: after the urgent change back around the block at about
+    5 m/s, the driver's gains (grown as v_ref / v) made the car rebound into the block it had
+    just passed in seeds 1 and 2; below MIN_GAIN_SPEED_MPS they stop growing."""
+    from hybrid_drive.config import RunConfig
+
+    settings = RunConfig().with_values({"plant.model": plant}).sim
+    for seed in (1, 2):
+        result = simulate(BUILTIN_SCENARIOS["iso3888-double-lane-change"],
+                          make_controller("driver"), seed=seed, settings=settings)
+        assert result.collisions == 0 and result.lane_departures == 0 and result.completed
