@@ -147,10 +147,9 @@ class NonlinearMPC(RecedingHorizon):
         [w, g(w), lam_x, lam_g]."""
         s = self.settings
         nlp = self._nlp()
-        nx, ng, npar = self._nx, self._ng, _N_PARAMETERS
-        z = ca.MX.sym("z", 4 * nx + npar + ng)
-        w0, p, lbx, ubx, lam_x, lam_g = ca.vertsplit(z, [
-            0, nx, nx + npar, 2 * nx + npar, 3 * nx + npar, 4 * nx + npar, 4 * nx + npar + ng])
+        bounds = self._arg_bounds()
+        z = ca.MX.sym("z", bounds[-1])
+        w0, p, lbx, ubx, lam_x, lam_g = ca.vertsplit(z, bounds)
         lbg, ubg = ca.DM(self._lbg), ca.DM(self._ubg)
         constraints = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
         if s.solver == "ipopt":
@@ -169,6 +168,13 @@ class NonlinearMPC(RecedingHorizon):
                        lam_x0=lam_x, lam_a0=lam_g)
                 w, lam_x, lam_g = w + r["x"], r["lam_x"], r["lam_a"]
         return ca.Function("nmpc_step", [z], [ca.vertcat(w, constraints(w, p), lam_x, lam_g)])
+
+    def _arg_bounds(self) -> list[int]:
+        """Where the parts of the step's one argument [w0, p, lbx, ubx, lam_x0, lam_g0] start,
+        and its length."""
+        nx, ng, npar = self._nx, self._ng, _N_PARAMETERS
+        return [0, nx, nx + npar, 2 * nx + npar, 3 * nx + npar, 4 * nx + npar,
+                4 * nx + npar + ng]
 
     @staticmethod
     def _gauss_newton_qp(nlp: dict, max_iter: int = QP_MAX_ITER

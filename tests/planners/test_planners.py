@@ -85,7 +85,7 @@ def test_nmpc_qps_converge_through_a_closed_loop_run():
     within the iteration cap. At the exact equilibrium of a noise-free run (gradient about
     1e-13) qrqp dithers over constraints with zero steps; its iterate is already the
     optimum there, so those ticks are left out."""
-    from hybrid_drive.planners.nmpc import QP_MAX_ITER, _N_PARAMETERS
+    from hybrid_drive.planners.nmpc import QP_MAX_ITER
 
     c = make_controller("nmpc", ControllerContext(config=RunConfig()))
     args = []
@@ -98,16 +98,14 @@ def test_nmpc_qps_converge_through_a_closed_loop_run():
     c._evaluate = recording
     simulate(BUILTIN_SCENARIOS["paper-a"], c, seed=0)
     linearised, qp = c._gauss_newton_qp(c._nlp(), max_iter=1000)
-    nx, npar = c._nx, _N_PARAMETERS
     iterations = []
     for z in args:
-        w0, p = z[:nx], z[nx:nx + npar]
-        lbx, ubx = z[nx + npar:2 * nx + npar], z[2 * nx + npar:3 * nx + npar]
+        w0, p, lbx, ubx, lam_x, lam_g = np.split(z, c._arg_bounds()[1:-1])
         H, grad, g, A = linearised(w0, p)
         if np.max(np.abs(grad.full())) < 1e-9:
             continue
         qp(h=H, g=grad, a=A, lba=c._lbg - g, uba=c._ubg - g, lbx=lbx - w0, ubx=ubx - w0,
-           lam_x0=z[3 * nx + npar:4 * nx + npar], lam_a0=z[4 * nx + npar:])
+           lam_x0=lam_x, lam_a0=lam_g)
         assert qp.stats()["success"]
         iterations.append(qp.stats()["iter_count"])
     assert len(iterations) > 0.5 * len(args)
