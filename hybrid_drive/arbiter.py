@@ -341,7 +341,8 @@ class Arbiter:
     def check(self, obs: ControlObservation, u: float, x_act: np.ndarray) -> str:
         """Why sending ``u`` now is unsafe, or ``""`` (module docstring).
 
-        ``x_act`` is the error state [e_y, e_psi, delta] when ``u`` starts to act."""
+        ``x_act`` is the NMPC's model state ([e_y, e_psi, delta] first) when ``u`` starts to
+        act."""
         s, vp = self.settings, self.vehicle
         speed, kappa, dt = max(obs.speed, 0.0), obs.lane.curvature, obs.dt
         model, d = self.mpc.model, self.mpc.disturbance
@@ -387,13 +388,13 @@ class Arbiter:
     # --- the tick -----------------------------------------------------------------------------
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Both commands, the check, and the command sent (class docstring)."""
-        from .planners.lateral import clip_command, tracking_state
+        from .planners.lateral import clip_command
 
         s, vp, dt = self.settings, self.vehicle, obs.dt
         if self._last_sent is None:
             self._last_sent = obs.steer
         last = self._last_sent
-        x, speed, kappa = tracking_state(obs)
+        x, speed, kappa = self.mpc.model.state_of(obs)
         x_act = self.mpc.in_flight.predict(self.mpc.model, x, speed, kappa, self.mpc.disturbance) \
             if np.isfinite(x).all() and math.isfinite(kappa) else None
 

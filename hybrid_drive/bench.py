@@ -57,6 +57,9 @@ def run_bench(repeats: int = 5) -> dict:
         each, the three solvers in turn: the fast NMPC (real-time iteration, one qrqp QP a
         tick), the NMPC with IPOPT, and the OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is
         the ratio of the medians.
+    nmpc_dynamic_solve_ms_median, nmpc_dynamic_solve_ms_p99
+        The same for the fast NMPC on the dynamic single-track prediction model
+        (``nmpc.model = "dynamic"``), in turn with the others.
     lstm_step_ms, lstm_stateful_step_ms
         One control tick of the ``lstm`` controller (features, ring buffer of 20 maps, the
         network at batch 1) [ms]; and, for comparison, one step of the same network carrying
@@ -337,11 +340,12 @@ def _mpc_solve_ms(rounds: int = 1) -> dict:
     from .sim import BUILTIN_SCENARIOS, simulate
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
-    times = {"nmpc": [], "nmpc_ipopt": [], "lmpc": []}
+    times = {"nmpc": [], "nmpc_ipopt": [], "nmpc_dynamic": [], "lmpc": []}
     for _ in range(rounds):
         for key, name, settings in (
                 ("nmpc", "nmpc", {}),
                 ("nmpc_ipopt", "nmpc", {"nmpc.solver": "ipopt"}),
+                ("nmpc_dynamic", "nmpc", {"nmpc.model": "dynamic"}),
                 ("lmpc", "lmpc", {})):
             controller = make_controller(name, ControllerContext(
                 config=RunConfig().with_values(settings)))
@@ -351,6 +355,9 @@ def _mpc_solve_ms(rounds: int = 1) -> dict:
     out = {"nmpc_solve_ms_median": round(float(np.median(times["nmpc"])), 4),
            "nmpc_solve_ms_p99": round(float(np.percentile(times["nmpc"], 99)), 4),
            "nmpc_ipopt_ms_median": round(float(np.median(times["nmpc_ipopt"])), 4),
+           "nmpc_dynamic_solve_ms_median": round(float(np.median(times["nmpc_dynamic"])), 4),
+           "nmpc_dynamic_solve_ms_p99": round(float(np.percentile(times["nmpc_dynamic"], 99)),
+                                              4),
            "lmpc_solve_ms_median": round(float(np.median(times["lmpc"])), 4)}
     out["nmpc_speedup_vs_ipopt"] = round(out["nmpc_ipopt_ms_median"]
                                          / out["nmpc_solve_ms_median"], 1)

@@ -47,6 +47,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
@@ -75,6 +76,9 @@ class LateralModel:
     understeer_gradient : float
         K_us [rad/(m/s^2)]; 0: the kinematic bicycle.
     """
+
+    #: Size of the state x = [e_y, e_psi, delta].
+    n_states = 3
 
     wheelbase_m: float
     cg_to_rear_m: float
@@ -134,32 +138,65 @@ class LateralModel:
         beta = math.atan(lr * math.tan(delta) / L)
         return delta, math.asin(sin_slip) - beta
 
+    def derivative(self, x, u, speed, curvature, disturbance=(0.0, 0.0)) -> list:
+        """[e_y', e_psi', delta'] of the nonlinear model at ``x`` under the command ``u``, plus
+        the ``disturbance`` [d_y, d_psi] [m/s, rad/s, rad/s]; numbers or CasADi symbols (the
+        NMPC's problem is built from this same expression)."""
+        op = math_of(x, speed)
+        L, lr = self.wheelbase_m, self.cg_to_rear_m
+        beta = op.atan(lr * op.tan(x[2]) / L)
+        return [speed * op.sin(x[1] + beta) + disturbance[0],
+                speed * op.cos(beta) * op.tan(x[2]) / self.yaw_wheelbase(speed)
+                - speed * curvature * op.cos(x[1] + beta) / (1 - curvature * x[0])
+                + disturbance[1],
+                (u - x[2]) / self.steer_time_constant_s]
+
     def rates(self, z: np.ndarray, delta: float, speed: float, curvature: float,
               disturbance: np.ndarray | None = None) -> np.ndarray:
         """[e_y', e_psi'] of the nonlinear model at z = [e_y, e_psi] and steering ``delta``,
-        plus the ``disturbance`` [d_y, d_psi] [m/s, rad/s]."""
-        L, lr = self.wheelbase_m, self.cg_to_rear_m
-        beta = math.atan(lr * math.tan(delta) / L)
-        rate = np.array([speed * math.sin(z[1] + beta),
-                         speed * math.cos(beta) * math.tan(delta) / self.yaw_wheelbase(speed)
-                         - speed * curvature * math.cos(z[1] + beta) / (1.0 - curvature * z[0])])
-        return rate if disturbance is None else rate + disturbance
+        plus the ``disturbance`` [d_y, d_psi] [m/s, rad/s] (what the disturbance estimate
+        propagates)."""
+        d = (0.0, 0.0) if disturbance is None else disturbance
+        return np.array(self.derivative((z[0], z[1], delta), delta, speed, curvature, d)[:2])
+
+    def state_of(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
+        """(x, speed, curvature) of an observation (:func:`tracking_state`)."""
+        return tracking_state(obs)
+
+    def substeps(self, dt: float) -> int:
+        """RK4 steps an interval of ``dt`` [s] is integrated in (one: the model is not stiff)."""
+        return 1
 
     def step(self, x: np.ndarray, u: float, speed: float, curvature: float,
              dt: float, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """One RK4 step of the nonlinear model [SI], with the ``disturbance`` [d_y, d_psi]
-        if given."""
-        tau = self.steer_time_constant_s
+        """The state ``dt`` [s] later (:func:`rk4`), with the ``disturbance`` [d_y, d_psi]."""
+        return rk4(self, x, u, speed, curvature, dt, disturbance)
 
-        def f(s):
-            return np.array([*self.rates(s[:2], s[2], speed, curvature, disturbance),
-                             (u - s[2]) / tau])
 
+def math_of(*values):
+    """The functions for ``values``: CasADi's where one is a CasADi symbol, else :mod:`math`."""
+    return ca if any(isinstance(v, (ca.SX, ca.MX)) for v in values) else math
+
+
+def rk4(model, x, u: float, speed: float, curvature: float, dt: float,
+        disturbance=None) -> np.ndarray:
+    """``x`` integrated over ``dt`` [s] under the constant command ``u`` by classical RK4 in
+    ``model.substeps(dt)`` equal steps (numbers: ``model.derivative``)."""
+    d = (0.0, 0.0) if disturbance is None else disturbance
+    n = model.substeps(dt)
+    h = dt / n
+    x = np.asarray(x, dtype=float)
+
+    def f(s):
+        return np.array(model.derivative(s, u, speed, curvature, d))
+
+    for _ in range(n):
         k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        k4 = f(x + dt * k3)
-        return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
 class InFlight:
@@ -286,17 +323,24 @@ class RecedingHorizon:
                  settings: MPCSettings) -> None:
         self.settings = settings
         self.vehicle = vehicle
-        self.model = LateralModel.of(vehicle, settings.model_understeer)
+        self.model = self.prediction_model(vehicle, settings)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self.observer = DisturbanceObserver(self.model, control_dt_s, settings) \
             if settings.offset_free else None
+
+    @staticmethod
+    def prediction_model(vehicle: VehicleParams, settings: MPCSettings) -> LateralModel:
+        """The model the controller predicts with: the kinematic bicycle (with the car's
+        understeer unless ``settings.model_understeer`` is False)."""
+        return LateralModel.of(vehicle, settings.model_understeer)
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the plan, the commands in flight, the disturbance and any warm start."""
         self._last_u: float | None = None
         self._plan_u: np.ndarray | None = None
-        #: This tick's plan (commands (N,), states (N+1, 3) in the target-lane frame from the
-        #: delay-compensated state); None after a tick without a successful solve.
+        #: This tick's plan (commands (N,), states (N+1, n) in the target-lane frame from the
+        #: delay-compensated state, [e_y, e_psi, delta] first); None after a tick without a
+        #: successful solve.
         self.plan: tuple[np.ndarray, np.ndarray] | None = None
         #: This tick's disturbance estimate [d_y, d_psi] (zeros without offset-free tracking).
         self.disturbance = np.zeros(2)
@@ -312,8 +356,8 @@ class RecedingHorizon:
         raise NotImplementedError
 
     def _observe(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
-        """The tracking state of ``obs``, and this tick's disturbance estimate from it."""
-        x, speed, curvature = tracking_state(obs)
+        """The model's state of ``obs``, and this tick's disturbance estimate from it."""
+        x, speed, curvature = self.model.state_of(obs)
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
         return x, speed, curvature

@@ -48,6 +48,7 @@ import numpy as np
 
 from .lateral import RecedingHorizon, comfort_limits, speed_weight
 from .settings import NMPCSettings
+from .single_track import SingleTrackModel
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
@@ -57,12 +58,8 @@ COLD_ITERATIONS = 4
 #: goes on from it). With the earlier layout 30 was too few at walking pace around a stopped
 #: car (tests/test_regressions.py); with this one it passes.
 QP_MAX_ITER = 30
-#: The stage state: e_y, e_psi, delta and the command before.
-_NS = 4
 #: The problem's parameters: speed, curvature, lateral weight, u_ref, psi_ref, disturbance (2).
 _N_PARAMETERS = 7
-#: Constraint rows per step: the dynamics (3), the command carried on (1), the rate row (1).
-_ROWS = 5
 
 
 class NonlinearMPC(RecedingHorizon):
@@ -80,15 +77,17 @@ class NonlinearMPC(RecedingHorizon):
 
     def __init__(self, vehicle, control_dt_s: float, settings: NMPCSettings | None = None):
         super().__init__(vehicle, control_dt_s, settings or NMPCSettings())
-        N = self.settings.horizon_steps
-        # where the stage states' [e_y, e_psi, delta], the commands before and the commands
-        # sit in the decision vector [s_0, u_0, ..., s_N]
-        first = (_NS + 1) * np.arange(N + 1)
-        self._state_at = first[:, None] + np.arange(3)
-        self._before_at = first + 3
-        self._command_at = first[:N] + _NS
-        self._nx = (_NS + 1) * N + _NS
-        self._ng = _ROWS * N
+        N, n = self.settings.horizon_steps, self.model.n_states
+        # where the stage states' model state x, the commands before and the commands sit in
+        # the decision vector [s_0, u_0, ..., s_N] (s_k = [x_k, u_k-1])
+        first = (n + 2) * np.arange(N + 1)
+        self._state_at = first[:, None] + np.arange(n)
+        self._before_at = first + n
+        self._command_at = first[:N] + n + 1
+        self._nx = (n + 2) * N + n + 1
+        # rows a step: the dynamics (n), the command carried on (1), the rate row (1)
+        self._rows = n + 2
+        self._ng = self._rows * N
         self._constraint_bounds()
         self._step = self._build()
         # evaluated through CasADi's copy-free buffer: a plain call spends as long converting
@@ -100,32 +99,36 @@ class NonlinearMPC(RecedingHorizon):
         self._buffer.set_res(0, memoryview(self._res))
         self.reset()
 
+    @staticmethod
+    def prediction_model(vehicle, settings):
+        """The kinematic bicycle (``settings.model`` ``kinematic``) or the dynamic
+        single-track model (``dynamic``, :mod:`~hybrid_drive.planners.single_track`)."""
+        if settings.model == "dynamic":
+            return SingleTrackModel.of(vehicle)
+        return RecedingHorizon.prediction_model(vehicle, settings)
+
     # --- problem -----------------------------------------------------------------------------
     def _nlp(self) -> dict:
         """The NLP in the stage-wise layout: decision vector, parameters, cost, constraints."""
         s, m = self.settings, self.model
-        N, h = s.horizon_steps, s.step_s
-        L, lr, tau = m.wheelbase_m, m.cg_to_rear_m, m.steer_time_constant_s
-        x = ca.SX.sym("x", 3)
+        N, h, n = s.horizon_steps, s.step_s, m.n_states
+        x = ca.SX.sym("x", n)
         u = ca.SX.sym("u")
         vk = ca.SX.sym("vk", 4)  # speed, curvature, disturbance d_y, d_psi
 
         def f(z):
-            beta = ca.atan(lr * ca.tan(z[2]) / L)
-            return ca.vertcat(vk[0] * ca.sin(z[1] + beta) + vk[2],
-                              vk[0] * ca.cos(beta) * ca.tan(z[2])
-                              / (L + m.understeer_gradient * vk[0] ** 2)
-                              - vk[0] * vk[1] * ca.cos(z[1] + beta) / (1 - vk[1] * z[0])
-                              + vk[3],
-                              (u - z[2]) / tau)
+            return ca.vertcat(*m.derivative(z, u, vk[0], vk[1], vk[2:4]))
 
-        k1 = f(x)
-        k2 = f(x + h / 2 * k1)
-        k3 = f(x + h / 2 * k2)
-        k4 = f(x + h * k3)
-        rk4 = ca.Function("rk4", [x, u, vk], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        z, steps = x, m.substeps(h)
+        for _ in range(steps):  # RK4 in the model's substeps
+            k1 = f(z)
+            k2 = f(z + h / steps / 2 * k1)
+            k3 = f(z + h / steps / 2 * k2)
+            k4 = f(z + h / steps * k3)
+            z = z + h / steps / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        rk4 = ca.Function("rk4", [x, u, vk], [z])
 
-        S = ca.SX.sym("S", _NS, N + 1)
+        S = ca.SX.sym("S", n + 1, N + 1)
         U = ca.SX.sym("U", 1, N)
         # parameters: speed, curvature, lateral weight, u_ref, psi_ref, disturbance d_y, d_psi
         P = ca.SX.sym("P", _N_PARAMETERS)
@@ -133,12 +136,12 @@ class NonlinearMPC(RecedingHorizon):
         g = []
         J = 0
         for k in range(N):
-            g.append(rk4(S[:3, k], U[k], model_p) - S[:3, k + 1])
-            g.append(U[k] - S[3, k + 1])
-            g.append(U[k] - S[3, k])
+            g.append(rk4(S[:n, k], U[k], model_p) - S[:n, k + 1])
+            g.append(U[k] - S[n, k + 1])
+            g.append(U[k] - S[n, k])
             J += (P[2] * S[0, k + 1] ** 2 + s.weight_heading * (S[1, k + 1] - P[4]) ** 2
                   + s.weight_steer * (U[k] - P[3]) ** 2
-                  + s.weight_rate * ((U[k] - S[3, k]) / h) ** 2)
+                  + s.weight_rate * ((U[k] - S[n, k]) / h) ** 2)
         w = ca.vertcat(ca.vec(ca.vertcat(S[:, :N], U)), S[:, N])
         return {"x": w, "p": P, "f": J, "g": ca.vertcat(*g)}
 
@@ -212,7 +215,7 @@ class NonlinearMPC(RecedingHorizon):
         """Bounds of g (fixed): dynamics = 0, command steps within the rate limit."""
         s, vp = self.settings, self.vehicle
         lbg, ubg = np.zeros(self._ng), np.zeros(self._ng)
-        rows = _ROWS * np.arange(s.horizon_steps) + _ROWS - 1
+        rows = self._rows * np.arange(s.horizon_steps) + self._rows - 1
         rate = vp.max_steer_rate_radps * s.step_s
         lbg[rows], ubg[rows] = -rate, rate
         # the first command follows the last one sent a control period later, not a step
@@ -221,7 +224,7 @@ class NonlinearMPC(RecedingHorizon):
         self._lbg, self._ubg = lbg, ubg
 
     def _pack(self, states: np.ndarray, commands: np.ndarray, last_u: float) -> np.ndarray:
-        """The decision vector of a plan: states (N+1, 3), commands (N,)."""
+        """The decision vector of a plan: states (N+1, n), commands (N,)."""
         w = np.empty(self._nx)
         w[self._state_at] = states
         w[self._command_at] = commands
@@ -229,7 +232,7 @@ class NonlinearMPC(RecedingHorizon):
         return w
 
     def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(commands (N,), states (N+1, 3)) of a decision vector."""
+        """(commands (N,), states (N+1, n)) of a decision vector."""
         return w[self._command_at], w[self._state_at]
 
     # --- controller interface -----------------------------------------------------------------
@@ -253,7 +256,7 @@ class NonlinearMPC(RecedingHorizon):
 
     def solve(self, x0: np.ndarray, speed: float, curvature: float, last_u: float,
               disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool, float]:
-        """One solve from ``x0``: (commands (N,), states (N+1, 3), ok, seconds), with the
+        """One solve from ``x0``: (commands (N,), states (N+1, n), ok, seconds), with the
         constant ``disturbance`` [d_y, d_psi] in the model and the feed-forward."""
         s = self.settings
         d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from hybrid_drive._checks import require_int_at_least, require_non_negative, require_positive
 
 SOLVERS = ("sqp", "ipopt")
+#: Prediction models of the NMPC (``nmpc.model``).
+PREDICTION_MODELS = ("kinematic", "dynamic")
 
 
 @dataclass(frozen=True)
@@ -93,18 +95,27 @@ class NMPCSettings(MPCSettings):
     max_lateral_accel_mps2 : float
         As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
         automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
+    model : str
+        The prediction model: ``kinematic`` (the kinematic bicycle of
+        :mod:`~hybrid_drive.planners.lateral`, with the understeer of ``model_understeer``)
+        or ``dynamic`` (the single-track model with linear tyres of
+        :mod:`~hybrid_drive.planners.single_track`; ``model_understeer`` does not apply).
     """
 
     solver: str = "sqp"
     max_sqp_iter: int = 1
     step_s: float = 0.15
     max_lateral_accel_mps2: float = 0.8
+    model: str = "kinematic"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.model not in PREDICTION_MODELS:
+            raise ValueError(f"NMPCSettings model must be one of {PREDICTION_MODELS}, got "
+                             f"{self.model!r}")
 
 
 @dataclass(frozen=True)

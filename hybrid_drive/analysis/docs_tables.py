@@ -35,6 +35,9 @@ BENCH_ROWS = (
     (("mpc_horizon",), "the NMPC's and the linear MPC's horizon: steps x step"),
     (("nmpc_ipopt_ms_median", "nmpc_speedup_vs_ipopt"),
      "the same NMPC with IPOPT (the reference), and the fast one's speed-up over it"),
+    (("nmpc_dynamic_solve_ms_median", "nmpc_dynamic_solve_ms_p99"),
+     "the fast NMPC on the dynamic single-track prediction model (`nmpc.model = \"dynamic\"`), "
+     "the same runs"),
     (("lmpc_solve_ms_median",), "OSQP linear MPC, same horizon (target 0.1 ms)"),
     (("lstm_step_ms", "lstm_stateful_step_ms"),
      "one tick of the `lstm` controller (ring buffer of 20 maps, batch 1; target 0.5 ms) / "
