@@ -1,16 +1,25 @@
 """LQR (python-control ``dlqr``) on the linear lateral error model, tracking D_o.
 
-u = u_ref - K (x - x_ref) with x = [e_y, e_psi, delta], x_ref = [0, -beta(u_ref), u_ref] and
-u_ref = atan(L kappa) (curvature feed-forward), K from ``control.dlqr`` on the model
-discretised at the control period (zero-order hold), computed per speed (cached on a 0.25 m/s
-grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). The command is
-delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond the
-curve's, steering angle and rate).
+u = u_ref - K (x - x_ref) with x = [e_y, e_psi, delta], x_ref = [0, psi_ref, u_ref] and
+(u_ref, psi_ref) the model's steady state on the curve (the curvature feed-forward,
+:meth:`~hybrid_drive.planners.lateral.LateralModel.feedforward`), K from ``control.dlqr`` on
+the model discretised at the control period (zero-order hold), computed per speed (cached on a
+0.25 m/s grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). The command
+is delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond
+the curve's, steering angle and rate).
 
-Integral action (``weight_integral`` > 0): the state gains z = sum e_y dt, z_k+1 = z_k +
-dt e_y,k, and ``control.dlqr`` on the augmented model gives u = u_ref - K_x (x - x_ref) - k_z z,
-which drives a constant disturbance's steady offset to zero (anti-windup: z is frozen while
-the offset is beyond ``max_offset_m``, in a lane change, and its share of u is clamped).
+Offset-free (``offset_free``, on by default): the MPCs' disturbance estimate
+(:mod:`~hybrid_drive.planners.disturbance`) enters the steady state and the delay
+compensation, so a constant disturbance (a misalignment, a crosswind, the tyres' understeer)
+leaves no steady offset; the estimate is frozen through a lane change, so it does not wind up
+there.
+
+Integral action (``weight_integral`` > 0, off by default): the state gains z = sum e_y dt,
+z_k+1 = z_k + dt e_y,k, and ``control.dlqr`` on the augmented model gives
+u = u_ref - K_x (x - x_ref) - k_z z, which drives a constant disturbance's steady offset to
+zero too (anti-windup: z is frozen while the offset is beyond ``max_offset_m``, in a lane
+change, and its share of u is clamped; on the tyre plants it still winds up across a lane
+change's transient: docs/plants.md).
 
 For notebooks: :func:`lateral_statespace` gives the model as a ``control.ss`` system and
 :func:`loop_analysis` its closed-loop poles and the stability margins of the loop broken at
@@ -26,6 +35,7 @@ import numpy as np
 
 from hybrid_drive.types import ControlObservation, SteeringCommand
 
+from .disturbance import DisturbanceObserver
 from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound, speed_weight,
                       tracking_state)
 from .settings import LQRSettings
@@ -73,13 +83,19 @@ class LQR:
         self.dt = control_dt_s
         self.model = LateralModel.of(vehicle, self.settings.model_understeer)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
+        self.observer = DisturbanceObserver(self.model, control_dt_s, self.settings) \
+            if self.settings.offset_free else None
         self._gains: dict[tuple[float, bool], np.ndarray] = {}
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the commands in flight and the integral."""
+        """Forget the commands in flight, the disturbance and the integral."""
         self._last_u: float | None = None
         self._z = 0.0
+        #: This tick's disturbance estimate [d_y, d_psi] (zeros unless offset-free).
+        self.disturbance = np.zeros(2)
+        if self.observer is not None:
+            self.observer.reset()
 
     def weights(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R) at ``speed``."""
@@ -115,20 +131,22 @@ class LQR:
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Delay-compensated LQR command for this tick."""
         x, speed, curvature = tracking_state(obs)
-        vp = self.vehicle
+        if self.observer is not None:
+            self.disturbance = self.observer.update(x, speed, curvature)
+        d, vp = self.disturbance, self.vehicle
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
             self._last_u = obs.steer
         if not np.isfinite(x).all() or not math.isfinite(curvature):
             u, status = self._last_u, 1
         else:
-            x0 = self.in_flight.predict(self.model, x, speed, curvature)
+            x0 = self.in_flight.predict(self.model, x, speed, curvature, d)
             # a lane change is a 3-4 m step: limited, it is driven at a bounded approach
             # angle instead of winding up the saturation below (and overshooting)
             s = self.settings
             tracking = abs(x0[0]) < s.max_offset_m
             x0[0] = min(max(x0[0], -s.max_offset_m), s.max_offset_m)
-            u_ref, psi_ref = self.model.feedforward(curvature)
+            u_ref, psi_ref = self.model.feedforward(curvature, speed, d)
             error = x0 - np.array([0.0, psi_ref, u_ref])
             if s.weight_integral > 0:
                 k = self.integral_gain(speed)[0]
@@ -141,12 +159,15 @@ class LQR:
                 u = u_ref - float((self.gain(speed) @ error)[0])
             status = 0
         # the MPCs' limits as saturation: lateral acceleration beyond the curve's, angle, rate
-        u_ref = self.model.feedforward(curvature)[0] if math.isfinite(curvature) else 0.0
+        u_ref = self.model.feedforward(curvature, speed, d)[0] if math.isfinite(curvature) \
+            else 0.0
         lat = lateral_steer_bound(self.settings.max_lateral_accel_mps2, speed, vp.wheelbase_m)
         u = clip_command(u, self._last_u, vp, self.dt, u_ref - lat, u_ref + lat)
         self.in_flight.sent(u)
         self._last_u = u
-        return SteeringCommand(u, self.name, {"status": status, "integral": self._z})
+        return SteeringCommand(u, self.name, {"status": status, "integral": self._z,
+                                              "disturbance_drift_mps": float(d[0]),
+                                              "disturbance_yaw_radps": float(d[1])})
 
 
 def loop_analysis(vehicle, speed: float, dt: float, settings: LQRSettings | None = None) -> dict:

@@ -13,7 +13,36 @@ PREDICTION_MODELS = ("kinematic", "dynamic")
 
 
 @dataclass(frozen=True)
-class MPCSettings:
+class DisturbanceSettings:
+    """The disturbance estimate of offset-free control (:mod:`~hybrid_drive.planners.
+    disturbance`), which the MPCs and the LQR share.
+
+    Attributes
+    ----------
+    offset_free : bool
+        Estimate constant disturbances and control with them (offset-free MPC; the LQR takes
+        its steady state and its delay compensation with them); False: the nominal model alone.
+    disturbance_walk_lateral_mps, disturbance_walk_yaw_radps : float
+        Random-walk densities of the lateral-drift and yaw-rate disturbances
+        [m/s/sqrt(s)], [rad/s/sqrt(s)]: how fast the estimate follows a change.
+    estimate_offset_std_m, estimate_heading_std_rad : float
+        Noise of the measured offset and heading, as the estimate weighs them [m, rad].
+    """
+
+    offset_free: bool = True
+    disturbance_walk_lateral_mps: float = 0.05
+    disturbance_walk_yaw_radps: float = 0.02
+    estimate_offset_std_m: float = 0.05
+    estimate_heading_std_rad: float = 0.005
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("disturbance_walk_lateral_mps", "disturbance_walk_yaw_radps",
+                                "estimate_offset_std_m", "estimate_heading_std_rad"),
+                         f"{type(self).__name__} ")
+
+
+@dataclass(frozen=True)
+class MPCSettings(DisturbanceSettings):
     """What the two MPCs share (see :mod:`~hybrid_drive.planners.nmpc` for the problem).
 
     Attributes
@@ -38,14 +67,9 @@ class MPCSettings:
     model_understeer : bool
         Predict with the car's understeer gradient (the yaw rate v tan(delta) / (L + K_us v^2),
         :mod:`~hybrid_drive.planners.lateral`); False: the pure kinematic bicycle.
-    offset_free : bool
-        Estimate constant disturbances and plan with them (offset-free MPC,
-        :mod:`~hybrid_drive.planners.disturbance`); False: the nominal model alone.
-    disturbance_walk_lateral_mps, disturbance_walk_yaw_radps : float
-        Random-walk densities of the lateral-drift and yaw-rate disturbances
-        [m/s/sqrt(s)], [rad/s/sqrt(s)]: how fast the estimate follows a change.
-    estimate_offset_std_m, estimate_heading_std_rad : float
-        Noise of the measured offset and heading, as the estimate weighs them [m, rad].
+    offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
+        The disturbance estimate (:class:`DisturbanceSettings`, with
+        ``estimate_offset_std_m`` and ``estimate_heading_std_rad``).
     """
 
     horizon_steps: int = 20
@@ -58,21 +82,15 @@ class MPCSettings:
     max_lateral_accel_mps2: float = 2.5
     max_heading_rad: float = 0.18
     model_understeer: bool = True
-    offset_free: bool = True
-    disturbance_walk_lateral_mps: float = 0.05
-    disturbance_walk_yaw_radps: float = 0.02
-    estimate_offset_std_m: float = 0.05
-    estimate_heading_std_rad: float = 0.005
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
             raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
                              f"[2, 200], got {self.horizon_steps!r}")
         prefix = f"{type(self).__name__} "
         require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset", "disturbance_walk_lateral_mps",
-                                "disturbance_walk_yaw_radps", "estimate_offset_std_m",
-                                "estimate_heading_std_rad", "max_heading_rad"), prefix)
+                                "weight_offset", "max_heading_rad"), prefix)
         require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 
@@ -141,7 +159,7 @@ class LMPCSettings(MPCSettings):
 
 
 @dataclass(frozen=True)
-class LQRSettings:
+class LQRSettings(DisturbanceSettings):
     """Weights of :class:`LQR`: Q = diag(w_y(v), w_psi, w_delta), R = w_u.
 
     Attributes
@@ -163,6 +181,12 @@ class LQRSettings:
     model_understeer : bool
         As the MPCs' ``model_understeer``: the gain is designed on the model with the car's
         understeer gradient.
+    offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
+        The MPCs' disturbance estimate (:class:`DisturbanceSettings`, with
+        ``estimate_offset_std_m`` and ``estimate_heading_std_rad``): on by default, the
+        steady state x_ref, u_ref and the delay compensation take it; its integral-free way to
+        zero steady offset, which does not wind up through a lane change as the integral of
+        ``weight_integral`` did (docs/plants.md).
     """
 
     weight_offset: float = 1.0
@@ -177,6 +201,7 @@ class LQRSettings:
     model_understeer: bool = True
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
                                 "max_lateral_accel_mps2", "max_offset_m",
                                 "max_integral_steer_rad"), "LQRSettings ")

@@ -135,8 +135,7 @@ def _run(scenario, controller, values):
 @pytest.mark.parametrize("controller", ["nmpc", "lmpc", "lqr"])
 def test_a_constant_disturbance_leaves_no_steady_offset(controller, plant):
     """Every model-based controller, on every plant: the nominal controller is centimetres
-    off the centre under the disturbance; the offset-free one (the LQR: its integral action)
-    is within 2 mm."""
+    off the centre under the disturbance; the offset-free one is within 2 mm."""
     def steady_error(values):
         result = _run("lane-keep-straight", controller, {**PLANTS[plant], **values})
         assert result.lane_departures == 0 and result.completed
@@ -144,8 +143,6 @@ def test_a_constant_disturbance_leaves_no_steady_offset(controller, plant):
         return float(np.abs(e[t > t[-1] - 10.0]).mean())
 
     nominal, offset_free = ({f"{controller}.offset_free": flag} for flag in (False, True))
-    if controller == "lqr":
-        nominal, offset_free = {"lqr.weight_integral": 0.0}, {"lqr.weight_integral": 0.5}
     assert steady_error(nominal) > 0.01
     assert steady_error(offset_free) < 0.002
 
@@ -165,6 +162,21 @@ def test_the_nmpc_holds_curved_highway_within_10_cm_on_every_plant(plant):
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
     assert m["rms_lateral_error_m"] <= 0.10
     assert all(math.isfinite(v) for v in m.values() if isinstance(v, float))
+
+
+def test_the_offset_free_lqr_changes_lane_on_the_wet_misaligned_plant():
+    """nav-change-left at 60 km/h, Fiala tyres at mu 0.6, the wheels 0.5 degree off: the
+    nominal LQR (and the one with integral action) left the road after the change."""
+    from hybrid_drive.analysis.metrics import run_metrics
+
+    wet = {"plant.model": "nonlinear", "plant.friction": 0.6,
+           "plant.steer_offset_rad": math.radians(0.5)}
+    nominal = run_metrics(_run("nav-change-left", "lqr", {**wet, "lqr.offset_free": False}))
+    assert nominal["lane_departures"] > 0
+    result = _run("nav-change-left", "lqr", wet)
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+    assert m["lane_changes"] == 1
 
 
 @pytest.mark.parametrize("scenario", ["curved-highway", "iso3888-double-lane-change"])

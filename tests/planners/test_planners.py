@@ -266,7 +266,8 @@ def test_integral_action_removes_a_constant_disturbances_steady_offset(plant):
     from hybrid_drive.runs import RunRequest, run_by_name
 
     def steady_error(weight):
-        config = RunConfig().with_values({"lqr.weight_integral": weight, **plant})
+        config = RunConfig().with_values({"lqr.weight_integral": weight,
+                                          "lqr.offset_free": False, **plant})
         result = run_by_name(RunRequest("lane-keep-straight", "lqr", 0, "truth", None, "",
                                         config)).result
         t, e = result.log["t"], result.log["lateral_error"]
@@ -281,7 +282,7 @@ def test_integral_action_does_not_wind_up_through_lane_changes():
     from hybrid_drive.config import RunConfig
     from hybrid_drive.runs import RunRequest, run_by_name
 
-    config = RunConfig().with_values({"lqr.weight_integral": 0.5})
+    config = RunConfig().with_values({"lqr.weight_integral": 0.5, "lqr.offset_free": False})
     for scenario in ("paper-a", "nav-change-left"):
         result = run_by_name(RunRequest(scenario, "lqr", 0, "truth", None, "", config)).result
         assert result.completed and result.collisions == 0 and result.lane_departures == 0
