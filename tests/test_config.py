@@ -89,7 +89,7 @@ def test_the_cnn_mode_turns_the_side_slip_state_off_unless_it_is_set():
 
 
 @pytest.mark.parametrize("text, message", [
-    ("nmpc.horizn=3", "unknown configuration key 'nmpc.horizn' (nmpc keys: horizon_steps"),
+    ("nmpc.horizn=3", "unknown configuration key 'nmpc.horizn' (nmpc keys: offset_free"),
     ("mpc.horizon_steps=3", "unknown configuration key 'mpc.horizon_steps' (sections: sim"),
     ("nmpc.horizon_steps=abc", "nmpc.horizon_steps=abc: expected an integer"),
     ("arbiter.emergency=maybe", "arbiter.emergency=maybe: expected true or false"),
