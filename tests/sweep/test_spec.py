@@ -123,7 +123,7 @@ def test_a_zero_curvature_is_a_straight_road():
     ({**BASE, "perception": "noisy", "parameters": {"noise.miss_probability": [1.5]}},
      r"noise miss_probability must be in \[0, 1\], got 1.5"),
     ({**BASE, "parameters": {"nmpc.horizn": [10]}},
-     "unknown parameter 'nmpc.horizn'.*nmpc keys: horizon_steps"),
+     "unknown parameter 'nmpc.horizn'.*nmpc keys: offset_free.*horizon_steps"),
     ({**BASE, "parameters": {"nmpc.horizon_steps": [10.5]}},
      "parameters.nmpc.horizon_steps: expected an integer, got 10.5"),
     ({**BASE, "parameters": {"arbiter.emergency": ["no"]}},
