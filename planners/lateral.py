@@ -145,8 +145,13 @@ class LateralModel:
         op = math_of(x, speed)
         L, lr = self.wheelbase_m, self.cg_to_rear_m
         beta = op.atan(lr * op.tan(x[2]) / L)
+        # the symbolic L_u(v) as K_us v^2, the numeric one as (K_us v) v: each rounds as it
+        # always has, so plans stay bitwise those of before the models shared this function
+        # (the real-time iteration's QPs at walking pace are sensitive to the last bit)
+        yaw_wheelbase = self.yaw_wheelbase(speed) if op is math \
+            else L + self.understeer_gradient * speed ** 2
         return [speed * op.sin(x[1] + beta) + disturbance[0],
-                speed * op.cos(beta) * op.tan(x[2]) / self.yaw_wheelbase(speed)
+                speed * op.cos(beta) * op.tan(x[2]) / yaw_wheelbase
                 - speed * curvature * op.cos(x[1] + beta) / (1 - curvature * x[0])
                 + disturbance[1],
                 (u - x[2]) / self.steer_time_constant_s]
