@@ -1,7 +1,9 @@
 """Nonlinear MPC (CasADi) on the kinematic bicycle in path coordinates, tracking D_o.
 
 Problem, over N steps of h seconds from the state predicted at the end of the actuation delay
-(multiple shooting, one RK4 step per interval; model of :mod:`hybrid_drive.planners.lateral`)::
+(multiple shooting, RK4 over each interval; model of :mod:`hybrid_drive.planners.lateral`, or
+with ``model = "dynamic"`` the single-track model of :mod:`hybrid_drive.planners.single_track`,
+whose state adds v_y and r, in its RK4 substeps)::
 
     min  sum_k  w_y(v) e_y,k^2 + w_psi (e_psi,k - e_psi_ref)^2 + w_u (u_k - u_ref)^2
                 + w_du ((u_k - u_k-1) / h)^2
