@@ -183,17 +183,20 @@ def math_of(*values):
     return ca if any(isinstance(v, (ca.SX, ca.MX)) for v in values) else math
 
 
-def rk4(model, x, u: float, speed: float, curvature: float, dt: float,
-        disturbance=None) -> np.ndarray:
+def rk4(model, x, u, speed, curvature, dt: float, disturbance=None):
     """``x`` integrated over ``dt`` [s] under the constant command ``u`` by classical RK4 in
-    ``model.substeps(dt)`` equal steps (numbers: ``model.derivative``)."""
+    ``model.substeps(dt)`` equal steps of ``model.derivative``: numbers (a numpy array) or
+    CasADi symbols (the NMPC's problem is built from this same integration)."""
     d = (0.0, 0.0) if disturbance is None else disturbance
     n = model.substeps(dt)
     h = dt / n
-    x = np.asarray(x, dtype=float)
+    symbolic = math_of(x, speed) is ca
+    if not symbolic:
+        x = np.asarray(x, dtype=float)
 
     def f(s):
-        return np.array(model.derivative(s, u, speed, curvature, d))
+        rates = model.derivative(s, u, speed, curvature, d)
+        return ca.vertcat(*rates) if symbolic else np.array(rates)
 
     for _ in range(n):
         k1 = f(x)

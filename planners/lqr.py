@@ -134,6 +134,9 @@ class LQR:
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
         d, vp = self.disturbance, self.vehicle
+        # the curve's steady state: the gain's reference and the saturation band's centre
+        u_ref, psi_ref = self.model.feedforward(curvature, speed, d) \
+            if math.isfinite(curvature) else (0.0, 0.0)
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
             self._last_u = obs.steer
@@ -146,7 +149,6 @@ class LQR:
             s = self.settings
             tracking = abs(x0[0]) < s.max_offset_m
             x0[0] = min(max(x0[0], -s.max_offset_m), s.max_offset_m)
-            u_ref, psi_ref = self.model.feedforward(curvature, speed, d)
             error = x0 - np.array([0.0, psi_ref, u_ref])
             if s.weight_integral > 0:
                 k = self.integral_gain(speed)[0]
@@ -159,8 +161,6 @@ class LQR:
                 u = u_ref - float((self.gain(speed) @ error)[0])
             status = 0
         # the MPCs' limits as saturation: lateral acceleration beyond the curve's, angle, rate
-        u_ref = self.model.feedforward(curvature, speed, d)[0] if math.isfinite(curvature) \
-            else 0.0
         lat = lateral_steer_bound(self.settings.max_lateral_accel_mps2, speed, vp.wheelbase_m)
         u = clip_command(u, self._last_u, vp, self.dt, u_ref - lat, u_ref + lat)
         self.in_flight.sent(u)

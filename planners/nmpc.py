@@ -48,7 +48,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .lateral import RecedingHorizon, comfort_limits, speed_weight
+from .lateral import RecedingHorizon, comfort_limits, rk4, speed_weight
 from .settings import NMPCSettings
 from .single_track import SingleTrackModel
 
@@ -117,18 +117,7 @@ class NonlinearMPC(RecedingHorizon):
         x = ca.SX.sym("x", n)
         u = ca.SX.sym("u")
         vk = ca.SX.sym("vk", 4)  # speed, curvature, disturbance d_y, d_psi
-
-        def f(z):
-            return ca.vertcat(*m.derivative(z, u, vk[0], vk[1], vk[2:4]))
-
-        z, steps = x, m.substeps(h)
-        for _ in range(steps):  # RK4 in the model's substeps
-            k1 = f(z)
-            k2 = f(z + h / steps / 2 * k1)
-            k3 = f(z + h / steps / 2 * k2)
-            k4 = f(z + h / steps * k3)
-            z = z + h / steps / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        rk4 = ca.Function("rk4", [x, u, vk], [z])
+        step = ca.Function("rk4", [x, u, vk], [rk4(m, x, u, vk[0], vk[1], h, vk[2:4])])
 
         S = ca.SX.sym("S", n + 1, N + 1)
         U = ca.SX.sym("U", 1, N)
@@ -138,7 +127,7 @@ class NonlinearMPC(RecedingHorizon):
         g = []
         J = 0
         for k in range(N):
-            g.append(rk4(S[:n, k], U[k], model_p) - S[:n, k + 1])
+            g.append(step(S[:n, k], U[k], model_p) - S[:n, k + 1])
             g.append(U[k] - S[n, k + 1])
             g.append(U[k] - S[n, k])
             J += (P[2] * S[0, k + 1] ** 2 + s.weight_heading * (S[1, k + 1] - P[4]) ** 2
