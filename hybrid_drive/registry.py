@@ -102,8 +102,9 @@ def _deepdriving(ctx: ControllerContext):
 def _lstm(ctx: ControllerContext):
     from .models.lstm_policy import LSTMController, load_policy
 
-    weights = ctx.config.policy.weights
-    return LSTMController(load_policy(None if weights is None else Path(weights)), ctx.vehicle)
+    policy = ctx.config.policy
+    weights = None if policy.weights is None else Path(policy.weights)
+    return LSTMController(load_policy(weights), ctx.vehicle, policy.adapt_to_car)
 
 
 def _arbiter(mode: str) -> ControllerFactory:

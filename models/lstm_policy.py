@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,7 @@ import torch
 from torch import nn
 
 from hybrid_drive.types import CognitiveMap, ControlObservation, SteeringCommand
+from hybrid_drive.yaw_gain import FeltYawGain
 
 SEQUENCE_LENGTH = 20
 FEATURES = ("d_m_left", "d_m_right", "d_l_left", "d_l_right", "d_r_left", "d_r_right",
@@ -167,7 +169,12 @@ class LSTMController:
     ----------
     policy : LSTMPolicy
     vehicle : VehicleParams
-        For the steering limit.
+        For the steering limit and the wheelbase.
+    adapt_to_car : bool
+        Steer this car as the kinematic bicycle the policy learnt on: the steering angle of
+        the map is read as the kinematic car's angle of the same yaw rate, and the policy's
+        command mapped back, through the car's felt yaw-rate gain and steering centre
+        (:class:`~hybrid_drive.yaw_gain.FeltYawGain`, the driver model's adaptation; Notes).
 
     Notes
     -----
@@ -176,23 +183,39 @@ class LSTMController:
     current steering angle is held, flagged the same way. The network runs on one torch thread
     (at batch 1 more threads cost more than they give); the process's thread count is set back
     after each step (0.25 us a switch), so a perception network beside it keeps its threads.
+
+    The policy was trained on drives of the kinematic bicycle. On an understeering car (the
+    tyre plants yaw at 0.6-0.7 of its rate at 80 km/h) its curve steering is short by that
+    ratio and its feedback too weak; a misaligned steering (0.5 degree) is a constant error it
+    has never seen. With ``adapt_to_car`` the policy steers the car as a driver who adapts to
+    the controlled element does (McRuer & Jex's crossover model): it sees the angle
+    atan(g tan(delta - c)) and its command u becomes c + atan(tan(u) / g), with g and c the
+    gain and centre felt so far. On the kinematic car g stays near 1 and c near 0.
     """
 
     name = "lstm"
 
-    def __init__(self, policy: LSTMPolicy, vehicle) -> None:
+    def __init__(self, policy: LSTMPolicy, vehicle, adapt_to_car: bool = True) -> None:
         self.policy = policy
         self.vehicle = vehicle
+        #: The car's felt yaw-rate gain and steering centre; None: no adaptation.
+        self.felt = FeltYawGain(vehicle.wheelbase_m) if adapt_to_car else None
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        """Empty the buffer."""
+        """Empty the buffer (and forget the car)."""
         self._history = MapHistory()
+        if self.felt is not None:
+            self.felt.reset()
 
     @torch.inference_mode()
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """Steering angle from the last 20 cognitive maps."""
-        status = 0 if self._history.push(obs.cmap) else 1
+        cmap = obs.cmap
+        if self.felt is not None:
+            self.felt.update(obs)
+            cmap = replace(cmap, steer=self.felt.to_kinematic(cmap.steer))
+        status = 0 if self._history.push(cmap) else 1
         sequence = self._history.sequence()
         if sequence is None:
             return SteeringCommand(obs.steer, self.name, {"status": 1})
@@ -203,5 +226,7 @@ class LSTMController:
             u = float(self.policy(x)[0])
         finally:
             torch.set_num_threads(threads)
+        if self.felt is not None:
+            u = self.felt.from_kinematic(u)
         lim = self.vehicle.max_steer_rad
         return SteeringCommand(min(max(u, -lim), lim), self.name, {"status": status})

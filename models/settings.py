@@ -65,6 +65,10 @@ class PolicySettings:
     ----------
     weights : str or None
         Weights file of the LSTM policy; None: the committed ones.
+    adapt_to_car : bool
+        Steer the car as the kinematic bicycle the policy learnt on, through its felt yaw-rate
+        gain and steering centre (:class:`~hybrid_drive.models.lstm_policy.LSTMController`).
     """
 
     weights: str | None = None
+    adapt_to_car: bool = True

@@ -48,19 +48,16 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
 * and divided by the car's yaw-rate gain as the driver feels it: a human operator adapts the
   gain to the controlled element so that the loop's crossover frequency stays put (McRuer &
   Jex 1967, the crossover model). With ``wheelbase_m`` known, the driver compares the yaw rate
-  it feels (the cognitive map's measured yaw rate) with the kinematic car's yaw rate of its
-  own wheel angle, v tan(delta) / L, in a least-squares ratio with exponential forgetting
-  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1. The wheel angle is taken from the steering's
-  centre as the driver finds it: the angle held on a straight road while the car does not
-  turn (:data:`CENTRE_MEMORY_S`). A misaligned steering (the wheels 0.5 degree off) otherwise
-  reads as a car that does not turn at all for the angle held on a straight: the felt gain
-  fell to its lower bound and the driver's gains rose 2.5-fold, and on the wet plant the car
-  swung off the road in most drives (docs/plants.md). On the kinematic car the ratio is 1 and
-  nothing changes; an understeering car (the tyre plants: 0.6-0.7 of the kinematic yaw rate
-  at 80 km/h) gets the steering its curves need. Without adaptation the nominal gains leave
-  the loop too weak there, and it swings across the lane in the curves of
-  ``curved-highway``. The far point still sees the road ahead through the curvature at the
-  car (a constant-curvature preview), not the curvature at the far point.
+  it feels with the kinematic car's yaw rate of its own wheel angle, taken from the steering's
+  centre as the driver finds it (:class:`~hybrid_drive.yaw_gain.FeltYawGain`). On the
+  kinematic car the ratio is 1 and nothing changes; an understeering car (the tyre plants:
+  0.6-0.7 of the kinematic yaw rate at 80 km/h) gets the steering its curves need. Without
+  adaptation the nominal gains leave the loop too weak there, and it swings across the lane in
+  the curves of ``curved-highway``; without the centre a misaligned steering (0.5 degree) read
+  as a car that does not turn, the driver's gains rose 2.5-fold and on the wet plant the car
+  swung off the road in most drives (docs/plants.md). The far point still sees the road ahead
+  through the curvature at the car (a constant-curvature preview), not the curvature at the
+  far point.
 """
 
 from __future__ import annotations
@@ -73,30 +70,13 @@ import numpy as np
 
 from .._checks import require_positive
 from ..types import ControlObservation, SteeringCommand
+from ..yaw_gain import FeltYawGain
 
 #: Speed at which the nominal gains apply [m/s] (40 km/h, the paper's test speed).
 REFERENCE_SPEED_MPS = 40.0 / 3.6
 #: Speed below which the gains stop growing as v_ref / v [m/s] (27 km/h: at most 1.5 times
 #: the nominal gains).
 MIN_GAIN_SPEED_MPS = 7.5
-#: Memory of the felt yaw-rate gain: time constant of its exponential forgetting [s].
-YAW_GAIN_MEMORY_S = 3.0
-#: Weight of the prior gain 1, as the squared kinematic yaw rate it equals over 1 s
-#: [(rad/s)^2 s]: evidence from yaw rates above about 0.03 rad/s outweighs it.
-YAW_GAIN_PRIOR = 0.03 ** 2
-#: Range of the felt yaw-rate gain (relative to the kinematic car's).
-YAW_GAIN_RANGE = (0.4, 1.5)
-#: Memory of the steering's centre (the angle held on a straight road): time constant of its
-#: exponential forgetting [s]; its prior, a centre of 0, weighs as much as
-#: :data:`CENTRE_PRIOR_S` of driving straight [s].
-CENTRE_MEMORY_S = 2.0
-CENTRE_PRIOR_S = 0.1
-#: A straight road and a car that does not turn, for the centre: |curvature| [1/m] and
-#: |yaw rate| [rad/s] below these.
-STRAIGHT_CURVATURE = 1e-4
-STRAIGHT_YAW_RATE = 0.01
-
-
 @dataclass(frozen=True)
 class DriverParams:
     """Parameters of one driver of the two-point model.
@@ -225,31 +205,18 @@ class DriverModel:
         self._plan_offset = 0.0  # planned position relative to the target at the plan's start
         self._plan_duration = 1.0
         self._started = False
-        self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
-        self.yaw_gain = 1.0
-        self._centre_sums = [0.0, 0.0]  # sum of the angle held straight and of the time
-        #: The steering angle that drives straight, as the driver has found it [rad].
-        self.steer_centre = 0.0
+        self._felt = None if self.wheelbase_m is None else FeltYawGain(self.wheelbase_m)
 
-    def _feel_yaw_gain(self, obs: ControlObservation, v: float) -> None:
-        """Update :attr:`yaw_gain`, the least-squares ratio of the felt to the kinematic yaw
-        rate with forgetting (module notes)."""
-        felt = obs.cmap.yaw_rate
-        if not math.isfinite(felt):
-            return
-        kappa = obs.lane.curvature
-        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE \
-                and abs(felt) < STRAIGHT_YAW_RATE:
-            keep = math.exp(-obs.dt / CENTRE_MEMORY_S)
-            self._centre_sums[0] = keep * self._centre_sums[0] + obs.steer * obs.dt
-            self._centre_sums[1] = keep * self._centre_sums[1] + obs.dt
-            self.steer_centre = self._centre_sums[0] / (CENTRE_PRIOR_S + self._centre_sums[1])
-        kinematic = v * math.tan(obs.steer - self.steer_centre) / self.wheelbase_m
-        keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
-        self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt
-        self._gain_sums[1] = keep * self._gain_sums[1] + kinematic * kinematic * obs.dt
-        gain = (YAW_GAIN_PRIOR + self._gain_sums[0]) / (YAW_GAIN_PRIOR + self._gain_sums[1])
-        self.yaw_gain = min(max(gain, YAW_GAIN_RANGE[0]), YAW_GAIN_RANGE[1])
+    @property
+    def yaw_gain(self) -> float:
+        """The car's yaw-rate gain as the driver feels it (1: the kinematic car's; 1 without
+        adaptation)."""
+        return 1.0 if self._felt is None else self._felt.gain
+
+    @property
+    def steer_centre(self) -> float:
+        """The steering angle that drives straight, as the driver has found it [rad]."""
+        return 0.0 if self._felt is None else self._felt.centre
 
     def _planned(self, t: float) -> float:
         """Planned lateral position relative to the target lane centre at time ``t`` [m]."""
@@ -287,8 +254,8 @@ class DriverModel:
         theta_n, theta_f = self._seen.popleft()
         if self._prev is None:
             self._prev = (theta_n, theta_f)
-        if self.wheelbase_m is not None:
-            self._feel_yaw_gain(obs, v)
+        if self._felt is not None:
+            self._felt.update(obs)
         scale = REFERENCE_SPEED_MPS / max(v, MIN_GAIN_SPEED_MPS) / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n

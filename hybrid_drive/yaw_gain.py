@@ -1,0 +1,108 @@
+"""The car's yaw-rate gain as a driver feels it, and the steering's centre.
+
+A human operator adapts to the controlled element so that the loop's crossover stays put
+(McRuer & Jex 1967, the crossover model). The driver model (:mod:`hybrid_drive.sim.driver`)
+and the LSTM policy (:mod:`hybrid_drive.models.lstm_policy`) both learnt or were tuned on the
+kinematic bicycle; :class:`FeltYawGain` says how this car differs from it, from what the car
+side measures:
+
+* the **gain**: the least-squares ratio, with exponential forgetting
+  (:data:`YAW_GAIN_MEMORY_S`) and a prior of 1 (:data:`YAW_GAIN_PRIOR`), of the measured yaw
+  rate to the kinematic car's yaw rate of the same wheel angle, v tan(delta - centre) / L. An
+  understeering car (the tyre plants: 0.6-0.7 of the kinematic yaw rate at 80 km/h) has a gain
+  below 1, the kinematic car 1;
+* the **centre**: the steering angle held on a straight road while the car does not turn
+  (:data:`CENTRE_MEMORY_S`). A misaligned steering (the wheels 0.5 degree off) otherwise reads
+  as a car that does not turn at all for the angle held on a straight: the felt gain fell to
+  its lower bound (docs/plants.md).
+
+:meth:`FeltYawGain.to_kinematic` and :meth:`FeltYawGain.from_kinematic` map a wheel angle of
+this car to the kinematic car's angle of the same steady yaw rate and back:
+tan(delta_kin) = gain tan(delta - centre).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .types import ControlObservation
+
+#: Memory of the felt yaw-rate gain: time constant of its exponential forgetting [s].
+YAW_GAIN_MEMORY_S = 3.0
+#: Weight of the prior gain 1, as the squared kinematic yaw rate it equals over 1 s
+#: [(rad/s)^2 s]: evidence from yaw rates above about 0.03 rad/s outweighs it.
+YAW_GAIN_PRIOR = 0.03 ** 2
+#: Range of the felt yaw-rate gain (relative to the kinematic car's).
+YAW_GAIN_RANGE = (0.4, 1.5)
+#: Memory of the steering's centre (the angle held on a straight road): time constant of its
+#: exponential forgetting [s]; its prior, a centre of 0, weighs as much as
+#: :data:`CENTRE_PRIOR_S` of driving straight [s].
+CENTRE_MEMORY_S = 2.0
+CENTRE_PRIOR_S = 0.1
+#: A straight road and a car that does not turn, for the centre: |curvature| [1/m] and
+#: |yaw rate| [rad/s] below these.
+STRAIGHT_CURVATURE = 1e-4
+STRAIGHT_YAW_RATE = 0.01
+#: Least speed of the kinematic yaw rate [m/s] (the driver's own floor on v).
+MIN_SPEED_MPS = 1.0
+
+
+class FeltYawGain:
+    """The felt yaw-rate gain and steering centre of one car (module docstring).
+
+    Parameters
+    ----------
+    wheelbase_m : float
+        The car's wheelbase L [m] (the kinematic yaw rate's).
+
+    Attributes
+    ----------
+    gain : float
+        Measured over kinematic yaw rate, within :data:`YAW_GAIN_RANGE` (1 before any
+        evidence).
+    centre : float
+        The steering angle that drives straight [rad] (0 before any evidence).
+    """
+
+    def __init__(self, wheelbase_m: float) -> None:
+        self.wheelbase_m = wheelbase_m
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the car: gain 1, centre 0."""
+        self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
+        self._centre_sums = [0.0, 0.0]  # sum of the angle held straight and of the time
+        self.gain = 1.0
+        self.centre = 0.0
+
+    def update(self, obs: ControlObservation) -> None:
+        """Take in one tick: the measured yaw rate (``obs.cmap.yaw_rate``) against the
+        kinematic car's of ``obs.steer``; the centre where the road (``obs.lane.curvature``)
+        is straight and the car does not turn. A tick without a finite yaw rate is skipped."""
+        felt = obs.cmap.yaw_rate
+        if not math.isfinite(felt):
+            return
+        kappa = obs.lane.curvature
+        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE \
+                and abs(felt) < STRAIGHT_YAW_RATE:
+            keep = math.exp(-obs.dt / CENTRE_MEMORY_S)
+            self._centre_sums[0] = keep * self._centre_sums[0] + obs.steer * obs.dt
+            self._centre_sums[1] = keep * self._centre_sums[1] + obs.dt
+            self.centre = self._centre_sums[0] / (CENTRE_PRIOR_S + self._centre_sums[1])
+        v = max(obs.speed, MIN_SPEED_MPS)
+        kinematic = v * math.tan(obs.steer - self.centre) / self.wheelbase_m
+        keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
+        self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt
+        self._gain_sums[1] = keep * self._gain_sums[1] + kinematic * kinematic * obs.dt
+        gain = (YAW_GAIN_PRIOR + self._gain_sums[0]) / (YAW_GAIN_PRIOR + self._gain_sums[1])
+        self.gain = min(max(gain, YAW_GAIN_RANGE[0]), YAW_GAIN_RANGE[1])
+
+    def to_kinematic(self, steer: float) -> float:
+        """The kinematic car's wheel angle [rad] with the steady yaw rate of this car's
+        ``steer`` [rad]."""
+        return math.atan(self.gain * math.tan(steer - self.centre))
+
+    def from_kinematic(self, steer: float) -> float:
+        """This car's wheel angle [rad] with the steady yaw rate of the kinematic car's
+        ``steer`` [rad] (the inverse of :meth:`to_kinematic`)."""
+        return self.centre + math.atan(math.tan(steer) / self.gain)
