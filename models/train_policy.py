@@ -12,6 +12,11 @@ corrections from states a clean demonstration never visits (a policy trained wit
 docs/lstm.md quotes the measurement). Each tick gives C^t
 (:func:`~hybrid_drive.models.lstm_policy.features`) and the driver's command; a sample is the
 window of the 20 maps up to a tick (the first map repeated before the start, as in the loop).
+The map's steering angle and the label are the kinematic car's angles of the same yaw rate,
+through the driver's felt yaw-rate gain and steering centre
+(:class:`~hybrid_drive.yaw_gain.FeltYawGain`): the policy learns the kinematic car wherever the
+drives were, and steers another car through the same map
+(:class:`~hybrid_drive.models.lstm_policy.LSTMController`, ``adapt_to_car``).
 
 Training: Adam, mean squared error of the steering angle, validation on held-out runs each
 epoch, early stopping, a checkpoint every epoch that ``--resume`` continues from, the seed of
@@ -132,10 +137,15 @@ class _Recorder:
 
     def step(self, obs):
         cmd = self.driver.step(obs)
-        c = features(obs.cmap)
-        if np.isfinite(c).all() and math.isfinite(cmd.steer):
+        cmap, steer = obs.cmap, cmd.steer
+        felt = self.driver.felt
+        if felt is not None:  # the kinematic car's angles, as the policy steers (adapt_to_car)
+            cmap, steer = replace(cmap, steer=felt.to_kinematic(cmap.steer)), \
+                felt.to_kinematic(steer)
+        c = features(cmap)
+        if np.isfinite(c).all() and math.isfinite(steer):
             self.x.append(c)
-            self.y.append(cmd.steer)
+            self.y.append(steer)
         if self.sigma > 0:
             self.noise = self.a * self.noise + self.sigma * math.sqrt(1 - self.a ** 2) * float(
                 self.rng.standard_normal())

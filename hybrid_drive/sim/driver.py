@@ -205,18 +205,19 @@ class DriverModel:
         self._plan_offset = 0.0  # planned position relative to the target at the plan's start
         self._plan_duration = 1.0
         self._started = False
-        self._felt = None if self.wheelbase_m is None else FeltYawGain(self.wheelbase_m)
+        #: The car's felt yaw-rate gain and steering centre; None without ``wheelbase_m``.
+        self.felt = None if self.wheelbase_m is None else FeltYawGain(self.wheelbase_m)
 
     @property
     def yaw_gain(self) -> float:
         """The car's yaw-rate gain as the driver feels it (1: the kinematic car's; 1 without
         adaptation)."""
-        return 1.0 if self._felt is None else self._felt.gain
+        return 1.0 if self.felt is None else self.felt.gain
 
     @property
     def steer_centre(self) -> float:
         """The steering angle that drives straight, as the driver has found it [rad]."""
-        return 0.0 if self._felt is None else self._felt.centre
+        return 0.0 if self.felt is None else self.felt.centre
 
     def _planned(self, t: float) -> float:
         """Planned lateral position relative to the target lane centre at time ``t`` [m]."""
@@ -254,8 +255,8 @@ class DriverModel:
         theta_n, theta_f = self._seen.popleft()
         if self._prev is None:
             self._prev = (theta_n, theta_f)
-        if self._felt is not None:
-            self._felt.update(obs)
+        if self.felt is not None:
+            self.felt.update(obs)
         scale = REFERENCE_SPEED_MPS / max(v, MIN_GAIN_SPEED_MPS) / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n

@@ -180,3 +180,61 @@ def test_training_drives_on_each_plant_in_turn(monkeypatch):
                   np.random.default_rng(0))
     assert len(seen) == len(tp.TRAIN_SCENARIOS)
     assert seen[:4] == ["kinematic", "dynamic", "kinematic", "dynamic"]
+
+
+WET_MISALIGNED = {"plant.model": "nonlinear", "plant.friction": 0.6,
+                  "plant.steer_offset_rad": 0.0087}
+
+
+@pytest.mark.parametrize("plant, scenario", [({"plant.model": "dynamic"}, "curved-highway"),
+                                             (WET_MISALIGNED, "nav-change-left")])
+def test_the_policy_steers_a_tyre_car_as_the_kinematic_car_it_learnt_on(plant, scenario):
+    """The committed weights learnt the kinematic bicycle alone. On the linear-tyre car in
+    curved-highway's curves (0.63 of the kinematic yaw rate at 80 km/h), and on the wet road
+    with the wheels 0.5 degree off, the policy as it is leaves the road in every seed; steering
+    through the car's felt yaw-rate gain and centre, in none."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+
+    departures = {}
+    for adapt in (True, False):
+        config = RunConfig().with_values({**plant, "policy.adapt_to_car": adapt})
+        departures[adapt] = [
+            simulate(BUILTIN_SCENARIOS[scenario],
+                     make_controller("lstm", ControllerContext(config=config)), seed=seed,
+                     settings=config.sim).lane_departures for seed in range(2)]
+    assert departures[True] == [0, 0]
+    assert min(departures[False]) >= 1
+
+
+def test_on_the_kinematic_car_the_adaptation_stays_the_identity():
+    """The car the policy learnt on: after paper-a the felt gain is 1 and the centre 0, so the
+    policy steers as it was trained."""
+    controller = make_controller("lstm")
+    result = simulate(BUILTIN_SCENARIOS["paper-a"], controller, seed=0)
+    assert result.lane_departures == 0
+    assert controller.felt.gain == pytest.approx(1.0, abs=0.01)
+    assert abs(controller.felt.centre) < 1e-3
+
+
+def test_the_training_data_hold_the_kinematic_cars_angles():
+    """What the adapted policy sees and sends: the recorder stores the map's steering angle
+    and the driver's command as the kinematic car's angles of the same yaw rate, through the
+    driver's felt gain and centre."""
+    from hybrid_drive.models.lstm_policy import FEATURES
+    from hybrid_drive.models.train_policy import _Recorder
+    from hybrid_drive.sim.driver import DriverModel, DriverParams
+
+    vp = VehicleParams()
+    driver = DriverModel(vp.max_steer_rad, DriverParams(noise_radps=0.0),
+                         wheelbase_m=vp.wheelbase_m)
+    recorder = _Recorder(driver, 0.0, 0.5, 0.05, np.random.default_rng(0))
+    recorder.reset(0)
+    driver.felt.update = lambda obs: None  # a car already felt: gain 0.6, centre 0.01
+    driver.felt.gain, driver.felt.centre = 0.6, 0.01
+    cmap = _cmap()
+    command = recorder.step(_obs(cmap))
+    steer = FEATURES.index("steer")
+    assert recorder.x[0][steer] == pytest.approx(math.atan(0.6 * math.tan(cmap.steer - 0.01)),
+                                                 abs=1e-7)
+    assert recorder.y[0] == pytest.approx(math.atan(0.6 * math.tan(command.steer - 0.01)))
