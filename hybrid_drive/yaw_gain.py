@@ -11,10 +11,16 @@ side measures:
   rate to the kinematic car's yaw rate of the same wheel angle, v tan(delta - centre) / L. An
   understeering car (the tyre plants: 0.6-0.7 of the kinematic yaw rate at 80 km/h) has a gain
   below 1, the kinematic car 1;
-* the **centre**: the steering angle held on a straight road while the car does not turn
+* the **centre**: the steering angle that drives straight, from the ticks on a straight
+  road: each tick's angle less the angle of its measured yaw rate, atan(r L / (g v))
   (:data:`CENTRE_MEMORY_S`). A misaligned steering (the wheels 0.5 degree off) otherwise reads
   as a car that does not turn at all for the angle held on a straight: the felt gain fell to
-  its lower bound (docs/plants.md).
+  its lower bound (docs/plants.md). Taking only the ticks where the car did not turn
+  (|r| < 0.01 rad/s) as the centre missed the first seconds of a misaligned car (it turns at
+  0.05 rad/s until steered back) and took the corrections the car made on a straight as a
+  centre: on the kinematic car the centre wandered by 4e-4 rad, the gain by 1 %, and the LSTM
+  steered with a third more reversals of 0.1 degree (docs/decisions.md). On the kinematic car
+  with exact labels this centre is 0 and the gain 1 to 1e-10.
 
 :meth:`FeltYawGain.to_kinematic` and :meth:`FeltYawGain.from_kinematic` map a wheel angle of
 this car to the kinematic car's angle of the same steady yaw rate and back:
@@ -39,10 +45,8 @@ YAW_GAIN_RANGE = (0.4, 1.5)
 #: :data:`CENTRE_PRIOR_S` of driving straight [s].
 CENTRE_MEMORY_S = 2.0
 CENTRE_PRIOR_S = 0.1
-#: A straight road and a car that does not turn, for the centre: |curvature| [1/m] and
-#: |yaw rate| [rad/s] below these.
+#: A straight road, for the centre: |curvature| below this [1/m].
 STRAIGHT_CURVATURE = 1e-4
-STRAIGHT_YAW_RATE = 0.01
 #: Least speed of the kinematic yaw rate [m/s] (the driver's own floor on v).
 MIN_SPEED_MPS = 1.0
 
@@ -78,18 +82,19 @@ class FeltYawGain:
     def update(self, obs: ControlObservation) -> None:
         """Take in one tick: the measured yaw rate (``obs.cmap.yaw_rate``) against the
         kinematic car's of ``obs.steer``; the centre where the road (``obs.lane.curvature``)
-        is straight and the car does not turn. A tick without a finite yaw rate is skipped."""
+        is straight. A tick without a finite yaw rate is skipped."""
         felt = obs.cmap.yaw_rate
         if not math.isfinite(felt):
             return
         kappa = obs.lane.curvature
-        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE \
-                and abs(felt) < STRAIGHT_YAW_RATE:
+        v = max(obs.speed, MIN_SPEED_MPS)
+        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE:
+            # the angle that drives straight: this tick's, less the one of its yaw rate
+            straight = obs.steer - math.atan(felt * self.wheelbase_m / (self.gain * v))
             keep = math.exp(-obs.dt / CENTRE_MEMORY_S)
-            self._centre_sums[0] = keep * self._centre_sums[0] + obs.steer * obs.dt
+            self._centre_sums[0] = keep * self._centre_sums[0] + straight * obs.dt
             self._centre_sums[1] = keep * self._centre_sums[1] + obs.dt
             self.centre = self._centre_sums[0] / (CENTRE_PRIOR_S + self._centre_sums[1])
-        v = max(obs.speed, MIN_SPEED_MPS)
         kinematic = v * math.tan(obs.steer - self.centre) / self.wheelbase_m
         keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
         self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt

@@ -55,7 +55,12 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   adaptation the nominal gains leave the loop too weak there, and it swings across the lane in
   the curves of ``curved-highway``; without the centre a misaligned steering (0.5 degree) read
   as a car that does not turn, the driver's gains rose 2.5-fold and on the wet plant the car
-  swung off the road in most drives (docs/plants.md). The far point still sees the road ahead
+  swung off the road in most drives (docs/plants.md),
+* and the wheel held at the steering's centre as the driver finds it (a trim: the intended
+  angle moves with the centre). Without it a misaligned car drifts until the two-point
+  model's weak term on the near angle has built the offset, and a lane change begun in that
+  drift overshot off the road (wet plant, 6 of 100 drives on exact labels and 9 of 30 on
+  noisy perception; 2 and 1 with the trim, docs/plants.md). The far point still sees the road ahead
   through the curvature at the car (a constant-curvature preview), not the curvature at the
   far point.
 """
@@ -255,8 +260,10 @@ class DriverModel:
         theta_n, theta_f = self._seen.popleft()
         if self._prev is None:
             self._prev = (theta_n, theta_f)
-        if self.felt is not None:
+        if self.felt is not None:  # the wheel held at the centre as the driver finds it
+            centre = self.felt.centre
             self.felt.update(obs)
+            self._intended += self.felt.centre - centre
         scale = REFERENCE_SPEED_MPS / max(v, MIN_GAIN_SPEED_MPS) / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n

@@ -44,7 +44,7 @@ def test_features_encode_missing_lanes_and_clear_lanes():
 def test_ring_buffer_gives_the_sequence_mode_output():
     torch.manual_seed(0)
     policy = LSTMPolicy().eval()
-    ctrl = LSTMController(policy, VehicleParams())
+    ctrl = LSTMController(policy, VehicleParams(), adapt_to_car=False)  # the network alone
     maps = [_cmap(d_o=-0.3 + 0.02 * i) for i in range(30)]
     outputs = [ctrl.step(_obs(m)).steer for m in maps]
     window = torch.from_numpy(np.stack([features(m) for m in maps[-SEQUENCE_LENGTH:]]))[None]
@@ -208,13 +208,20 @@ def test_the_policy_steers_a_tyre_car_as_the_kinematic_car_it_learnt_on(plant, s
 
 
 def test_on_the_kinematic_car_the_adaptation_stays_the_identity():
-    """The car the policy learnt on: after paper-a the felt gain is 1 and the centre 0, so the
-    policy steers as it was trained."""
-    controller = make_controller("lstm")
-    result = simulate(BUILTIN_SCENARIOS["paper-a"], controller, seed=0)
-    assert result.lane_departures == 0
-    assert controller.felt.gain == pytest.approx(1.0, abs=0.01)
-    assert abs(controller.felt.centre) < 1e-3
+    """The car the policy learnt on, exact labels: through paper-a the felt gain stays 1 and
+    the centre 0, and the policy steers as it was trained, within 1e-5 rad every tick."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+
+    logs = []
+    for adapt in (True, False):
+        config = RunConfig().with_values({"policy.adapt_to_car": adapt})
+        controller = make_controller("lstm", ControllerContext(config=config))
+        logs.append(simulate(BUILTIN_SCENARIOS["paper-a"], controller, seed=0).log)
+        if adapt:
+            assert controller.felt.gain == pytest.approx(1.0, abs=1e-6)
+            assert abs(controller.felt.centre) < 1e-6
+    assert np.abs(logs[0]["steer_cmd"] - logs[1]["steer_cmd"]).max() < 1e-5  # rad
 
 
 def test_the_training_data_hold_the_kinematic_cars_angles():

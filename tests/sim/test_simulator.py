@@ -153,8 +153,9 @@ def test_the_lqr_drives_a_lane_change_scenario_clean_on_the_nonlinear_plant(plan
 @given(gain=st.floats(0.5, 1.2), speed=st.floats(8.0, 30.0), yaw_rate=st.floats(0.1, 0.3))
 def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
     """A car whose measured yaw rate is ``gain`` times the kinematic yaw rate of its wheel
-    angle, v tan(delta) / L, in a steady turn: after 20 s (about seven memory constants) the
-    driver's felt gain is ``gain`` (the prior's weight is a few per cent at these yaw rates)."""
+    angle, v tan(delta) / L, in a steady turn along a curve: after 20 s (about seven memory
+    constants) the driver's felt gain is ``gain`` (the prior's weight is a few per cent at
+    these yaw rates)."""
     from hybrid_drive.sim.driver import DriverModel, DriverParams
     from hybrid_drive.types import CognitiveMap, ControlObservation, LaneState
 
@@ -164,8 +165,9 @@ def test_driver_feels_the_cars_yaw_rate_gain(gain, speed, yaw_rate):
                         60.0, 0.0, Intention.STAY, speed, gain * yaw_rate, steer, 0.0)
     driver = DriverModel(0.6, DriverParams(noise_radps=0.0), wheelbase_m=wheelbase)
     for k in range(400):
-        driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, 0.0, 3.5, 0.0), speed,
-                                       steer, dt))
+        driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, 0.0, 3.5,
+                                                               gain * yaw_rate / speed),
+                                       speed, steer, dt))
     assert driver.yaw_gain == pytest.approx(gain, abs=0.05)
 
 
@@ -192,6 +194,24 @@ def test_driver_feels_the_gain_of_a_misaligned_steering_from_its_centre(gain, mi
             k += 1
     assert driver.steer_centre == pytest.approx(-misalignment, abs=1e-3)
     assert driver.yaw_gain == pytest.approx(gain, abs=0.05)
+
+
+def test_driver_holds_the_wheel_at_the_centre_of_a_misaligned_steering():
+    """The wet Fiala car with the wheels 0.5 degree off, paper-a at 40 km/h: it turns at 0.03
+    rad/s with the steering straight. The driver finds the centre within a second or two and
+    holds the wheel there; the car drifts at most 0.35 m in the first 4 s (0.5-0.56 m when the
+    driver waited for its term on the near angle to build the offset)."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+
+    config = RunConfig().with_values({"plant.model": "nonlinear", "plant.friction": 0.6,
+                                      "plant.steer_offset_rad": 0.0087})
+    for seed in range(3):
+        driver = make_controller("driver", ControllerContext(config=config))
+        log = simulate(BUILTIN_SCENARIOS["paper-a"], driver, seed=seed,
+                       settings=config.sim).log
+        assert np.abs(log["lateral_error"][log["t"] < 4.0]).max() < 0.35
+        assert driver.steer_centre == pytest.approx(-0.0087, abs=1e-3)
 
 
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
