@@ -15,12 +15,11 @@ side measures:
   road: each tick's angle less the angle of its measured yaw rate, atan(r L / (g v))
   (:data:`CENTRE_MEMORY_S`). A misaligned steering (the wheels 0.5 degree off) otherwise reads
   as a car that does not turn at all for the angle held on a straight: the felt gain fell to
-  its lower bound (docs/plants.md). Taking only the ticks where the car did not turn
-  (|r| < 0.01 rad/s) as the centre missed the first seconds of a misaligned car (it turns at
-  0.05 rad/s until steered back) and took the corrections the car made on a straight as a
-  centre: on the kinematic car the centre wandered by 4e-4 rad, the gain by 1 %, and the LSTM
-  steered with a third more reversals of 0.1 degree (docs/decisions.md). On the kinematic car
-  with exact labels this centre is 0 and the gain 1 to 1e-10.
+  its lower bound (docs/plants.md). Taking only the ticks where the car did not turn as the
+  centre misses the first seconds of a misaligned car (it turns until steered back) and takes
+  the car's own corrections on a straight for a centre, which made the LSTM's steering on the
+  kinematic car less smooth (docs/decisions.md). On the kinematic car with exact labels this
+  centre is 0 and the gain 1 (to rounding).
 
 :meth:`FeltYawGain.to_kinematic` and :meth:`FeltYawGain.from_kinematic` map a wheel angle of
 this car to the kinematic car's angle of the same steady yaw rate and back:

@@ -59,10 +59,10 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
 * and the wheel held at the steering's centre as the driver finds it (a trim: the intended
   angle moves with the centre). Without it a misaligned car drifts until the two-point
   model's weak term on the near angle has built the offset, and a lane change begun in that
-  drift overshot off the road (wet plant, 6 of 100 drives on exact labels and 9 of 30 on
-  noisy perception; 2 and 1 with the trim, docs/plants.md). The far point still sees the road ahead
-  through the curvature at the car (a constant-curvature preview), not the curvature at the
-  far point.
+  drift overshot off the road (the wet plant of docs/plants.md; docs/decisions.md).
+
+The far point sees the road ahead through the curvature at the car (a constant-curvature
+preview), not the curvature at the far point.
 """
 
 from __future__ import annotations
