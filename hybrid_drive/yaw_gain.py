@@ -29,8 +29,9 @@ tan(delta_kin) = gain tan(delta - centre).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
-from .types import ControlObservation
+from .types import CognitiveMap, ControlObservation
 
 #: Memory of the felt yaw-rate gain: time constant of its exponential forgetting [s].
 YAW_GAIN_MEMORY_S = 3.0
@@ -105,6 +106,11 @@ class FeltYawGain:
         """The kinematic car's wheel angle [rad] with the steady yaw rate of this car's
         ``steer`` [rad]."""
         return math.atan(self.gain * math.tan(steer - self.centre))
+
+    def kinematic_map(self, cmap: CognitiveMap) -> CognitiveMap:
+        """``cmap`` with its wheel angle the kinematic car's (:meth:`to_kinematic`): the map
+        as a policy learnt on the kinematic car reads it."""
+        return replace(cmap, steer=self.to_kinematic(cmap.steer))
 
     def from_kinematic(self, steer: float) -> float:
         """This car's wheel angle [rad] with the steady yaw rate of the kinematic car's

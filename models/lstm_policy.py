@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -214,7 +213,7 @@ class LSTMController:
         cmap = obs.cmap
         if self.felt is not None:
             self.felt.update(obs)
-            cmap = replace(cmap, steer=self.felt.to_kinematic(cmap.steer))
+            cmap = self.felt.kinematic_map(cmap)
         status = 0 if self._history.push(cmap) else 1
         sequence = self._history.sequence()
         if sequence is None:

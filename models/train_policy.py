@@ -140,8 +140,7 @@ class _Recorder:
         cmap, steer = obs.cmap, cmd.steer
         felt = self.driver.felt
         if felt is not None:  # the kinematic car's angles, as the policy steers (adapt_to_car)
-            cmap, steer = replace(cmap, steer=felt.to_kinematic(cmap.steer)), \
-                felt.to_kinematic(steer)
+            cmap, steer = felt.kinematic_map(cmap), felt.to_kinematic(steer)
         c = features(cmap)
         if np.isfinite(c).all() and math.isfinite(steer):
             self.x.append(c)
