@@ -348,7 +348,8 @@ class Pipeline:
     def observe(self, t: float, *, speed: float, yaw_rate: float, steer: float,
                 images: np.ndarray | None = None, percept: Percept | None = None,
                 view: LaneView | None = None, nav: NavCommand = NavCommand.STAY,
-                curvature: float = 0.0, desired_speed: float = 40.0 / 3.6) -> PendingTick:
+                curvature: float = 0.0, curvature_ahead=(),
+                desired_speed: float = 40.0 / 3.6) -> PendingTick:
         """The first half of :meth:`step`: everything up to the controller's observation
         (steps 1-4 of the module docstring). Hand the controller's command for it to
         :meth:`finish`; an outside agent (the Gymnasium environment) steers between the two.
@@ -369,6 +370,10 @@ class Pipeline:
             G_navi from the navigation.
         curvature : float
             Road curvature from the navigation map [1/m] (eq. 2-6 give none).
+        curvature_ahead : sequence of float
+            The map's curvature ahead, every ``CURVATURE_PREVIEW_STEP_M`` along the road
+            [1/m] (:attr:`~hybrid_drive.types.ControlObservation.curvature_ahead`); may be
+            empty.
         desired_speed : float
             Cruise speed [m/s].
 
@@ -420,7 +425,8 @@ class Pipeline:
             lane = LaneState(est.offset, est.heading, est.lane_width,
                              est.curvature if self.estimator.settings.curvature else curvature,
                              est.covariance[:4, :4], est.healthy)
-        obs = ControlObservation(t, cmap, lane, speed, steer, dt, age)
+        obs = ControlObservation(t, cmap, lane, speed, steer, dt, age,
+                                 tuple(float(k) for k in curvature_ahead))
         return PendingTick(obs, v_cmd, healthy, view, plan, started, est, percept, held)
 
     def finish(self, pending: PendingTick, cmd: SteeringCommand) -> TickOutput:
@@ -447,7 +453,8 @@ class Pipeline:
             Time [s].
         **inputs
             The readings of :meth:`observe` (``speed``, ``yaw_rate``, ``steer``, one of
-            ``images`` / ``percept`` / ``view``, ``nav``, ``curvature``, ``desired_speed``).
+            ``images`` / ``percept`` / ``view``, ``nav``, ``curvature``, ``curvature_ahead``,
+            ``desired_speed``).
 
         Returns
         -------

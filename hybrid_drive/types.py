@@ -38,6 +38,11 @@ STATE_SIZE = 7
 STATE_NAMES = ("x", "y", "yaw", "speed", "steer", "lat_vel", "yaw_rate")
 #: Units of the state entries, in layout order.
 STATE_UNITS = ("m", "m", "rad", "m/s", "rad", "m/s", "rad/s")
+#: Spacing of the navigation map's curvature preview (:attr:`ControlObservation.curvature_ahead`)
+#: along the road [m].
+CURVATURE_PREVIEW_STEP_M = 5.0
+#: Reach of that preview [m]: beyond the far point of every driver (2.1 s at 130 km/h).
+CURVATURE_PREVIEW_M = 80.0
 
 
 class NavCommand(enum.IntEnum):
@@ -186,6 +191,11 @@ class ControlObservation:
     perception_age_s : float
         Age of the oldest camera reading the map rests on [s]: 0 when every camera delivered
         a new reading this tick; grows while a camera is held, frozen or late.
+    curvature_ahead : tuple of float
+        The navigation map's road curvature at :data:`CURVATURE_PREVIEW_STEP_M`,
+        2 :data:`CURVATURE_PREVIEW_STEP_M`, ... ahead of the car along the road [1/m]: map
+        knowledge like the curvature at the car (an electronic horizon). Empty when the map
+        gives none; the road ahead is then read with the curvature at the car.
     """
 
     t: float
@@ -195,6 +205,7 @@ class ControlObservation:
     steer: float
     dt: float
     perception_age_s: float = 0.0
+    curvature_ahead: tuple = ()
 
 
 @dataclass(slots=True)

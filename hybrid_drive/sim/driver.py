@@ -61,8 +61,14 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
   model's weak term on the near angle has built the offset, and a lane change begun in that
   drift overshot off the road (the wet plant of docs/plants.md; docs/decisions.md).
 
-The far point sees the road ahead through the curvature at the car (a constant-curvature
-preview), not the curvature at the far point.
+The near and far points lie on the road ahead as the navigation map gives it: its curvature
+at the car and, where the map has one, its preview every few metres ahead
+(:attr:`~hybrid_drive.types.ControlObservation.curvature_ahead`, integrated twice by
+:func:`road_offset_ahead`). Salvucci & Gray's far point is on the road ahead (the tangent
+point of a curve), so a driver sees a curve coming and turns in as the car reaches it. With
+the curvature at the car alone the far point only moved once the car was in the curve: on the
+tyre plants' curved-highway an understeering car then drifted 1.7 m out of its lane on the
+R 250 m curve's entry and off the road (docs/plants.md).
 """
 
 from __future__ import annotations
@@ -74,7 +80,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from .._checks import require_positive
-from ..types import ControlObservation, SteeringCommand
+from ..types import CURVATURE_PREVIEW_STEP_M, ControlObservation, SteeringCommand
 from ..yaw_gain import FeltYawGain
 
 #: Speed at which the nominal gains apply [m/s] (40 km/h, the paper's test speed).
@@ -155,6 +161,40 @@ def sample_driver(rng: np.random.Generator) -> DriverParams:
         lane_change_s=float(rng.uniform(4.0, 6.0)),
         min_lane_change_s=nominal.min_lane_change_s,
     )
+
+
+def road_offset_ahead(x: float, curvature: float, ahead: tuple = (),
+                      step_m: float = CURVATURE_PREVIEW_STEP_M) -> float:
+    """Lateral position of the road's line ``x`` ahead, relative to its tangent at the car [m].
+
+    Small angles: y(x) = integral from 0 to x of (x - s) kappa(s) ds, with kappa linear between
+    ``curvature`` at the car and the preview ``ahead`` every ``step_m`` (held at its last
+    value beyond it). Without a preview, 0.5 kappa x^2 (a constant curvature).
+
+    Parameters
+    ----------
+    x : float
+        Distance ahead along the road [m], >= 0.
+    curvature : float
+        Curvature at the car [1/m], positive turning left.
+    ahead : tuple of float
+        Curvature at ``step_m``, 2 ``step_m``, ... ahead [1/m].
+    step_m : float
+        Spacing of ``ahead`` [m].
+    """
+    knots = (curvature,) + tuple(ahead)
+    theta = y = 0.0
+    s = 0.0
+    for k0, k1 in zip(knots, knots[1:]):
+        if s + step_m >= x:
+            break
+        y += theta * step_m + step_m * step_m * (2.0 * k0 + k1) / 6.0
+        theta += 0.5 * step_m * (k0 + k1)
+        s += step_m
+    else:
+        k0 = k1 = knots[-1]
+    u = x - s
+    return y + theta * u + 0.5 * k0 * u * u + (k1 - k0) * u ** 3 / (6.0 * step_m)
 
 
 def _quintic(u: float) -> float:
@@ -249,8 +289,11 @@ class DriverModel:
         heading, kappa = obs.lane.heading, obs.lane.curvature
         x_n = p.near_distance_m
         x_f = max(p.far_time_s * v, x_n + 5.0)
-        y_n = d_o + self._planned(t + x_n / v) - heading * x_n + 0.5 * kappa * x_n * x_n
-        y_f = d_o + self._planned(t + x_f / v) - heading * x_f + 0.5 * kappa * x_f * x_f
+        ahead = obs.curvature_ahead
+        y_n = (d_o + self._planned(t + x_n / v) - heading * x_n
+               + road_offset_ahead(x_n, kappa, ahead))
+        y_f = (d_o + self._planned(t + x_f / v) - heading * x_f
+               + road_offset_ahead(x_f, kappa, ahead))
         angles = (math.atan2(y_n, x_n), math.atan2(y_f, x_f))
 
         lag_ticks = int(round(p.reaction_delay_s / dt))

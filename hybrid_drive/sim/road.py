@@ -177,6 +177,13 @@ class Road:
         """Curvature at sample ``index`` (as returned by :meth:`to_frenet`) [1/m]; fast."""
         return self._kl[index]
 
+    def curvature_ahead(self, index: int, step_m: float, count: int) -> tuple:
+        """Curvature at ``step_m``, 2 ``step_m`` ... ``count`` ``step_m`` beyond sample ``index``
+        along the reference line [1/m] (the last sample's beyond the road's end); fast."""
+        stride = max(1, int(round(step_m / SAMPLE_SPACING_M)))
+        last = self._n - 1
+        return tuple(self._kl[min(index + k * stride, last)] for k in range(1, count + 1))
+
     # --- lanes ---------------------------------------------------------------------------------
     def boundary_d(self, k: int) -> float:
         """Lateral position of boundary ``k`` (0 = right edge) [m]."""

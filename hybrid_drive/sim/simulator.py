@@ -13,6 +13,7 @@ Each control tick (20 Hz by default):
    from the raw labels, replaces the perceived lane distances and heading. Algorithm 1 gives
    D_i, Algorithm 2 gives D_o; the speed command follows traffic knowledge. The road
    curvature in the map comes from the road (navigation-map knowledge): eq. 2-6 give none;
+   so does its preview ahead (:attr:`~hybrid_drive.types.ControlObservation.curvature_ahead`);
 4. the controller steps on a :class:`~hybrid_drive.types.ControlObservation`;
 5. the car is integrated over the tick at the physics step (100 Hz by default).
 
@@ -38,8 +39,9 @@ from ..controllers import SteeringController
 from ..geometry import LaneView, Percept
 from ..faults import PERCEPTION_KINDS
 from ..pipeline import Pipeline
-from ..types import (SPEED, STATE_SIZE, STEER, X, Y, YAW, YAW_RATE, CognitiveMap,
-                     ControlObservation, Intention, NavCommand, SteeringCommand)
+from ..types import (CURVATURE_PREVIEW_M, CURVATURE_PREVIEW_STEP_M, SPEED, STATE_SIZE, STEER, X,
+                     Y, YAW, YAW_RATE, CognitiveMap, ControlObservation, Intention, NavCommand,
+                     SteeringCommand)
 from .contact import rectangle_corners, rectangles_overlap, wheels_off_road
 from .obstacles import Obstacle
 from .perception import Perception, TruthPerception
@@ -211,6 +213,7 @@ LOG_COLUMNS = (
     ("kf_nis", "-"), ("kf_nis_dof", "-"), ("kf_accepted", "-"), ("kf_rejected", "-"),
     ("kf_lane_shift", "-"), ("est_slip", "rad"),
 )
+_PREVIEW_COUNT = int(round(CURVATURE_PREVIEW_M / CURVATURE_PREVIEW_STEP_M))
 _NO_ESTIMATE = (math.nan,) * 8 + (0, math.nan, 0, 0, 0, 0, math.nan)
 _INT_COLUMNS = {"lane_index", "g_navi", "intention", "off_road", "collision", "cameras_held",
                 "pipeline_healthy", "faults_active",
@@ -408,6 +411,7 @@ class ClosedLoop:
             ob.update(t, self.settings.control_dt_s, s)
         heading = _wrap(st[YAW] - road_heading)
         kappa = road.sample_curvature(self._hint)
+        ahead = road.curvature_ahead(self._hint, CURVATURE_PREVIEW_STEP_M, _PREVIEW_COUNT)
 
         off = wheels_off_road(d, heading, vp.cg_to_front_m, vp.cg_to_rear_m, vp.track_m,
                               road.lanes * road.lane_width)
@@ -422,7 +426,8 @@ class ClosedLoop:
         scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, self._hint, self._vehicles)
         g_navi = self._nav.command(t, s)
         reading = dict(speed=st[SPEED], yaw_rate=st[YAW_RATE], steer=st[STEER], nav=g_navi,
-                       curvature=kappa, desired_speed=self.scenario.desired_speed_mps)
+                       curvature=kappa, curvature_ahead=ahead,
+                       desired_speed=self.scenario.desired_speed_mps)
         self.scene = scene
         self.images = perception.render(scene) if perception.renders else None
         if self.images is not None and faults is None:

@@ -238,6 +238,88 @@ def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curv
     assert kinematic.yaw_gain == pytest.approx(1.0, abs=0.02)
 
 
+@settings(max_examples=30, deadline=None)
+@given(kappa=st.floats(-0.02, 0.02), ramp=st.floats(-1e-4, 1e-4), x=st.floats(0.0, 120.0))
+def test_road_offset_ahead_integrates_the_curvature_twice(kappa, ramp, x):
+    """y(x) = integral of (x - s) kappa(s) ds: 0.5 kappa x^2 for a constant curvature (with or
+    without a preview), kappa x^2 / 2 + ramp x^3 / 6 for one growing linearly, up to the
+    preview's reach, and the last curvature held beyond it."""
+    from hybrid_drive.sim.driver import road_offset_ahead
+    from hybrid_drive.types import CURVATURE_PREVIEW_M, CURVATURE_PREVIEW_STEP_M
+
+    step = CURVATURE_PREVIEW_STEP_M
+    count = int(CURVATURE_PREVIEW_M / step)
+    assert road_offset_ahead(x, kappa) == pytest.approx(0.5 * kappa * x * x, abs=1e-9)
+    assert road_offset_ahead(x, kappa, (kappa,) * count) == pytest.approx(0.5 * kappa * x * x,
+                                                                         abs=1e-9)
+    ahead = tuple(kappa + ramp * step * k for k in range(1, count + 1))
+    reach = min(x, CURVATURE_PREVIEW_M)
+    exact = 0.5 * kappa * x * x + ramp * reach ** 3 / 6.0
+    exact += 0.5 * ramp * reach ** 2 * (x - reach) + 0.5 * ramp * reach * (x - reach) ** 2
+    assert road_offset_ahead(x, kappa, ahead) == pytest.approx(exact, abs=1e-9)
+
+
+def test_driver_turns_in_before_a_curve_the_map_shows_ahead():
+    """On a straight towards an R 250 m left curve 60 m ahead (80 km/h): within 2 s, before
+    the car reaches the curve, the driver who sees it in the map's preview steers left (its
+    far point moves onto the curve); without the preview its far point stays on the straight
+    and it holds the wheel straight."""
+    from hybrid_drive.sim.driver import DriverModel, DriverParams
+    from hybrid_drive.types import (CURVATURE_PREVIEW_M, CURVATURE_PREVIEW_STEP_M, CognitiveMap,
+                                    ControlObservation, LaneState)
+
+    speed, dt = 80.0 / 3.6, 0.05
+    cmap = CognitiveMap(1.75, -1.75, math.nan, math.nan, -5.25, -1.75, 0.0, math.inf, 0.0,
+                        60.0, 0.0, Intention.STAY, speed, 0.0, 0.0, 0.0)
+    distances = CURVATURE_PREVIEW_STEP_M * np.arange(
+        1, int(CURVATURE_PREVIEW_M / CURVATURE_PREVIEW_STEP_M) + 1)
+    steer = {}
+    for preview in (True, False):
+        driver = DriverModel(0.6, DriverParams(noise_radps=0.0))
+        for k in range(40):  # 2 s, 44 m: the car stays on the straight
+            curve = 60.0 - speed * k * dt
+            ahead = tuple(float(c) for c in np.where(distances > curve, 1.0 / 250.0, 0.0))
+            cmd = driver.step(ControlObservation(k * dt, cmap, LaneState(0.0, 0.0, 3.5, 0.0),
+                                                 speed, 0.0, dt,
+                                                 curvature_ahead=ahead if preview else ()))
+        steer[preview] = cmd.steer
+    assert steer[True] > 1e-3 and abs(steer[False]) < 1e-9
+
+
+def test_driver_with_the_maps_preview_keeps_an_understeering_car_in_lane_on_curve_entry():
+    """curved-highway, seed 2, on both tyre plants: the driver drifted 1.7-1.9 m out of its
+    lane on the entry of the R 250 m curve and off the road when it read the road ahead with
+    the curvature at the car alone; with the map's preview it turns in earlier and stays on
+    the road, at most 1.6 m off its lane's centre."""
+    import dataclasses
+
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+
+    class WithoutPreview:
+        def __init__(self, controller):
+            self.controller, self.name = controller, controller.name
+
+        def reset(self, seed=None):
+            self.controller.reset(seed)
+
+        def step(self, obs):
+            return self.controller.step(dataclasses.replace(obs, curvature_ahead=()))
+
+    for plant in ("dynamic", "nonlinear"):
+        config = RunConfig().with_values({"plant.model": plant})
+        runs = {}
+        for preview in (True, False):
+            driver = make_controller("driver", ControllerContext(config=config))
+            runs[preview] = simulate(BUILTIN_SCENARIOS["curved-highway"],
+                                     driver if preview else WithoutPreview(driver), seed=2,
+                                     settings=config.sim)
+        assert runs[True].lane_departures == 0 and runs[False].lane_departures >= 1
+        error = {k: np.abs(r.log["lateral_error"][r.log["t"] < 15.0]).max()
+                 for k, r in runs.items()}
+        assert error[True] < 1.6 and error[True] < error[False] - 0.1
+
+
 @pytest.mark.parametrize("plant", ["dynamic", "nonlinear"])
 def test_driver_does_not_rebound_into_the_block_after_iso3888s_urgent_change(plant):
     """ISO 3888 on the tyre plants: after the urgent change back around the block at about
