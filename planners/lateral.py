@@ -63,6 +63,17 @@ MIN_MODEL_SPEED_MPS = 0.5
 MIN_SCHEDULE_SPEED_MPS = 5.0
 
 
+
+def zero_order_hold(A: np.ndarray, B: np.ndarray, E: np.ndarray, dt: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of x' = A x + B u + E kappa over ``dt`` [s]:
+    (Ad, Bd, Ed), from the matrix exponential of the augmented system."""
+    n = A.shape[0]
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n], M[:n, n], M[:n, n + 1] = A, B, E
+    Md = expm(M * dt)
+    return Md[:n, :n], Md[:n, n], Md[:n, n + 1]
+
 @dataclass(frozen=True)
 class LateralModel:
     """The lateral error model of one car.
@@ -110,11 +121,7 @@ class LateralModel:
 
     def discrete(self, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Zero-order-hold discretisation (Ad, Bd, Ed) over ``dt`` [s] (exact, by expm)."""
-        A, B, E = self.continuous(speed)
-        M = np.zeros((5, 5))
-        M[:3, :3], M[:3, 3], M[:3, 4] = A, B, E
-        Md = expm(M * dt)
-        return Md[:3, :3], Md[:3, 3], Md[:3, 4]
+        return zero_order_hold(*self.continuous(speed), dt)
 
     def feedforward(self, curvature: float, speed: float = 0.0,
                     disturbance: np.ndarray | None = None) -> tuple[float, float]:
@@ -337,9 +344,14 @@ class RecedingHorizon:
             if settings.offset_free else None
 
     @staticmethod
-    def prediction_model(vehicle: VehicleParams, settings: MPCSettings) -> LateralModel:
-        """The model the controller predicts with: the kinematic bicycle (with the car's
-        understeer unless ``settings.model_understeer`` is False)."""
+    def prediction_model(vehicle: VehicleParams, settings: MPCSettings):
+        """The model the controller predicts with: the kinematic bicycle (``settings.model``
+        ``kinematic``; with the car's understeer unless ``settings.model_understeer`` is False)
+        or the dynamic single-track model (``dynamic``,
+        :mod:`~hybrid_drive.planners.single_track`)."""
+        if settings.model == "dynamic":
+            from .single_track import SingleTrackModel  # it builds on this module
+            return SingleTrackModel.of(vehicle)
         return LateralModel.of(vehicle, settings.model_understeer)
 
     def reset(self, seed: int | None = None) -> None:

@@ -50,7 +50,6 @@ import numpy as np
 
 from .lateral import RecedingHorizon, comfort_limits, rk4, speed_weight
 from .settings import NMPCSettings
-from .single_track import SingleTrackModel
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
@@ -100,14 +99,6 @@ class NonlinearMPC(RecedingHorizon):
         self._buffer.set_arg(0, memoryview(self._arg))
         self._buffer.set_res(0, memoryview(self._res))
         self.reset()
-
-    @staticmethod
-    def prediction_model(vehicle, settings):
-        """The kinematic bicycle (``settings.model`` ``kinematic``) or the dynamic
-        single-track model (``dynamic``, :mod:`~hybrid_drive.planners.single_track`)."""
-        if settings.model == "dynamic":
-            return SingleTrackModel.of(vehicle)
-        return RecedingHorizon.prediction_model(vehicle, settings)
 
     # --- problem -----------------------------------------------------------------------------
     def _nlp(self) -> dict:

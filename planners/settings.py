@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from hybrid_drive._checks import require_int_at_least, require_non_negative, require_positive
 
 SOLVERS = ("sqp", "ipopt")
-#: Prediction models of the NMPC (``nmpc.model``).
+#: Prediction models of the MPCs (``nmpc.model``, ``lmpc.model``).
 PREDICTION_MODELS = ("kinematic", "dynamic")
 
 
@@ -67,6 +67,12 @@ class MPCSettings(DisturbanceSettings):
     model_understeer : bool
         Predict with the car's understeer gradient (the yaw rate v tan(delta) / (L + K_us v^2),
         :mod:`~hybrid_drive.planners.lateral`); False: the pure kinematic bicycle.
+    model : str
+        The prediction model: ``kinematic`` (the kinematic bicycle of
+        :mod:`~hybrid_drive.planners.lateral`, with the understeer of ``model_understeer``)
+        or ``dynamic`` (the single-track model with linear tyres of
+        :mod:`~hybrid_drive.planners.single_track`, which the linear MPC takes linearised
+        about the lane; ``model_understeer`` does not apply).
     offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
         The disturbance estimate (:class:`DisturbanceSettings`, with
         ``estimate_offset_std_m`` and ``estimate_heading_std_rad``).
@@ -82,9 +88,13 @@ class MPCSettings(DisturbanceSettings):
     max_lateral_accel_mps2: float = 2.5
     max_heading_rad: float = 0.18
     model_understeer: bool = True
+    model: str = "kinematic"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.model not in PREDICTION_MODELS:
+            raise ValueError(f"{type(self).__name__} model must be one of {PREDICTION_MODELS}, "
+                             f"got {self.model!r}")
         if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
             raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
                              f"[2, 200], got {self.horizon_steps!r}")
@@ -113,27 +123,18 @@ class NMPCSettings(MPCSettings):
     max_lateral_accel_mps2 : float
         As in ``MPCSettings``, but 0.8 m/s^2 by default: UN R79's 1 m/s^2 for an
         automatically commanded lane change, with a margin (the shared 2.5 m/s^2 fails it).
-    model : str
-        The prediction model: ``kinematic`` (the kinematic bicycle of
-        :mod:`~hybrid_drive.planners.lateral`, with the understeer of ``model_understeer``)
-        or ``dynamic`` (the single-track model with linear tyres of
-        :mod:`~hybrid_drive.planners.single_track`; ``model_understeer`` does not apply).
     """
 
     solver: str = "sqp"
     max_sqp_iter: int = 1
     step_s: float = 0.15
     max_lateral_accel_mps2: float = 0.8
-    model: str = "kinematic"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_int_at_least(self, ("max_sqp_iter",), 1, "NMPCSettings ")
         if self.solver not in SOLVERS:
             raise ValueError(f"NMPCSettings solver must be one of {SOLVERS}, got {self.solver!r}")
-        if self.model not in PREDICTION_MODELS:
-            raise ValueError(f"NMPCSettings model must be one of {PREDICTION_MODELS}, got "
-                             f"{self.model!r}")
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ import numpy as np
 from hybrid_drive.types import ControlObservation
 from hybrid_drive.vehicle_params import VehicleParams
 
-from .lateral import MIN_MODEL_SPEED_MPS, math_of, rk4, tracking_state
+from .lateral import MIN_MODEL_SPEED_MPS, math_of, rk4, tracking_state, zero_order_hold
 
 #: Least speed the tyres are evaluated at [m/s] (module docstring).
 MIN_TYRE_SPEED_MPS = 5.0
@@ -179,6 +179,35 @@ class SingleTrackModel:
         if speed < self.min_tyre_speed_mps or not math.isfinite(r):
             r = self.steady_yaw_rate(float(x3[2]), speed)
         return np.array([*x3, self._slip_per_yaw_rate(speed) * r, r]), speed, curvature
+
+    def continuous(self, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The model linearised about the lane's centre line (e_psi, delta, v_y, r small;
+        cos(delta) = 1, kappa e_y = 0): (A, B, E) of x' = A x + B u + E kappa at ``speed``
+        [m/s], what the linear MPC predicts with."""
+        v = max(speed, MIN_MODEL_SPEED_MPS)
+        v_t = self._tyre_speed(v)
+        scale = v / v_t
+        m, iz, tau = self.mass_kg, self.yaw_inertia_kgm2, self.steer_time_constant_s
+        lf, lr = self.cg_to_front_m, self.cg_to_rear_m
+        cf, cr = self.cornering_front_npr, self.cornering_rear_npr
+        A = np.zeros((5, 5))
+        A[0, 1], A[0, 3] = v, scale          # e_y' = v e_psi + v_y (v / v_t)
+        A[1, 4] = scale                      # e_psi' = r (v / v_t) - v kappa
+        A[2, 2] = -1.0 / tau
+        A[3, 2] = cf / m                     # v_y' = (F_f + F_r) / m - v_t r
+        A[3, 3] = -(cf + cr) / (m * v_t)
+        A[3, 4] = (lr * cr - lf * cf) / (m * v_t) - v_t
+        A[4, 2] = lf * cf / iz               # r' = (l_f F_f - l_r F_r) / I_z
+        A[4, 3] = (lr * cr - lf * cf) / (iz * v_t)
+        A[4, 4] = -(lf * lf * cf + lr * lr * cr) / (iz * v_t)
+        B = np.array([0.0, 0.0, 1.0 / tau, 0.0, 0.0])
+        E = np.array([0.0, -v, 0.0, 0.0, 0.0])
+        return A, B, E
+
+    def discrete(self, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero-order-hold discretisation (Ad, Bd, Ed) of :meth:`continuous` over ``dt`` [s]
+        (exact, by expm)."""
+        return zero_order_hold(*self.continuous(speed), dt)
 
     def substeps(self, dt: float) -> int:
         """RK4 steps of at most :data:`MAX_RK4_STEP_S` an interval of ``dt`` [s] takes."""

@@ -1,5 +1,6 @@
-"""The NMPC's dynamic single-track prediction model (``nmpc.model = "dynamic"``): against the
-simulator's linear-tyre plant, its steady states, the solver against IPOPT, the closed loop."""
+"""The MPCs' dynamic single-track prediction model (``nmpc.model``, ``lmpc.model = "dynamic"``):
+against the simulator's linear-tyre plant, its steady states, its linearisation, the solvers
+against IPOPT, the closed loop."""
 
 import math
 
@@ -12,7 +13,9 @@ from hybrid_drive.config import RunConfig
 from hybrid_drive.runs import RunRequest, run_by_name
 from hybrid_drive.sim.vehicle import Vehicle, VehicleParams
 from hybrid_drive.types import LAT_VEL, STATE_SIZE, SPEED, STEER, Y, YAW, YAW_RATE
+from hybrid_drive.planners.lmpc import LinearMPC
 from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
+from hybrid_drive.planners.settings import LMPCSettings
 from hybrid_drive.planners.single_track import MIN_TYRE_SPEED_MPS, SingleTrackModel
 
 VP = VehicleParams()
@@ -94,34 +97,72 @@ def test_fast_dynamic_nmpc_agrees_with_ipopt(x0, speed, curvature):
     assert np.max(np.abs(x_fast[:, 0] - x_ref[:, 0])) < 1e-3
 
 
+@settings(max_examples=30, deadline=None)
+@given(speed=st.floats(0.5, 35.0))
+def test_the_linear_model_is_the_models_jacobian_on_the_lane(speed):
+    """(A, B, E) of the linear MPC's model against central differences of the nonlinear
+    derivative at the lane's centre line, below and above the tyre speed."""
+    A, B, E = MODEL.continuous(speed)
+    x0, eps = np.zeros(5), 1e-6
+
+    def f(x=x0, u=0.0, kappa=0.0):
+        return np.array(MODEL.derivative(x, u, speed, kappa))
+
+    J = np.column_stack([(f(x0 + eps * e) - f(x0 - eps * e)) / (2 * eps) for e in np.eye(5)])
+    assert np.allclose(A, J, atol=1e-6)
+    assert np.allclose(B, (f(u=eps) - f(u=-eps)) / (2 * eps), atol=1e-6)
+    assert np.allclose(E, (f(kappa=eps) - f(kappa=-eps)) / (2 * eps), atol=1e-6)
+
+
+@pytest.mark.parametrize("x0, speed, curvature", [
+    (np.array([0.1, 0.0, 0.0, 0.0, 0.0]), 20.0, 0.0),
+    (np.array([-0.2, 0.005, 0.0, 0.0, 0.0]), 15.0, 1 / 1000),
+    (np.array([0.3, 0.0, 0.0, 0.0, 0.0]), 25.0, -1 / 2000)])
+def test_the_dynamic_linear_mpc_agrees_with_the_nmpcs_ipopt_near_the_lane(x0, speed, curvature):
+    """Near the lane the linearisation is the model: with the NMPC's settings the linear MPC's
+    plan is IPOPT's on the nonlinear problem within OSQP's tolerance."""
+    ipopt = NonlinearMPC(VP, 0.05, NMPCSettings(model="dynamic", solver="ipopt"))
+    shared = {name: getattr(ipopt.settings, name) for name in LMPCSettings.__dataclass_fields__}
+    linear = LinearMPC(VP, 0.05, LMPCSettings(**shared))
+    u_lin, x_lin, ok_lin, _ = linear.solve(x0, speed, curvature, 0.0)
+    u_ref, x_ref, ok_ref, _ = ipopt.solve(x0, speed, curvature, 0.0)
+    assert ok_lin and ok_ref and x_lin.shape == (linear.settings.horizon_steps + 1, 5)
+    assert np.max(np.abs(u_lin - u_ref)) < 2e-4
+    assert np.max(np.abs(x_lin[:, 0] - x_ref[:, 0])) < 1e-3
+
+
 def _run(scenario, controller, values):
     config = RunConfig().with_values(values)
     return run_by_name(RunRequest(scenario, controller, 0, "truth", None, "", config)).result
 
 
+@pytest.mark.parametrize("controller", ["nmpc", "lmpc"])
 @pytest.mark.parametrize("plant", ["dynamic", "nonlinear"])
-def test_the_dynamic_model_tracks_the_tyre_plants_curves_closer(plant):
+def test_the_dynamic_model_tracks_the_tyre_plants_curves_closer(plant, controller):
     """curved-highway at 80 km/h: the kinematic model's error is the tyre transients the
     disturbance estimate takes up late; the dynamic model predicts them."""
     rms = {}
     for model in ("kinematic", "dynamic"):
-        result = _run("curved-highway", "nmpc", {"plant.model": plant, "nmpc.model": model})
+        result = _run("curved-highway", controller, {"plant.model": plant,
+                                                     f"{controller}.model": model})
         m = run_metrics(result)
         assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
         rms[model] = m["rms_lateral_error_m"]
     assert rms["dynamic"] < 0.6 * rms["kinematic"]
 
 
-@pytest.mark.parametrize("controller", ["nmpc", "arbiter"])
+@pytest.mark.parametrize("controller", ["nmpc", "lmpc", "arbiter"])
 def test_the_dynamic_model_drives_a_lane_change_and_a_stop_clean(controller):
     """paper-f: lane changes, a stopped car ahead, the walking pace below the tyre speed."""
-    result = _run("paper-f", controller, {"plant.model": "dynamic", "nmpc.model": "dynamic"})
+    result = _run("paper-f", controller, {"plant.model": "dynamic", "nmpc.model": "dynamic",
+                                          "lmpc.model": "dynamic"})
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
-    if controller == "nmpc":  # its solves succeed
+    if controller != "arbiter":  # its solves succeed
         assert (result.log["diag_status"] == 0).mean() > 0.99
 
 
-def test_an_unknown_prediction_model_is_refused():
+@pytest.mark.parametrize("settings_class", [NMPCSettings, LMPCSettings])
+def test_an_unknown_prediction_model_is_refused(settings_class):
     with pytest.raises(ValueError, match="model"):
-        NMPCSettings(model="pacejka")
+        settings_class(model="pacejka")
