@@ -63,7 +63,6 @@ MIN_MODEL_SPEED_MPS = 0.5
 MIN_SCHEDULE_SPEED_MPS = 5.0
 
 
-
 def zero_order_hold(A: np.ndarray, B: np.ndarray, E: np.ndarray, dt: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation of x' = A x + B u + E kappa over ``dt`` [s]:
@@ -73,6 +72,7 @@ def zero_order_hold(A: np.ndarray, B: np.ndarray, E: np.ndarray, dt: float
     M[:n, :n], M[:n, n], M[:n, n + 1] = A, B, E
     Md = expm(M * dt)
     return Md[:n, :n], Md[:n, n], Md[:n, n + 1]
+
 
 @dataclass(frozen=True)
 class LateralModel:
