@@ -22,15 +22,20 @@ with v_t = v. Below :data:`MIN_TYRE_SPEED_MPS` the slip angles of the linear tyr
 singular and its modes stiff (their eigenvalues about -(C_f + C_r) / (m v)); there the tyres
 are those of the car at v_t = :data:`MIN_TYRE_SPEED_MPS` (v_t in the slip angles and in
 the -v_t r of v_y') and the path is driven at the true speed with v_y and r scaled by v / v_t: the
-car then follows the path of the car at v_t, the kinematic bicycle's at such speeds (the
-understeer K_us v_t^2 is 3 % of L at 5 m/s), and the yaw rate v delta / L of the kinematic
-plant, which the simulator's ``dynamic`` plant is below its ``min_dynamic_speed_mps``. The
+car then follows the path of the car at v_t, near the kinematic bicycle's at such speeds (the
+understeer K_us v_t^2 is 8 % of L at 8 m/s for the default car; what is left the disturbance
+estimate takes), and the yaw rate v delta / L of the kinematic plant, which the simulator's
+``dynamic`` plant is below its ``min_dynamic_speed_mps``. The
 disturbances d_y, d_psi are those of offset-free MPC (:mod:`~hybrid_drive.planners.
 disturbance`), now of what this model does not say (a misalignment, a crosswind, tyres that
 saturate).
 
 An interval is integrated in RK4 steps of at most :data:`MAX_RK4_STEP_S` (RK4 is stable to
-|lambda h| of about 2.8, the tyre modes are the fastest).
+|lambda h| of about 2.8, the tyre modes are the fastest): the NMPC's 0.15 s step in one, whose
+Jacobian is what the real-time iteration's linearisation costs (half that of two steps of
+0.075 s with v_t at least 5 m/s, where one step of 0.15 s is unstable below about 6.5 m/s).
+Over a 3 s steering manoeuvre one step of 0.15 s predicts the offset within 4 mm of a fine
+integration at every speed.
 
 The model is built from the same :class:`~hybrid_drive.vehicle_params.VehicleParams` as the
 plant: above :data:`MIN_TYRE_SPEED_MPS` exact for the ``dynamic`` plant but for the actuation
@@ -50,10 +55,10 @@ from hybrid_drive.vehicle_params import VehicleParams
 from .lateral import MIN_MODEL_SPEED_MPS, math_of, rk4, tracking_state, zero_order_hold
 
 #: Least speed the tyres are evaluated at [m/s] (module docstring).
-MIN_TYRE_SPEED_MPS = 5.0
+MIN_TYRE_SPEED_MPS = 8.0
 #: Longest RK4 step of the prediction [s]: stable for the tyre modes at MIN_TYRE_SPEED_MPS
-#: (eigenvalues about -25 / s there for the default car).
-MAX_RK4_STEP_S = 0.075
+#: (eigenvalues about -14.5 +- 3i / s there for the default car: |lambda h| 2.2).
+MAX_RK4_STEP_S = 0.15
 
 
 @dataclass(frozen=True)

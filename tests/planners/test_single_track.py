@@ -68,15 +68,18 @@ def test_the_steady_steering_is_the_understeer_gradients(speed):
     assert -psi == pytest.approx(beta, rel=1e-3, abs=1e-7)
 
 
-@pytest.mark.parametrize("speed", [0.5, 2.0, 4.0])
+@pytest.mark.parametrize("speed", [0.5, 2.0, 4.0, 7.0])
 def test_below_the_tyre_speed_the_car_turns_as_the_kinematic_bicycle(speed):
-    """Steady yaw rate v delta / L within the understeer at the tyre speed (3 % of L)."""
+    """Steady yaw rate v delta / L within the understeer at the tyre speed (K_us v_t^2 / L,
+    8 % of L for the default car)."""
     delta = 0.1
     r = MODEL.steady_yaw_rate(delta, speed)
     z = np.zeros(2)
     yaw = MODEL._path_rates(0.0, 0.0, MODEL._slip_per_yaw_rate(speed) * r, r, speed, 0.0,
                             (0.0, 0.0), math)[1]
-    assert yaw == pytest.approx(speed * delta / VP.wheelbase_m, rel=0.04)
+    understeer = VP.understeer_gradient * MIN_TYRE_SPEED_MPS ** 2 / VP.wheelbase_m
+    kinematic = speed * delta / VP.wheelbase_m
+    assert kinematic / (1 + understeer) * 0.99 < yaw < kinematic
     assert MODEL.rates(z, delta, speed, 0.0)[1] == pytest.approx(yaw)
 
 
@@ -120,7 +123,8 @@ def test_the_linear_model_is_the_models_jacobian_on_the_lane(speed):
     (np.array([0.3, 0.0, 0.0, 0.0, 0.0]), 25.0, -1 / 2000)])
 def test_the_dynamic_linear_mpc_agrees_with_the_nmpcs_ipopt_near_the_lane(x0, speed, curvature):
     """Near the lane the linearisation is the model: with the NMPC's settings the linear MPC's
-    plan is IPOPT's on the nonlinear problem within OSQP's tolerance."""
+    plan (the exact discretisation) is IPOPT's on the nonlinear problem (one RK4 step a stage)
+    within OSQP's tolerance and the RK4 step's error (about a millimetre)."""
     ipopt = NonlinearMPC(VP, 0.05, NMPCSettings(model="dynamic", solver="ipopt"))
     shared = {name: getattr(ipopt.settings, name) for name in LMPCSettings.__dataclass_fields__}
     linear = LinearMPC(VP, 0.05, LMPCSettings(**shared))
@@ -128,7 +132,7 @@ def test_the_dynamic_linear_mpc_agrees_with_the_nmpcs_ipopt_near_the_lane(x0, sp
     u_ref, x_ref, ok_ref, _ = ipopt.solve(x0, speed, curvature, 0.0)
     assert ok_lin and ok_ref and x_lin.shape == (linear.settings.horizon_steps + 1, 5)
     assert np.max(np.abs(u_lin - u_ref)) < 2e-4
-    assert np.max(np.abs(x_lin[:, 0] - x_ref[:, 0])) < 1e-3
+    assert np.max(np.abs(x_lin[:, 0] - x_ref[:, 0])) < 2e-3
 
 
 def _run(scenario, controller, values):
