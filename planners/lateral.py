@@ -344,14 +344,11 @@ class RecedingHorizon:
             if settings.offset_free else None
 
     @staticmethod
-    def prediction_model(vehicle: VehicleParams, settings: MPCSettings):
-        """The model the controller predicts with: the kinematic bicycle (``settings.model``
-        ``kinematic``; with the car's understeer unless ``settings.model_understeer`` is False)
-        or the dynamic single-track model (``dynamic``,
-        :mod:`~hybrid_drive.planners.single_track`)."""
-        if settings.model == "dynamic":
-            from .single_track import SingleTrackModel  # it builds on this module
-            return SingleTrackModel.of(vehicle)
+    def prediction_model(vehicle: VehicleParams, settings: MPCSettings) -> LateralModel:
+        """The model the controller predicts with: the kinematic bicycle (with the car's
+        understeer unless ``settings.model_understeer`` is False). The MPCs take
+        :func:`~hybrid_drive.planners.single_track.prediction_model` instead, which also
+        offers the dynamic single-track model."""
         return LateralModel.of(vehicle, settings.model_understeer)
 
     def reset(self, seed: int | None = None) -> None:

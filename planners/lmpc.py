@@ -28,6 +28,7 @@ from scipy import sparse
 
 from .lateral import MIN_MODEL_SPEED_MPS, RecedingHorizon, comfort_limits, speed_weight
 from .settings import LMPCSettings
+from .single_track import prediction_model
 
 
 #: The QP's matrices (model and speed-scheduled weights) are updated when the speed has moved
@@ -46,6 +47,7 @@ class LinearMPC(RecedingHorizon):
     """
 
     name = "lmpc"
+    prediction_model = staticmethod(prediction_model)
 
     def __init__(self, vehicle, control_dt_s: float, settings: LMPCSettings | None = None):
         super().__init__(vehicle, control_dt_s, settings or LMPCSettings())

@@ -50,6 +50,7 @@ import numpy as np
 
 from .lateral import RecedingHorizon, comfort_limits, rk4, speed_weight
 from .settings import NMPCSettings
+from .single_track import prediction_model
 
 #: Most solver calls of a cold start (each of ``max_sqp_iter`` SQP iterations).
 COLD_ITERATIONS = 4
@@ -75,6 +76,7 @@ class NonlinearMPC(RecedingHorizon):
     """
 
     name = "nmpc"
+    prediction_model = staticmethod(prediction_model)
 
     def __init__(self, vehicle, control_dt_s: float, settings: NMPCSettings | None = None):
         super().__init__(vehicle, control_dt_s, settings or NMPCSettings())

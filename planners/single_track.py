@@ -52,7 +52,8 @@ import numpy as np
 from hybrid_drive.types import ControlObservation
 from hybrid_drive.vehicle_params import VehicleParams
 
-from .lateral import MIN_MODEL_SPEED_MPS, math_of, rk4, tracking_state, zero_order_hold
+from .lateral import (MIN_MODEL_SPEED_MPS, LateralModel, math_of, rk4, tracking_state,
+                      zero_order_hold)
 
 #: Least speed the tyres are evaluated at [m/s] (module docstring).
 MIN_TYRE_SPEED_MPS = 8.0
@@ -254,3 +255,13 @@ class SingleTrackModel:
             sin_angle = min(max(-drift / math.hypot(v, lateral), -0.5), 0.5)
             e_psi = math.asin(sin_angle) - math.atan2(lateral, v)
         return delta, e_psi
+
+
+def prediction_model(vehicle: VehicleParams, settings):
+    """The model an MPC predicts with (``settings.model``, :class:`~hybrid_drive.planners.
+    settings.MPCSettings`): the kinematic bicycle of :mod:`~hybrid_drive.planners.lateral`
+    (``kinematic``, with the car's understeer unless ``settings.model_understeer`` is False)
+    or this module's single-track model (``dynamic``)."""
+    if settings.model == "dynamic":
+        return SingleTrackModel.of(vehicle)
+    return LateralModel.of(vehicle, settings.model_understeer)
