@@ -52,7 +52,7 @@ import numpy as np
 from hybrid_drive.types import ControlObservation
 from hybrid_drive.vehicle_params import VehicleParams
 
-from .lateral import (MIN_MODEL_SPEED_MPS, LateralModel, math_of, rk4, tracking_state,
+from .lateral import (MIN_MODEL_SPEED_MPS, RecedingHorizon, math_of, rk4, tracking_state,
                       zero_order_hold)
 
 #: Least speed the tyres are evaluated at [m/s] (module docstring).
@@ -264,4 +264,4 @@ def prediction_model(vehicle: VehicleParams, settings):
     or this module's single-track model (``dynamic``)."""
     if settings.model == "dynamic":
         return SingleTrackModel.of(vehicle)
-    return LateralModel.of(vehicle, settings.model_understeer)
+    return RecedingHorizon.prediction_model(vehicle, settings)
