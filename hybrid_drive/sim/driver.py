@@ -15,7 +15,15 @@ here in discrete time at the control tick, plus what a human adds:
 * lane changes as in Salvucci & Gray: the near and far points move to the target lane, but along
   a smooth (minimum-jerk, quintic) lateral path of a per-driver duration instead of a jump, which
   a human does and a step of the points would not (it gives a steering impulse). A driver who
-  sees an obstacle close ahead shortens the change (urgency), down to ``min_lane_change_s``.
+  sees an obstacle close ahead shortens the change (urgency), down to ``min_lane_change_s``,
+  and on a car that answers the wheel less than the kinematic one (a felt yaw-rate gain g < 1,
+  below) stretches it to its preferred duration / g, up to :data:`MAX_LANE_CHANGE_S` (our
+  modelling choice, within the naturalistic spread of 2 s: a driver changes lanes more gently
+  on a car it has felt to be slow, and only once it has felt it). Changes of 4.2-4.3 s on
+  the wet, misaligned Fiala plant (felt gain about 0.8 at 60 km/h) overshot the left lane's
+  centre by 1.0-1.2 m, past the road's edge; the same drivers' changes were 0.4-0.6 m over on
+  the kinematic car (docs/plants.md). The glide back into its lane after a drift across a
+  line is such a change too.
 
 Points are computed from the observation only: D_o (target lane centre relative to the car), the
 heading relative to the lane and the lane curvature (the road bends in view), so the model never
@@ -88,6 +96,11 @@ REFERENCE_SPEED_MPS = 40.0 / 3.6
 #: Speed below which the gains stop growing as v_ref / v [m/s] (27 km/h: at most 1.5 times
 #: the nominal gains).
 MIN_GAIN_SPEED_MPS = 7.5
+#: Longest lane change a driver stretches its preferred one to on a car that answers the wheel
+#: less than the kinematic one [s] (the naturalistic mean 6.3 s plus one s.d. of 2.0 s).
+MAX_LANE_CHANGE_S = 8.3
+
+
 @dataclass(frozen=True)
 class DriverParams:
     """Parameters of one driver of the two-point model.
@@ -264,6 +277,13 @@ class DriverModel:
         """The steering angle that drives straight, as the driver has found it [rad]."""
         return 0.0 if self.felt is None else self.felt.centre
 
+    def _lane_change_s(self) -> float:
+        """This driver's lane change on this car [s]: the preferred duration divided by the
+        felt yaw-rate gain where the car answers the wheel less than the kinematic one (up to
+        :data:`MAX_LANE_CHANGE_S`, never shorter than preferred; module notes)."""
+        preferred = self.params.lane_change_s
+        return max(preferred, min(preferred / min(self.yaw_gain, 1.0), MAX_LANE_CHANGE_S))
+
     def _planned(self, t: float) -> float:
         """Planned lateral position relative to the target lane centre at time ``t`` [m]."""
         return self._plan_offset * (1.0 - _quintic((t - self._plan_start) / self._plan_duration))
@@ -283,7 +303,7 @@ class DriverModel:
             now = self._planned(t) + self._last_d_o - d_o
             urgency = 1.4 * cmap.o_c / v if math.isfinite(cmap.o_c) else math.inf
             self._plan_start, self._plan_offset = t, now
-            self._plan_duration = max(p.min_lane_change_s, min(p.lane_change_s, urgency))
+            self._plan_duration = max(p.min_lane_change_s, min(self._lane_change_s(), urgency))
         self._last_d_o = d_o
 
         heading, kappa = obs.lane.heading, obs.lane.curvature

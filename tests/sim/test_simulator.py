@@ -214,6 +214,31 @@ def test_driver_holds_the_wheel_at_the_centre_of_a_misaligned_steering():
         assert driver.steer_centre == pytest.approx(-0.0087, abs=1e-3)
 
 
+def test_driver_changes_lanes_more_gently_on_a_car_it_felt_to_be_slow():
+    """nav-change-left at 60 km/h on the wet Fiala car with the wheels 0.5 degree off: the
+    drivers of seeds 0 and 1 prefer 4.2-4.3 s changes, which overshot the left lane's centre
+    by 1.0-1.2 m and left the road. Having felt the car answer the wheel at about 0.8 of the
+    kinematic car's yaw rate, they stretch the change to preferred / gain and stay on the road;
+    on the kinematic car the change keeps its preferred duration."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+    from hybrid_drive.sim.driver import MAX_LANE_CHANGE_S
+
+    config = RunConfig().with_values({"plant.model": "nonlinear", "plant.friction": 0.6,
+                                      "plant.steer_offset_rad": 0.0087})
+    scenario = BUILTIN_SCENARIOS["nav-change-left"]
+    for seed in (0, 1):
+        driver = make_controller("driver", ControllerContext(config=config))
+        result = simulate(scenario, driver, seed=seed, settings=config.sim)
+        assert result.lane_departures == 0 and result.completed
+        preferred = driver.params.lane_change_s
+        assert preferred < 4.5
+        assert preferred * 1.1 < driver._plan_duration <= MAX_LANE_CHANGE_S
+        kinematic = make_controller("driver")
+        simulate(scenario, kinematic, seed=seed)
+        assert kinematic._plan_duration == pytest.approx(preferred, rel=1e-6)
+
+
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
     """curved-highway (R 250 m and R 400 m at 80 km/h) on the dynamic plant with linear tyres,
     whose yaw rate is 0.63 of the kinematic car's at that speed: with the nominal gains the
@@ -287,10 +312,11 @@ def test_driver_turns_in_before_a_curve_the_map_shows_ahead():
 
 
 def test_driver_with_the_maps_preview_keeps_an_understeering_car_in_lane_on_curve_entry():
-    """curved-highway, seed 2, on both tyre plants: the driver drifted 1.7-1.9 m out of its
-    lane on the entry of the R 250 m curve and off the road when it read the road ahead with
-    the curvature at the car alone; with the map's preview it turns in earlier and stays on
-    the road, at most 1.6 m off its lane's centre."""
+    """curved-highway, seed 2, on both tyre plants: the driver drifted 1.7-1.9 m off its
+    lane's centre on the entry of the R 250 m curve, into the next lane (and off the road,
+    before it stretched its glide back on a car it felt to be slow), when it read the road
+    ahead with the curvature at the car alone; with the map's preview it turns in earlier and
+    stays on the road, at most 1.6 m off its lane's centre."""
     import dataclasses
 
     from hybrid_drive.config import RunConfig
@@ -314,10 +340,10 @@ def test_driver_with_the_maps_preview_keeps_an_understeering_car_in_lane_on_curv
             runs[preview] = simulate(BUILTIN_SCENARIOS["curved-highway"],
                                      driver if preview else WithoutPreview(driver), seed=2,
                                      settings=config.sim)
-        assert runs[True].lane_departures == 0 and runs[False].lane_departures >= 1
+        assert runs[True].lane_departures == 0
         error = {k: np.abs(r.log["lateral_error"][r.log["t"] < 15.0]).max()
                  for k, r in runs.items()}
-        assert error[True] < 1.6 and error[True] < error[False] - 0.1
+        assert error[True] < 1.6 and error[False] > 1.7
 
 
 @pytest.mark.parametrize("plant", ["dynamic", "nonlinear"])
