@@ -277,6 +277,11 @@ class DriverModel:
         """The steering angle that drives straight, as the driver has found it [rad]."""
         return 0.0 if self.felt is None else self.felt.centre
 
+    @property
+    def lane_change_s(self) -> float:
+        """Duration of the latest lane change this driver planned [s] (1 before any)."""
+        return self._plan_duration
+
     def _lane_change_s(self) -> float:
         """This driver's lane change on this car [s]: the preferred duration divided by the
         felt yaw-rate gain where the car answers the wheel less than the kinematic one (up to
