@@ -282,7 +282,7 @@ class DriverModel:
         """Duration of the latest lane change this driver planned [s] (1 before any)."""
         return self._plan_duration
 
-    def _lane_change_s(self) -> float:
+    def _stretched_lane_change_s(self) -> float:
         """This driver's lane change on this car [s]: the preferred duration divided by the
         felt yaw-rate gain where the car answers the wheel less than the kinematic one (up to
         :data:`MAX_LANE_CHANGE_S`, never shorter than preferred; module notes)."""
@@ -308,7 +308,7 @@ class DriverModel:
             now = self._planned(t) + self._last_d_o - d_o
             urgency = 1.4 * cmap.o_c / v if math.isfinite(cmap.o_c) else math.inf
             self._plan_start, self._plan_offset = t, now
-            self._plan_duration = max(p.min_lane_change_s, min(self._lane_change_s(), urgency))
+            self._plan_duration = max(p.min_lane_change_s, min(self._stretched_lane_change_s(), urgency))
         self._last_d_o = d_o
 
         heading, kappa = obs.lane.heading, obs.lane.curvature
