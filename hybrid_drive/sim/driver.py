@@ -308,7 +308,8 @@ class DriverModel:
             now = self._planned(t) + self._last_d_o - d_o
             urgency = 1.4 * cmap.o_c / v if math.isfinite(cmap.o_c) else math.inf
             self._plan_start, self._plan_offset = t, now
-            self._plan_duration = max(p.min_lane_change_s, min(self._stretched_lane_change_s(), urgency))
+            self._plan_duration = max(p.min_lane_change_s,
+                                      min(self._stretched_lane_change_s(), urgency))
         self._last_d_o = d_o
 
         heading, kappa = obs.lane.heading, obs.lane.curvature
