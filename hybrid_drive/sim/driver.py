@@ -278,7 +278,7 @@ class DriverModel:
         return 0.0 if self.felt is None else self.felt.centre
 
     @property
-    def lane_change_s(self) -> float:
+    def planned_lane_change_s(self) -> float:
         """Duration of the latest lane change this driver planned [s] (1 before any)."""
         return self._plan_duration
 

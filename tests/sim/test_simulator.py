@@ -233,10 +233,10 @@ def test_driver_changes_lanes_more_gently_on_a_car_it_felt_to_be_slow():
         assert result.lane_departures == 0 and result.completed
         preferred = driver.params.lane_change_s
         assert preferred < 4.5
-        assert preferred * 1.1 < driver.lane_change_s <= MAX_LANE_CHANGE_S
+        assert preferred * 1.1 < driver.planned_lane_change_s <= MAX_LANE_CHANGE_S
         kinematic = make_controller("driver")
         simulate(scenario, kinematic, seed=seed)
-        assert kinematic.lane_change_s == pytest.approx(preferred, rel=1e-6)
+        assert kinematic.planned_lane_change_s == pytest.approx(preferred, rel=1e-6)
 
 
 def test_driver_that_adapts_to_an_understeering_car_keeps_it_on_the_road_in_curves():
