@@ -291,7 +291,8 @@ class Arbiter:
     failure, ``learned_nan``, ``learned_out_of_range``, ``mode``, ``mpc_failed``,
     ``mpc_diverging``, ``blind``, ``bad_target``),
     ``learned_safe``, ``mpc_status``,
-    ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives),
+    ``check_time_s``, ``emergency`` (1 while the emergency NMPC drives), ``mpc_leaving_lane``
+    (1 while the NMPC's comfort band is widened for a car leaving its lane),
     ``fallback_divergence_m`` (the fallback monitor's comparison, NaN on ticks without one).
     """
 
@@ -354,6 +355,8 @@ class Arbiter:
             path.append(x)
         if self.faults is not None and self.faults.mpc_fails(obs.t):
             return "unrecoverable"
+        # the recovery has the band the fallback has now (widened while the car leaves its lane)
+        self.recovery.leaving_lane = self.mpc.leaving_lane
         u_rec, states, ok, _ = self.recovery.solve(x, speed, kappa, u, d)
         if not ok or not np.isfinite(states).all():
             return "unrecoverable"
@@ -536,6 +539,7 @@ class Arbiter:
                 "emergency": int(emergency),
                 "arbiter_state": state, "reason": reason, "learned_safe": int(not unsafe),
                 "mpc_status": mpc_status, "check_time_s": check_s,
+                "mpc_leaving_lane": int(self.mpc.leaving_lane),
                 "fallback_divergence_m": self.monitor.divergence,
                 "mpc_solve_time_s": float(mpc_cmd.diagnostics.get("solve_time_s", math.nan))}
         source = {LEARNED: self.learned.name, MPC: self.mpc.name,

@@ -61,6 +61,11 @@ from .settings import MPCSettings
 MIN_MODEL_SPEED_MPS = 0.5
 #: Speed below which the lateral weight stops growing [m/s] (see :func:`speed_weight`).
 MIN_SCHEDULE_SPEED_MPS = 5.0
+#: A step of the offset to the target larger than this between two ticks is a new target (a
+#: lane change or a return begins) [m] (see :class:`LeavingLane`).
+TARGET_JUMP_M = 0.5
+#: A lane change has reached its target once its offset is first within this [m].
+CHANGE_REACHED_M = 0.5
 
 
 def zero_order_hold(A: np.ndarray, B: np.ndarray, E: np.ndarray, dt: float
@@ -280,14 +285,63 @@ def lateral_steer_bound(max_lateral_accel: float, speed: float, wheelbase: float
     return math.atan(max_lateral_accel * wheelbase / (v * v))
 
 
+class LeavingLane:
+    """Whether the car is leaving its lane: its offset to the target beyond
+    ``recovery_offset_m`` after the lane change to that target has reached it.
+
+    A new target (the offset steps by more than :data:`TARGET_JUMP_M` between ticks: a lane
+    change, a return, the arbiter's hold of the ego lane) starts a change, which lasts until
+    the offset is first within :data:`CHANGE_REACHED_M`; a run starts as such a change, so a
+    car that starts off its target is driven there in comfort. After that an offset beyond
+    ``recovery_offset_m``, measured or in the last plan, is the car going over its lane's line
+    (an overshoot of the change, a drift on a curve), and :func:`comfort_limits` widens the
+    band for the correction. The last plan counts because the measured offset comes late: a
+    change that overshoots on a car that turns slower than the model is past the line by the
+    time the offset shows it, and the plan, predicting with the disturbance estimate, sees
+    the overshoot about a second ahead. The band yields tick by tick, on the ticks whose
+    measured offset or last plan crosses the line: held open until the car is back near its
+    target, the wider band let the plan swing the car through its lane to the other side.
+
+    Parameters
+    ----------
+    recovery_offset_m : float
+        [m], > 0.
+    """
+
+    def __init__(self, recovery_offset_m: float) -> None:
+        self.recovery_offset_m = recovery_offset_m
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run: a change towards the first target is under way."""
+        self._last: float | None = None
+        self._changing = True
+
+    def update(self, e_y: float, planned: float = 0.0) -> bool:
+        """This tick's offset to the target ``e_y`` and the largest |offset| of the last plan
+        ``planned`` [m] -> whether the car is leaving its lane (False for an unknown offset,
+        which leaves the state as it was)."""
+        if not math.isfinite(e_y):
+            return False
+        if self._last is not None and abs(e_y - self._last) > TARGET_JUMP_M:
+            self._changing = True
+        self._last = e_y
+        if self._changing and abs(e_y) < CHANGE_REACHED_M:
+            self._changing = False
+        return not self._changing and max(abs(e_y), planned) > self.recovery_offset_m
+
+
 def comfort_limits(model: "LateralModel", settings: MPCSettings, vehicle: VehicleParams,
                    x0: np.ndarray, speed: float, u_ref: float, psi_ref: float, last_u: float,
-                   first_step_s: float) -> tuple[float, float, float]:
+                   first_step_s: float, leaving_lane: bool = False
+                   ) -> tuple[float, float, float]:
     """The MPCs' comfort limits: (lo, hi) of the command and the heading bound's half width
     [rad].
 
     The band is the steering within ``max_lateral_accel_mps2`` of lateral acceleration about
-    the curve's feed-forward ``u_ref``; when the last command sent is outside it by more than
+    the curve's feed-forward ``u_ref`` (within ``recovery_lateral_accel_mps2`` where
+    ``leaving_lane``, :class:`LeavingLane`: a comfort limit must not keep the car from its
+    lane); when the last command sent is outside it by more than
     the rate limit allows in the first step (the band moves with the speed, the curve and the
     disturbance estimate), the band's near edge is moved to what is reachable: the band and
     the rate limit never conflict (a band that cannot be met would fail the solve and hand the
@@ -297,8 +351,10 @@ def comfort_limits(model: "LateralModel", settings: MPCSettings, vehicle: Vehicl
     slowly then builds the heading the bound is there to stop); where the dynamics cannot meet
     it the solve fails and the last good plan's next command is held (``status`` 1).
     """
-    lat = lateral_steer_bound(settings.max_lateral_accel_mps2, speed,
-                              model.yaw_wheelbase(speed))
+    accel = settings.max_lateral_accel_mps2
+    if leaving_lane:
+        accel = max(accel, settings.recovery_lateral_accel_mps2)
+    lat = lateral_steer_bound(accel, speed, model.yaw_wheelbase(speed))
     lim = vehicle.max_steer_rad
     lo, hi = max(-lim, u_ref - lat), min(lim, u_ref + lat)
     reach = vehicle.max_steer_rate_radps * first_step_s
@@ -342,6 +398,8 @@ class RecedingHorizon:
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self.observer = DisturbanceObserver(self.model, control_dt_s, settings) \
             if settings.offset_free else None
+        self.leaving = LeavingLane(settings.recovery_offset_m)
+        self.leaving_lane = False
 
     @staticmethod
     def prediction_model(vehicle: VehicleParams, settings: MPCSettings) -> LateralModel:
@@ -361,6 +419,10 @@ class RecedingHorizon:
         self.plan: tuple[np.ndarray, np.ndarray] | None = None
         #: This tick's disturbance estimate [d_y, d_psi] (zeros without offset-free tracking).
         self.disturbance = np.zeros(2)
+        #: Whether this tick's car is leaving its lane (:class:`LeavingLane`): the comfort
+        #: band is then ``recovery_lateral_accel_mps2`` wide.
+        self.leaving_lane = False
+        self.leaving.reset()
         if self.observer is not None:
             self.observer.reset()
         self._reset_solver()
@@ -373,8 +435,11 @@ class RecedingHorizon:
         raise NotImplementedError
 
     def _observe(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
-        """The model's state of ``obs``, and this tick's disturbance estimate from it."""
+        """The model's state of ``obs``, and this tick's disturbance estimate and
+        :attr:`leaving_lane` from it."""
         x, speed, curvature = self.model.state_of(obs)
+        ahead = float(np.max(np.abs(self.plan[1][:, 0]))) if self.plan is not None else 0.0
+        self.leaving_lane = self.leaving.update(float(x[0]), ahead)
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
         return x, speed, curvature
@@ -432,7 +497,8 @@ class RecedingHorizon:
         self._last_u = u
         diag = {"solve_time_s": seconds, "status": status,
                 "disturbance_drift_mps": float(self.disturbance[0]),
-                "disturbance_yaw_radps": float(self.disturbance[1])}
+                "disturbance_yaw_radps": float(self.disturbance[1]),
+                "leaving_lane": int(self.leaving_lane)}
         if states is not None:
             diag["predicted_offset_m"] = states[:, 0].tolist()
             diag["predicted_offset_end_m"] = float(states[-1, 0])

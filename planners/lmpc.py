@@ -122,7 +122,7 @@ class LinearMPC(RecedingHorizon):
         beq = np.tile(-forcing, N)
         beq[:n] -= Ad @ x0
         u_lo, u_hi, head = comfort_limits(self.model, s, vp, x0, speed, u_ref, psi_ref, last_u,
-                                          self.in_flight.dt)
+                                          self.in_flight.dt, self.leaving_lane)
         du = vp.max_steer_rate_radps * h
         lo = np.concatenate([beq, np.full(N, -vp.max_steer_rad), np.full(N, u_lo),
                              np.full(N, -du), np.full(N, psi_ref - head)])

@@ -185,7 +185,7 @@ class NonlinearMPC(RecedingHorizon):
         they can be met), and the steering angle."""
         s, vp = self.settings, self.vehicle
         lo, hi, head = comfort_limits(self.model, s, vp, x0, speed, u_ref, psi_ref, last_u,
-                                      self.in_flight.dt)
+                                      self.in_flight.dt, self.leaving_lane)
         lbx, ubx = np.full(self._nx, -np.inf), np.full(self._nx, np.inf)
         lbx[self._state_at[:, 1]], ubx[self._state_at[:, 1]] = psi_ref - head, psi_ref + head
         lbx[self._state_at[:, 2]] = -vp.max_steer_rad

@@ -73,6 +73,18 @@ class MPCSettings(DisturbanceSettings):
         or ``dynamic`` (the single-track model with linear tyres of
         :mod:`~hybrid_drive.planners.single_track`, which the linear MPC takes linearised
         about the lane; ``model_understeer`` does not apply).
+    recovery_offset_m : float
+        Offset from the target [m] beyond which the car, once a lane change has reached its
+        target, is taken to be leaving its lane (:class:`~hybrid_drive.planners.lateral.
+        LeavingLane`): 0.87 m, where the side of a 1.765 m wide car is on the line of a 3.5 m
+        lane, (3.5 - 1.765) / 2.
+    recovery_lateral_accel_mps2 : float
+        The lateral-acceleration band while the car is leaving its lane [m/s^2] (never
+        narrower than ``max_lateral_accel_mps2``): the comfort band yields to the correction
+        back into the lane. 2.0 m/s^2, below the 3 m/s^2 lateral limit of production lane
+        keeping (openpilot) and a fifth of what a dry road gives; a car whose tyres turn it
+        slower than the model overshoots a lane change, and a band kept at the change's
+        comfort (0.8 m/s^2 for the NMPC) caps the countersteer until it has left the road.
     offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
         The disturbance estimate (:class:`DisturbanceSettings`, with
         ``estimate_offset_std_m`` and ``estimate_heading_std_rad``).
@@ -89,6 +101,8 @@ class MPCSettings(DisturbanceSettings):
     max_heading_rad: float = 0.18
     model_understeer: bool = True
     model: str = "kinematic"
+    recovery_offset_m: float = 0.87
+    recovery_lateral_accel_mps2: float = 2.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -100,7 +114,8 @@ class MPCSettings(DisturbanceSettings):
                              f"[2, 200], got {self.horizon_steps!r}")
         prefix = f"{type(self).__name__} "
         require_positive(self, ("step_s", "reference_speed_mps", "max_lateral_accel_mps2",
-                                "weight_offset", "max_heading_rad"), prefix)
+                                "weight_offset", "max_heading_rad", "recovery_offset_m",
+                                "recovery_lateral_accel_mps2"), prefix)
         require_non_negative(self, ("weight_heading", "weight_steer", "weight_rate"), prefix)
 
 

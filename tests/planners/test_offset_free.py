@@ -13,7 +13,8 @@ from hybrid_drive.config import RunConfig
 from hybrid_drive.runs import RunRequest, run_by_name
 from hybrid_drive.sim.vehicle import VehicleParams
 from hybrid_drive.planners.disturbance import JUMP_OFFSET_M, DisturbanceObserver
-from hybrid_drive.planners.lateral import LateralModel, lateral_steer_bound
+from hybrid_drive.planners.lateral import (CHANGE_REACHED_M, TARGET_JUMP_M, LateralModel,
+                                          LeavingLane, comfort_limits, lateral_steer_bound)
 from hybrid_drive.planners.lmpc import LinearMPC
 from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
 
@@ -194,3 +195,70 @@ def test_the_arbiter_holds_the_wet_plant_with_misaligned_steering(scenario):
     result = _run(scenario, "arbiter", PLANTS["nonlinear-wet-offset"])
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+
+
+@settings(max_examples=40, deadline=None)
+@given(start=st.floats(-4.0, 4.0), beyond=st.floats(0.01, 0.5), sign=st.sampled_from([-1, 1]))
+def test_a_car_is_leaving_its_lane_only_after_its_change_reached_the_target(start, beyond,
+                                                                              sign):
+    """A run starts as a change towards its first target: an offset beyond the recovery
+    offset is a change under way until the car has first been within CHANGE_REACHED_M of the
+    target; after that it is the car leaving its lane, and a new target (a jump of the
+    offset) is a change again."""
+    leaving = LeavingLane(0.87)
+    # the car glides from its start to the target in steps below a jump
+    path = np.linspace(start, 0.0, int(abs(start) / (TARGET_JUMP_M / 2)) + 2)
+    flags = [leaving.update(float(e)) for e in path]
+    assert not any(flags)
+    assert abs(path[-1]) < CHANGE_REACHED_M
+    out = sign * (0.87 + beyond)
+    for e in np.linspace(0.0, out, 20):  # an overshoot or a drift, no jump
+        flag = leaving.update(float(e))
+    assert flag
+    assert not leaving.update(out + sign * 3.5)  # a new target, a lane away: a change
+    assert not leaving.update(math.nan)  # unknown offset: no widening
+    assert not any(leaving.update(float(e)) for e in np.linspace(out + sign * 3.5, 0.1, 40))
+    assert leaving.update(0.1, planned=0.87 + beyond)  # the last plan crosses the line
+
+
+def test_the_comfort_band_widens_for_a_car_leaving_its_lane():
+    """The band is the steering within max_lateral_accel_mps2 about the feed-forward, within
+    recovery_lateral_accel_mps2 while the car leaves its lane, and never narrower."""
+    controller = NonlinearMPC(VP, DT)
+    s, speed, u_ref = controller.settings, 22.0, 0.003
+    x0, wheelbase = np.zeros(3), controller.model.yaw_wheelbase(speed)
+    limits = {flag: comfort_limits(controller.model, s, VP, x0, speed, u_ref, 0.0, u_ref, DT,
+                                   flag) for flag in (False, True)}
+    for flag, accel in ((False, s.max_lateral_accel_mps2),
+                        (True, s.recovery_lateral_accel_mps2)):
+        lo, hi, _ = limits[flag]
+        bound = lateral_steer_bound(accel, speed, wheelbase)
+        assert (lo, hi) == pytest.approx((u_ref - bound, u_ref + bound))
+    narrow = NonlinearMPC(VP, DT, NMPCSettings(recovery_lateral_accel_mps2=0.5))
+    assert comfort_limits(narrow.model, narrow.settings, VP, x0, speed, u_ref, 0.0, u_ref, DT,
+                          True) == pytest.approx(limits[False])
+
+
+def test_the_nmpc_takes_an_overshooting_tyre_car_back_into_its_lane():
+    """nav-change-left at 60 km/h on the dry Fiala plant, noisy perception, seed 1: the
+    kinematic-model NMPC turns the car quicker than the tyres do, the change overshoots the
+    left lane, and with its comfort band held at 0.8 m/s^2 the countersteer came too late and
+    too weak: the car left the road. Widening the band while the car leaves its lane keeps it
+    on the road; on the kinematic plant the band never widens."""
+    from hybrid_drive.analysis.metrics import run_metrics
+
+    def run(values, plant):
+        config = RunConfig().with_values({**plant, **values})
+        return run_by_name(RunRequest("nav-change-left", "nmpc", 1, "noisy", "kf", "",
+                                      config)).result
+
+    fiala = {"plant.model": "nonlinear"}
+    held = run_metrics(run({"nmpc.recovery_lateral_accel_mps2": 0.8}, fiala))
+    assert held["lane_departures"] > 0
+    result = run({}, fiala)
+    m = run_metrics(result)
+    assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
+    assert m["lane_changes"] == 1
+    assert result.log["diag_leaving_lane"].sum() > 0
+    kinematic = run({}, {})
+    assert kinematic.log["diag_leaving_lane"].sum() == 0
