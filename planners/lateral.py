@@ -286,21 +286,29 @@ def lateral_steer_bound(max_lateral_accel: float, speed: float, wheelbase: float
 
 
 class LeavingLane:
-    """Whether the car is leaving its lane: its offset to the target beyond
-    ``recovery_offset_m`` after the lane change to that target has reached it.
+    """Whether the car is leaving its lane where no lane is free beside it: its offset to the
+    target beyond ``recovery_offset_m``, towards the road's edge or a blocked lane, after the
+    lane change to that target has reached it.
 
     A new target (the offset steps by more than :data:`TARGET_JUMP_M` between ticks: a lane
     change, a return, the arbiter's hold of the ego lane) starts a change, which lasts until
     the offset is first within :data:`CHANGE_REACHED_M`; a run starts as such a change, so a
     car that starts off its target is driven there in comfort. After that an offset beyond
     ``recovery_offset_m``, measured or in the last plan, is the car going over its lane's line
-    (an overshoot of the change, a drift on a curve), and :func:`comfort_limits` widens the
-    band for the correction. The last plan counts because the measured offset comes late: a
-    change that overshoots on a car that turns slower than the model is past the line by the
-    time the offset shows it, and the plan, predicting with the disturbance estimate, sees
-    the overshoot about a second ahead. The band yields tick by tick, on the ticks whose
-    measured offset or last plan crosses the line: held open until the car is back near its
-    target, the wider band let the plan swing the car through its lane to the other side.
+    (an overshoot of the change, a drift on a curve); where the map has no free lane on that
+    side (O_L_line or O_R_line 0: no lane, or one blocked beside the car; or unknown), the car
+    is leaving the road or running into the blocked lane, and :func:`comfort_limits` widens
+    the band for the correction. Over a line with a free lane beyond it the band stays: the
+    car is not in danger there, and a correction at the wider band only shakes it (the
+    arbiter's NMPC took the LSTM's 0.9 m drift out of curved-highway's curve at 3.9 m/s^2
+    instead of 2.9 on the tyre plants).
+
+    The last plan counts because the measured offset comes late: a change that overshoots on
+    a car that turns slower than the model is past the line by the time the offset shows it,
+    and the plan, predicting with the disturbance estimate, sees the overshoot about a second
+    ahead. The band yields tick by tick, on the ticks whose measured offset or last plan
+    crosses the line: held open until the car is back near its target, the wider band let the
+    plan swing the car through its lane to the other side.
 
     Parameters
     ----------
@@ -317,10 +325,21 @@ class LeavingLane:
         self._last: float | None = None
         self._changing = True
 
-    def update(self, e_y: float, planned: float = 0.0) -> bool:
-        """This tick's offset to the target ``e_y`` and the largest |offset| of the last plan
-        ``planned`` [m] -> whether the car is leaving its lane (False for an unknown offset,
-        which leaves the state as it was)."""
+    def update(self, e_y: float, planned=(), free_left: float = math.inf,
+               free_right: float = math.inf) -> bool:
+        """Whether the car is leaving its lane this tick.
+
+        Parameters
+        ----------
+        e_y : float
+            This tick's offset to the target, left positive [m]; unknown (NaN): False, and
+            the state stays as it was.
+        planned : sequence of float
+            The last plan's offsets to the target [m] (empty without a plan).
+        free_left, free_right : float
+            The map's free distance in the lane to the left and to the right (O_L_line,
+            O_R_line) [m]: 0 where there is no lane or it is blocked beside the car.
+        """
         if not math.isfinite(e_y):
             return False
         if self._last is not None and abs(e_y - self._last) > TARGET_JUMP_M:
@@ -328,7 +347,13 @@ class LeavingLane:
         self._last = e_y
         if self._changing and abs(e_y) < CHANGE_REACHED_M:
             self._changing = False
-        return not self._changing and max(abs(e_y), planned) > self.recovery_offset_m
+        if self._changing:
+            return False
+        worst = max((e_y, *planned), key=abs)
+        if abs(worst) <= self.recovery_offset_m:
+            return False
+        free = free_left if worst > 0 else free_right
+        return not free > 0  # no lane, a blocked one, or unknown (NaN)
 
 
 def comfort_limits(model: "LateralModel", settings: MPCSettings, vehicle: VehicleParams,
@@ -438,8 +463,9 @@ class RecedingHorizon:
         """The model's state of ``obs``, and this tick's disturbance estimate and
         :attr:`leaving_lane` from it."""
         x, speed, curvature = self.model.state_of(obs)
-        ahead = float(np.max(np.abs(self.plan[1][:, 0]))) if self.plan is not None else 0.0
-        self.leaving_lane = self.leaving.update(float(x[0]), ahead)
+        planned = self.plan[1][:, 0] if self.plan is not None else ()
+        self.leaving_lane = self.leaving.update(float(x[0]), planned, obs.cmap.o_l,
+                                                obs.cmap.o_r)
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
         return x, speed, curvature

@@ -77,14 +77,16 @@ class MPCSettings(DisturbanceSettings):
         Offset from the target [m] beyond which the car, once a lane change has reached its
         target, is taken to be leaving its lane (:class:`~hybrid_drive.planners.lateral.
         LeavingLane`): 0.87 m, where the side of a 1.765 m wide car is on the line of a 3.5 m
-        lane, (3.5 - 1.765) / 2.
+        lane, (3.5 - 1.765) / 2. It counts only towards a side without a free lane (the road's
+        edge, or a lane blocked beside the car).
     recovery_lateral_accel_mps2 : float
         The lateral-acceleration band while the car is leaving its lane [m/s^2] (never
-        narrower than ``max_lateral_accel_mps2``): the comfort band yields to the correction
-        back into the lane. 2.0 m/s^2, below the 3 m/s^2 lateral limit of production lane
-        keeping (openpilot) and a fifth of what a dry road gives; a car whose tyres turn it
-        slower than the model overshoots a lane change, and a band kept at the change's
-        comfort (0.8 m/s^2 for the NMPC) caps the countersteer until it has left the road.
+        narrower than ``max_lateral_accel_mps2``; at or below it, the band never yields): the
+        comfort band yields to the correction back into the lane. 2.0 m/s^2, below the 3 m/s^2
+        lateral limit of production lane keeping (openpilot) and a fifth of what a dry road
+        gives; a car whose tyres turn it slower than the model overshoots a lane change, and a
+        band kept at the change's comfort (0.8 m/s^2 for the NMPC) caps the countersteer until
+        the car has left the road.
     offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
         The disturbance estimate (:class:`DisturbanceSettings`, with
         ``estimate_offset_std_m`` and ``estimate_heading_std_rad``).

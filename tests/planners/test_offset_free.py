@@ -199,26 +199,32 @@ def test_the_arbiter_holds_the_wet_plant_with_misaligned_steering(scenario):
 
 @settings(max_examples=40, deadline=None)
 @given(start=st.floats(-4.0, 4.0), beyond=st.floats(0.01, 0.5), sign=st.sampled_from([-1, 1]))
-def test_a_car_is_leaving_its_lane_only_after_its_change_reached_the_target(start, beyond,
-                                                                              sign):
+def test_a_car_is_leaving_its_lane_only_after_its_change_and_where_no_lane_is_free(
+        start, beyond, sign):
     """A run starts as a change towards its first target: an offset beyond the recovery
     offset is a change under way until the car has first been within CHANGE_REACHED_M of the
-    target; after that it is the car leaving its lane, and a new target (a jump of the
-    offset) is a change again."""
+    target; after that it is the car leaving its lane, where the map has no free lane on that
+    side (the road's edge, a blocked lane: free distance 0); a new target (a jump of the
+    offset) is a change again; the last plan's offsets count as the measured one does."""
     leaving = LeavingLane(0.87)
+    edge = {"free_left": 0.0, "free_right": 0.0}
     # the car glides from its start to the target in steps below a jump
     path = np.linspace(start, 0.0, int(abs(start) / (TARGET_JUMP_M / 2)) + 2)
-    flags = [leaving.update(float(e)) for e in path]
-    assert not any(flags)
+    assert not any(leaving.update(float(e), (), **edge) for e in path)
     assert abs(path[-1]) < CHANGE_REACHED_M
     out = sign * (0.87 + beyond)
     for e in np.linspace(0.0, out, 20):  # an overshoot or a drift, no jump
-        flag = leaving.update(float(e))
+        flag = leaving.update(float(e), (), **edge)
     assert flag
-    assert not leaving.update(out + sign * 3.5)  # a new target, a lane away: a change
-    assert not leaving.update(math.nan)  # unknown offset: no widening
-    assert not any(leaving.update(float(e)) for e in np.linspace(out + sign * 3.5, 0.1, 40))
-    assert leaving.update(0.1, planned=0.87 + beyond)  # the last plan crosses the line
+    side = "free_left" if sign > 0 else "free_right"
+    assert not leaving.update(out, (), **{**edge, side: math.inf})  # a free lane beyond
+    assert leaving.update(out, (), **{**edge, side: math.nan})  # unknown: as no lane
+    assert not leaving.update(out + sign * 3.5, (), **edge)  # a new target: a change
+    assert not leaving.update(math.nan, (), **edge)  # unknown offset: no widening
+    assert not any(leaving.update(float(e), (), **edge)
+                   for e in np.linspace(out + sign * 3.5, 0.1, 40))
+    assert leaving.update(0.1, [0.1, out], **edge)  # the last plan crosses the line
+    assert not leaving.update(0.1, [0.1, 0.5 * out], **edge)
 
 
 def test_the_comfort_band_widens_for_a_car_leaving_its_lane():
