@@ -299,16 +299,16 @@ class LeavingLane:
     side (O_L_line or O_R_line 0: no lane, or one blocked beside the car; or unknown), the car
     is leaving the road or running into the blocked lane, and :func:`comfort_limits` widens
     the band for the correction. Over a line with a free lane beyond it the band stays: the
-    car is not in danger there, and a correction at the wider band only shakes it (the
-    arbiter's NMPC took the LSTM's 0.9 m drift out of curved-highway's curve at 3.9 m/s^2
-    instead of 2.9 on the tyre plants).
+    car is not in danger there, and a correction at the wider band only shakes it (a drift
+    out of a curve taken back at the band's lateral acceleration plus the curve's;
+    docs/decisions.md has the figures of this and of the alternatives).
 
     The last plan counts because the measured offset comes late: a change that overshoots on
     a car that turns slower than the model is past the line by the time the offset shows it,
-    and the plan, predicting with the disturbance estimate, sees the overshoot about a second
-    ahead. The band yields tick by tick, on the ticks whose measured offset or last plan
-    crosses the line: held open until the car is back near its target, the wider band let the
-    plan swing the car through its lane to the other side.
+    and the plan, predicting with the disturbance estimate, sees the overshoot ahead of it.
+    The band yields tick by tick, on the ticks whose measured offset or last plan crosses the
+    line: held open until the car is back near its target, the wider band let the plan swing
+    the car through its lane to the other side.
 
     Parameters
     ----------
