@@ -54,18 +54,13 @@ from scipy.linalg import expm
 from hybrid_drive.types import ControlObservation, SteeringCommand
 from hybrid_drive.vehicle_params import VehicleParams
 
-from .disturbance import DisturbanceObserver
+from .disturbance import FREEZE_OFFSET_M, JUMP_OFFSET_M, DisturbanceObserver
 from .settings import MPCSettings
 
 #: Lowest speed the models are evaluated at [m/s] (the linear model degenerates at 0).
 MIN_MODEL_SPEED_MPS = 0.5
 #: Speed below which the lateral weight stops growing [m/s] (see :func:`speed_weight`).
 MIN_SCHEDULE_SPEED_MPS = 5.0
-#: A step of the offset to the target larger than this between two ticks is a new target (a
-#: lane change or a return begins) [m] (see :class:`LeavingLane`).
-TARGET_JUMP_M = 0.5
-#: A lane change has reached its target once its offset is first within this [m].
-CHANGE_REACHED_M = 0.5
 
 
 def zero_order_hold(A: np.ndarray, B: np.ndarray, E: np.ndarray, dt: float
@@ -290,9 +285,11 @@ class LeavingLane:
     target beyond ``recovery_offset_m``, towards the road's edge or a blocked lane, after the
     lane change to that target has reached it.
 
-    A new target (the offset steps by more than :data:`TARGET_JUMP_M` between ticks: a lane
-    change, a return, the arbiter's hold of the ego lane) starts a change, which lasts until
-    the offset is first within :data:`CHANGE_REACHED_M`; a run starts as such a change, so a
+    A new target (the offset steps by more than the disturbance estimate's
+    :data:`~hybrid_drive.planners.disturbance.JUMP_OFFSET_M` between ticks: a lane change, a
+    return, the arbiter's hold of the ego lane) starts a change, which lasts until the offset
+    is first within its :data:`~hybrid_drive.planners.disturbance.FREEZE_OFFSET_M` (the same
+    notion of a manoeuvre as the estimate's freeze); a run starts as such a change, so a
     car that starts off its target is driven there in comfort. After that an offset beyond
     ``recovery_offset_m``, measured or in the last plan, is the car going over its lane's line
     (an overshoot of the change, a drift on a curve); where the map has no free lane on that
@@ -342,10 +339,10 @@ class LeavingLane:
         """
         if not math.isfinite(e_y):
             return False
-        if self._last is not None and abs(e_y - self._last) > TARGET_JUMP_M:
+        if self._last is not None and abs(e_y - self._last) > JUMP_OFFSET_M:
             self._changing = True
         self._last = e_y
-        if self._changing and abs(e_y) < CHANGE_REACHED_M:
+        if self._changing and abs(e_y) < FREEZE_OFFSET_M:
             self._changing = False
         if self._changing:
             return False

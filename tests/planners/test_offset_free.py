@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from hybrid_drive.config import RunConfig
 from hybrid_drive.runs import RunRequest, run_by_name
 from hybrid_drive.sim.vehicle import VehicleParams
-from hybrid_drive.planners.disturbance import JUMP_OFFSET_M, DisturbanceObserver
-from hybrid_drive.planners.lateral import (CHANGE_REACHED_M, TARGET_JUMP_M, LateralModel,
-                                          LeavingLane, comfort_limits, lateral_steer_bound)
+from hybrid_drive.planners.disturbance import FREEZE_OFFSET_M, JUMP_OFFSET_M, DisturbanceObserver
+from hybrid_drive.planners.lateral import (LateralModel, LeavingLane, comfort_limits,
+                                          lateral_steer_bound)
 from hybrid_drive.planners.lmpc import LinearMPC
 from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
 
@@ -202,16 +202,16 @@ def test_the_arbiter_holds_the_wet_plant_with_misaligned_steering(scenario):
 def test_a_car_is_leaving_its_lane_only_after_its_change_and_where_no_lane_is_free(
         start, beyond, sign):
     """A run starts as a change towards its first target: an offset beyond the recovery
-    offset is a change under way until the car has first been within CHANGE_REACHED_M of the
+    offset is a change under way until the car has first been within FREEZE_OFFSET_M of the
     target; after that it is the car leaving its lane, where the map has no free lane on that
     side (the road's edge, a blocked lane: free distance 0); a new target (a jump of the
     offset) is a change again; the last plan's offsets count as the measured one does."""
     leaving = LeavingLane(0.87)
     edge = {"free_left": 0.0, "free_right": 0.0}
     # the car glides from its start to the target in steps below a jump
-    path = np.linspace(start, 0.0, int(abs(start) / (TARGET_JUMP_M / 2)) + 2)
+    path = np.linspace(start, 0.0, int(abs(start) / (JUMP_OFFSET_M / 2)) + 2)
     assert not any(leaving.update(float(e), (), **edge) for e in path)
-    assert abs(path[-1]) < CHANGE_REACHED_M
+    assert abs(path[-1]) < FREEZE_OFFSET_M
     out = sign * (0.87 + beyond)
     for e in np.linspace(0.0, out, 20):  # an overshoot or a drift, no jump
         flag = leaving.update(float(e), (), **edge)
