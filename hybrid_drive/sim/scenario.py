@@ -197,18 +197,21 @@ def _iso3888() -> Scenario:
     course: lane 0 along section 3 (25 m), lane 1 from section 5 on. They are there from the
     start. The course is driven at 40 km/h: the human-like driver and the paper's intention
     algorithm start their manoeuvres at the safety distance, not at ISO's gates, so this is the
-    layout of ISO 3888-1, not its handling test at 80 km/h.
+    layout of ISO 3888-1, not its handling test at 80 km/h. The change back starts only once
+    the first block is no longer beside the car, 25 m before the second one, too short for a
+    change at 40 km/h, so the car brakes behind that block before it changes: the run gets the
+    paper scenarios' 30 s of slack for braking behind a blocked lane.
     """
     entry = 150.0  # where section 1 begins
     s3 = entry + 15.0 + 30.0
     s5 = s3 + 25.0 + 25.0
-    start = 10.0
+    start, end, speed = 10.0, 480.0, 40.0 / 3.6
     return Scenario(
         name="iso3888-double-lane-change",
         description="ISO 3888-1 layout: out to the left lane for 25 m and back, 40 km/h",
         road=RoadSpec(lanes=2, lane_width_m=3.5, segments=(Segment("straight", 500.0),)),
-        desired_speed_mps=40.0 / 3.6, duration_s=45.0, start_lane=0, start_s_m=start,
-        end_s_m=480.0,
+        desired_speed_mps=speed, duration_s=(end - start) / speed + 30.0, start_lane=0,
+        start_s_m=start, end_s_m=end,
         obstacles=(ObstacleSpec(lane=0, distance_m=s3 + 12.5 - start, length_m=25.0),
                    ObstacleSpec(lane=1, distance_m=s5 + 30.0 - start, length_m=60.0)))
 

@@ -358,3 +358,21 @@ def test_driver_does_not_rebound_into_the_block_after_iso3888s_urgent_change(pla
         result = simulate(BUILTIN_SCENARIOS["iso3888-double-lane-change"],
                           make_controller("driver"), seed=seed, settings=settings)
         assert result.collisions == 0 and result.lane_departures == 0 and result.completed
+
+
+def test_a_car_that_brakes_behind_iso3888s_second_block_still_completes_the_course():
+    """ISO 3888's change back may start only once the first block is no longer beside the car,
+    25 m before the second one: the NMPC on the noisy dynamic plant, seed 2, brakes almost to a
+    stop behind that block, then changes and drives on. The run's slack for braking behind a
+    blocked lane lets it complete; the course at the desired speed alone takes 42.3 s."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.runs import RunRequest, run_by_name
+
+    scenario = BUILTIN_SCENARIOS["iso3888-double-lane-change"]
+    drive_s = (scenario.end_s - scenario.start_s_m) / scenario.desired_speed_mps
+    assert scenario.duration_s == pytest.approx(drive_s + 30.0)
+    config = RunConfig().with_values({"plant.model": "dynamic"})
+    result = run_by_name(RunRequest(scenario.name, "nmpc", 2, "noisy", "kf", "", config)).result
+    assert result.collisions == 0 and result.lane_departures == 0 and result.completed
+    assert np.min(result.log["speed"]) < 2.0 and result.log["t"][-1] > drive_s + 2.0
+    assert len(result.lane_changes) == 2
