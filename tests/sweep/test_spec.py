@@ -207,7 +207,8 @@ def test_the_digest_follows_the_spec_and_the_scenario_files(tmp_path):
     assert spec.digest() != digest
 
 
-@pytest.mark.parametrize("name, runs", [("sweep.toml", 216), ("lstm-targets.toml", 900)])
+@pytest.mark.parametrize("name, runs", [("sweep.toml", 216), ("lstm-targets.toml", 900),
+                                        ("plants-cnn.toml", 40)])
 def test_the_example_sweep_files_are_valid(name, runs):
     from pathlib import Path
 
