@@ -158,6 +158,9 @@ class Scenario:
 # --- built-in scenarios -------------------------------------------------------------------------
 
 _PAPER_SPEED = 40.0 / 3.6
+#: Time a built-in scenario with obstacles gives beyond driving its course at the desired
+#: speed, for braking behind a blocked lane [s].
+BLOCKED_LANE_SLACK_S = 30.0
 _PAPER = {"a": (50.0, 3.5), "b": (80.0, 3.5), "c": (100.0, 3.5), "d": (200.0, 3.5),
           "e": (100.0, 4.0), "f": (100.0, 4.0)}
 
@@ -179,7 +182,7 @@ def _paper(letter: str) -> Scenario:
     second = (second_start, second_start + 6.0)
     drive = second[1] + approach + 20.0  # time to drive to the end of the road
     length = _PAPER_SPEED * drive + 30.0
-    duration = drive + 30.0  # slack for braking behind a blocked lane
+    duration = drive + BLOCKED_LANE_SLACK_S
     return Scenario(
         name=f"paper-{letter}",
         description=(f"paper Fig. {letter}: 2 lanes of {width:g} m, 40 km/h, stopped cars "
@@ -200,7 +203,7 @@ def _iso3888() -> Scenario:
     layout of ISO 3888-1, not its handling test at 80 km/h. The change back starts only once
     the first block is no longer beside the car, 25 m before the second one, too short for a
     change at 40 km/h, so the car brakes behind that block before it changes: the run gets the
-    paper scenarios' 30 s of slack for braking behind a blocked lane.
+    paper scenarios' :data:`BLOCKED_LANE_SLACK_S` for braking behind a blocked lane.
     """
     entry = 150.0  # where section 1 begins
     s3 = entry + 15.0 + 30.0
@@ -210,8 +213,8 @@ def _iso3888() -> Scenario:
         name="iso3888-double-lane-change",
         description="ISO 3888-1 layout: out to the left lane for 25 m and back, 40 km/h",
         road=RoadSpec(lanes=2, lane_width_m=3.5, segments=(Segment("straight", 500.0),)),
-        desired_speed_mps=speed, duration_s=(end - start) / speed + 30.0, start_lane=0,
-        start_s_m=start, end_s_m=end,
+        desired_speed_mps=speed, duration_s=(end - start) / speed + BLOCKED_LANE_SLACK_S,
+        start_lane=0, start_s_m=start, end_s_m=end,
         obstacles=(ObstacleSpec(lane=0, distance_m=s3 + 12.5 - start, length_m=25.0),
                    ObstacleSpec(lane=1, distance_m=s5 + 30.0 - start, length_m=60.0)))
 
