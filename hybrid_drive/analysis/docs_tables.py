@@ -101,15 +101,17 @@ SWEEP_BENCH_ROWS = (
      "Ray's worker time per run over the local pool's, from the steady rates, 1 / 2 workers"),
 )
 
-#: (row label, key of ``overall`` (or ``beside``: the 0-10 m range bin), format (a share in
-#: percent, pixels, a ratio), target, the paper's RVD figure) per row of the held-out
-#: perception table.
+#: (row label, key of ``overall`` (or ``beside``: the 0-10 m range bin; ``ROAD/KEY``: that key
+#: of ``by_road``'s row ROAD), format (a share in percent, pixels, a ratio, radians), target,
+#: the paper's RVD figure) per row of the held-out perception table.
 PERCEPTION_ROWS = (
     ("boundary precision at 5 px", "boundary_precision_5px", "pct", ">= 95 %", "87.1-99.9 %"),
     ("boundary recall at 5 px", "boundary_recall_5px", "pct", "", ""),
     ("boundary precision at 10 px", "boundary_precision_10px", "pct", "", ""),
     ("median lane-point error [px]", "lane_point_error_px_median", "px", "<= 1.5", ""),
     ("heading read (slope on the true)", "heading_read_slope", "ratio", "0.95-1.05", ""),
+    ("heading bias in left curves [rad]", "left curve/heading_bias_rad_median", "rad", "", ""),
+    ("heading bias in right curves [rad]", "right curve/heading_bias_rad_median", "rad", "", ""),
     ("free-space F1", "free_space_f1", "pct", ">= 97 %", "95.6-99.0 %"),
     ("free-space F1 of the exact labels (ceiling)", "free_space_f1_labels", "pct", "", ""),
     ("obstacle detection within 60 m", "obstacle_detection_near", "pct", ">= 97 %", ""),
@@ -187,10 +189,13 @@ def perception_table(evaluations: list[tuple[str, dict]]) -> str:
             if key == "beside":
                 near = [b for b in report.get("range_errors", ()) if b["range_m"][0] == 0.0]
                 value = near[0]["detection_rate"] if near else None
+            elif "/" in key:
+                road, name = key.split("/")
+                value = report.get("by_road", {}).get(road, {}).get(name)
             else:
                 value = report.get("overall", {}).get(key)
             formats = {"pct": lambda v: f"{100 * v:.1f} %", "px": lambda v: f"{v:.2f}",
-                       "ratio": lambda v: f"{v:.3f}"}
+                       "ratio": lambda v: f"{v:.3f}", "rad": lambda v: f"{v:+.4f}"}
             cells.append("-" if value is None else formats[kind](value))
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {target} | {paper} |")
     return "\n".join(lines)

@@ -32,7 +32,14 @@ makes by a viewpoint transformation of a driven frame), over the labelled views 
   look-ahead row (where the boundary criterion measures them; rows 0 of X lie above the
   horizon, extrapolations that eq. 2-6 only use through the line), and the **heading read**:
   the slope of the middle view's eq. 5 heading on the true one (least squares through 0;
-  1 reads the heading in full, the paper's network read 0.42 of it).
+  1 reads the heading in full, the paper's network read 0.42 of it), and its bias, the
+  median signed error [rad].
+
+Where the data set has the road's ``curvature`` at the car, every figure is also given by
+road (``by_road``): ``straight`` (radius over :data:`CURVE_RADIUS_M`), ``left curve`` and
+``right curve``. A heading read in full over all frames can still be biased in the curves,
+where the boundary labels are the tangent lines at the car and the paint bends away from them
+(the read-out in a curve and what it does to the loop: docs/perception.md).
 """
 
 from __future__ import annotations
@@ -57,6 +64,16 @@ MAX_RANGE_M = 250.0
 DETECTION_RANGE_M = 60.0
 #: Edges of the range bins of the range-error table [m].
 RANGE_BINS_M = (0.0, 10.0, 20.0, 40.0, 60.0, 100.0, 250.0)
+#: Frames on a road of a smaller radius count as in a curve (``by_road``) [m].
+CURVE_RADIUS_M = 1000.0
+
+
+def road_class(curvature: float) -> str:
+    """``straight``, ``left curve`` or ``right curve`` for the road's curvature at the car
+    [1/m] (positive: to the left), with :data:`CURVE_RADIUS_M` as the limit."""
+    if abs(curvature) * CURVE_RADIUS_M < 1.0:
+        return "straight"
+    return "left curve" if curvature > 0 else "right curve"
 
 
 def ground_row(camera: Camera, distance_m: float) -> float:
@@ -171,6 +188,9 @@ class _Group:
                                      if len(h) and h[:, 0] @ h[:, 0] > 0 else math.nan)
         out["heading_error_rad_median"] = (float(np.median(np.abs(h[:, 1] - h[:, 0])))
                                            if len(h) else math.nan)
+        out["heading_bias_rad_median"] = (float(np.median(h[:, 1] - h[:, 0])) if len(h)
+                                          else math.nan)
+        out["headings"] = len(h)
         return out
 
     def range_table(self, focal_px: float, height_m: float) -> list[dict]:
@@ -253,6 +273,8 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
         for col in ("scene_class", "condition"):
             if col in table:
                 keys.append((col, str(table[col][f])))
+        if "curvature" in table and np.isfinite(table["curvature"][f]):
+            keys.append(("road", road_class(float(table["curvature"][f]))))
         frame_rows = [groups[k] for k in keys]
         pose = "recovery view" if bool(augmented[f]) else "driven"
         for v in range(len(VIEWS)):
@@ -303,7 +325,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                     o_pred = obstacle_depth(cam, pred.x[v, 4])
                     rel = abs(o_pred - o_true) / o_true if math.isfinite(o_pred) else math.inf
                     err = (rel, abs(o_pred - o_true), abs(pred.x[v, 4] - x[v, 4]))
-                    errors_by_class[keys[1][1] if len(keys) > 1 else "all"].append(rel)
+                    errors_by_class[dict(keys).get("scene_class", "all")].append(rel)
                     rows[0].ranges.append((o_true, rel))
                 for g in rows:
                     g.obs_views += 1
@@ -323,7 +345,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
               "max_range_m": max_range_m, "frame_ms_median": 1e3 * frame_s,
               "frame_rate_fps": 1.0 / frame_s if frame_s > 0 else math.inf,
               "overall": groups[("overall", "all")].summary(thresholds)}
-    for col in ("scene_class", "condition", "view", "pose"):
+    for col in ("scene_class", "condition", "view", "pose", "road"):
         rows = {k[1]: g.summary(thresholds) for k, g in sorted(groups.items()) if k[0] == col}
         report[f"by_{col}"] = rows
     report["errors"] = {k: [float(e) for e in v] for k, v in errors_by_class.items()}
@@ -368,7 +390,7 @@ def markdown_tables(report: dict) -> str:
     for title, keys, names in sections:
         lines += [f"**{title}**", "", "| rows | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
-        for group in ("by_scene_class", "by_condition", "by_view", "by_pose"):
+        for group in ("by_scene_class", "by_condition", "by_view", "by_pose", "by_road"):
             for name, row in report.get(group, {}).items():
                 lines.append(f"| {name} | " + " | ".join(pct(row[k]) for k in keys) + " |")
         lines.append("| **all** | " + " | ".join(pct(report["overall"][k]) for k in keys) + " |")
@@ -382,6 +404,17 @@ def markdown_tables(report: dict) -> str:
                  f"(boundary lines at the bottom row and {report['lookahead_m']:g} m ahead); "
                  f"heading read at {extra['heading_read_slope']:.3f} of the true one (median "
                  f"error {extra['heading_error_rad_median']:.4f} rad).")
+    if report.get("by_road"):
+        lines += ["", f"**Lane points and heading by road** (curves: radius under "
+                  f"{CURVE_RADIUS_M:g} m at the car; heading of the middle view by eq. 5)", "",
+                  "| road | middle views | median lane-point error [px] | heading read | "
+                  "heading bias [rad] | median heading error [rad] |", "|---|---|---|---|---|---|"]
+        for name, row in report["by_road"].items():
+            lines.append(f"| {name} | {row['headings']} | "
+                         f"{row['lane_point_error_px_median']:.2f} | "
+                         f"{row['heading_read_slope']:.3f} | "
+                         f"{row['heading_bias_rad_median']:+.4f} | "
+                         f"{row['heading_error_rad_median']:.4f} |")
     if report.get("range_errors"):
         lines += ["", "**Obstacles by range** (true obstacles in views that see their lane, the "
                   "share detected; median relative range error of the detections; floor: half "

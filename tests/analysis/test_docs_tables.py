@@ -77,7 +77,8 @@ def test_the_perception_table_has_a_column_per_evaluation():
 
     report = {"overall": {"boundary_precision_5px": 0.772, "heading_read_slope": 1.0208,
                           "lane_point_error_px_median": 1.519},
-              "range_errors": [{"range_m": [0.0, 10.0], "detection_rate": 0.9}]}
+              "range_errors": [{"range_m": [0.0, 10.0], "detection_rate": 0.9}],
+              "by_road": {"left curve": {"heading_bias_rad_median": -0.0236}}}
     table = perception_table([("a", report), ("b", {"overall": {}})]).splitlines()
     assert table[0] == "| figure (all rows of the table) | a | b | target | paper (RVD) |"
     assert len(table) == len(PERCEPTION_ROWS) + 2
@@ -85,6 +86,8 @@ def test_the_perception_table_has_a_column_per_evaluation():
     assert "| 77.2 % | - |" in rows["boundary precision at 5 px"]
     assert "| 1.021 | - |" in rows["heading read (slope on the true)"]
     assert "| 90.0 % | - |" in rows["obstacles beside the car (0-10 m) detected"]
+    assert "| -0.0236 | - |" in rows["heading bias in left curves [rad]"]
+    assert "| - | - |" in rows["heading bias in right curves [rad]"]
 
 
 def test_every_relative_link_of_the_readme_and_the_docs_resolves():

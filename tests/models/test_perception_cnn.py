@@ -228,13 +228,16 @@ def test_exact_labels_reach_the_masks_on_a_straight_road():
 
 
 class _Oracle:
-    """A 'network' that answers every image with its exact labels (looked up by content)."""
+    """A 'network' that answers every image with its exact labels (looked up by content),
+    the top points of the frames in ``top_shift`` (frame -> px) moved to the right."""
 
-    def __init__(self, recording):
+    def __init__(self, recording, top_shift=None):
         self.arch = Architecture.for_rig(recording.rig)
         self.answers = {}
         for f in range(len(recording)):
             x, lane, obstacle = recording.labels(f)
+            x = x.copy()
+            x[:, [0, 2]] += (top_shift or {}).get(f, 0.0)
             for v, image in enumerate(recording.images(f)):
                 out = np.concatenate([np.nan_to_num(x[v], nan=0.0),
                                       [10.0 if lane[v] else -10.0,
@@ -259,9 +262,39 @@ def test_evaluation_of_perfect_answers(unseen_frames):
     # each view and each pose is one row; their boundaries add up to the whole set's
     assert set(report["by_view"]) == {"left", "middle", "right"}
     assert set(report["by_pose"]) <= {"driven", "recovery view"}
-    for group in ("by_view", "by_pose"):
+    assert set(report["by_road"]) <= {"straight", "left curve", "right curve"}
+    for group in ("by_view", "by_pose", "by_road"):
         assert sum(r["boundaries_true"] for r in report[group].values()) == overall[
             "boundaries_true"]
+    assert all(r["heading_bias_rad_median"] == 0.0 for r in report["by_road"].values())
+
+
+def test_the_evaluation_finds_a_heading_bias_that_only_the_curves_have(unseen_frames):
+    from hybrid_drive.analysis.perception_eval import road_class
+    from hybrid_drive.geometry import view_geometry
+
+    recording = open_dataset(unseen_frames)
+    curved = np.arange(len(recording)) % 2 == 0
+    recording.table["curvature"] = np.where(curved, 1 / 250, 0.0)
+    shift = {int(f): 8.0 for f in np.flatnonzero(curved)}
+    report, _ = evaluate_perception(recording, _Oracle(recording, shift), progress=False,
+                                    samples_per_class=0)
+    # the same shift read by eq. 5 on each curved frame's middle view
+    camera, errors = recording.rig.cameras[1], []
+    for f in shift:
+        x, lane, _ = recording.labels(f)
+        if lane[1]:
+            moved = x[1].copy()
+            moved[[0, 2]] += 8.0
+            true, read = (view_geometry(camera, v, False, 0.0) for v in (x[1], moved))
+            errors.append(np.mean([read.heading_left - true.heading_left,
+                                   read.heading_right - true.heading_right]))
+    roads = report["by_road"]
+    assert set(roads) == {"straight", "left curve"} and road_class(-1 / 250) == "right curve"
+    assert roads["straight"]["heading_bias_rad_median"] == 0.0
+    assert abs(np.median(errors)) > 0.01
+    assert roads["left curve"]["heading_bias_rad_median"] == pytest.approx(np.median(errors))
+    assert roads["left curve"]["headings"] == len(errors)
 
 
 # --- training ----------------------------------------------------------------------------
