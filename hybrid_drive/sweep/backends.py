@@ -61,7 +61,15 @@ def _init_local_worker() -> None:
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
     """Stop a pool now, running runs included (Ctrl-C must not wait for them).
-    ``ProcessPoolExecutor`` has no public way to kill its workers; ``_processes`` is it."""
+
+    ``ProcessPoolExecutor`` has no public way to kill its workers; ``_processes`` is it. Its
+    call queue's feeder thread may be blocked writing tasks to workers that are now dead; the
+    pool's manager thread joins that thread when it cleans up, and the interpreter joins the
+    manager thread at exit, so an interrupted sweep could hang there. ``cancel_join_thread``
+    (``_call_queue``) lets both go: the tasks still queued are dropped, as cancelled."""
+    call_queue = getattr(pool, "_call_queue", None)
+    if call_queue is not None:
+        call_queue.cancel_join_thread()
     for process in list((getattr(pool, "_processes", None) or {}).values()):
         process.terminate()
     pool.shutdown(wait=False, cancel_futures=True)
