@@ -228,11 +228,12 @@ def _replayed_ticks(pipe, scenario, records, frames, log, repeats: int) -> dict:
         for k, (rec, images) in enumerate(zip(records, frames)):
             st = rec.state
             t0 = time.perf_counter()
-            percept = pipe.perceive(images)  # step(images=...) is these two calls
+            kappa = float(log["curvature_true"][k])
+            percept = pipe.perceive(images, kappa)  # step(images=...) is these two calls
             t1 = time.perf_counter()
             pipe.step(rec.t, percept=percept, speed=st[SPEED], yaw_rate=st[YAW_RATE],
                       steer=st[STEER], nav=NavCommand(int(log["g_navi"][k])),
-                      curvature=float(log["curvature_true"][k]),
+                      curvature=kappa,
                       desired_speed=scenario.desired_speed_mps)
             t2 = time.perf_counter()
             ticks.append(t2 - t0)

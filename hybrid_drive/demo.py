@@ -160,7 +160,8 @@ def camera_sheet(seed: int, out: Path, model) -> bool:
                            traffic=False)
     images = Renderer(rig, scenery).render(record.scene, np.random.default_rng(0))
     truth = exact_labels(record.scene, rig)
-    pred = outputs_to_percepts(model.outputs(images), model.arch)[0]
+    kappa = float(result.road.curvature_at(record.scene.s))
+    pred = outputs_to_percepts(model.outputs(images, curvature=kappa), model.arch)[0]
     sheet = np.hstack([draw_prediction(images[v], truth, pred, v) for v in range(3)])
     cv2.putText(sheet, f"paper-a t = {record.t:.1f} s, O_C = {record.cmap.o_c:.1f} m", (8, 16),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)

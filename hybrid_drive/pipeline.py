@@ -293,9 +293,10 @@ class Pipeline:
             self.tracker.reset()
         self.controller.reset(seed)
 
-    def perceive(self, images: np.ndarray) -> Percept:
+    def perceive(self, images: np.ndarray, curvature: float = 0.0) -> Percept:
         """The perception network's reading of one tick's three images (step 1 alone; a
-        frozen frame is noted here).
+        frozen frame is noted here); ``curvature``: the navigation map's at the car [1/m],
+        which a network with anchors on the paint reads its lines with.
 
         Raises
         ------
@@ -312,7 +313,7 @@ class Pipeline:
                              f"(3, {height}, {width}, 3), left, middle, right; got "
                              f"{images.dtype} {images.shape}")
         self._fresh.images(images)
-        return self.perception_model.perceive_images(images)
+        return self.perception_model.perceive_images(images, curvature)
 
     def _ego_lane_shift(self, view: LaneView, est) -> int:
         """+1 / -1 when perception's ego lane became the one to its left / right this tick.
@@ -387,7 +388,7 @@ class Pipeline:
         dt, cog = self.control_dt_s, self.cognitive
         held, age, est = 0, 0.0, None
         if images is not None:
-            percept = self.perceive(images)
+            percept = self.perceive(images, curvature)
         if percept is not None:
             percept = self._fresh.fresh(percept)
             used, held, age = self._fresh(percept)

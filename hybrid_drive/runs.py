@@ -28,11 +28,13 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
     """The lane-state filter by name (``kf`` or ``none``); the default is ``kf`` for noisy and
     cnn perception, ``none`` otherwise. Its settings are ``config.kf``; with ``cnn``
     perception the pixel error it assumes is the network's own validation error unless
-    ``kf.pixel_sigma_px`` is set, and its side-slip state is off unless ``kf.q_slip_rad`` is
-    set: in a curve the network reads the heading with a bias (about 0.02 rad in
-    curved-highway's R 250 m curve), which that state takes up as side slip instead of
-    correcting the heading, and the LSTM then drifted across the lane line there
-    (docs/lane-filter.md, "Side slip").
+    ``kf.pixel_sigma_px`` is set, and on a network whose anchors are on the tangent lines
+    (weights trained before the paint anchors) its side-slip state is off unless
+    ``kf.q_slip_rad`` is set: in a curve such a network reads the heading with a bias (about
+    0.02 rad in curved-highway's R 250 m curve), which that state takes up as side slip
+    instead of correcting the heading, and the LSTM then drifted across the lane line there
+    (docs/lane-filter.md, "Side slip"). A network on the paint reads the curve's heading
+    without that bias and keeps the state, which a tyre car's side slip needs.
 
     Raises
     ------
@@ -56,8 +58,9 @@ def make_estimator(name: str | None, perception, config: RunConfig | None = None
         from .models.perception_cnn import validation_pixel_sigma
 
         # the network's own defaults, each yielding to a key the user set
-        own = {"pixel_sigma_px": lambda: validation_pixel_sigma(perception.model),
-               "q_slip_rad": lambda: 0.0}
+        own = {"pixel_sigma_px": lambda: validation_pixel_sigma(perception.model)}
+        if not perception.model.uses_curvature:
+            own["q_slip_rad"] = lambda: 0.0
         settings = dataclasses.replace(settings, **{
             key: value() for key, value in own.items() if f"kf.{key}" not in config.explicit})
     return LaneKalmanFilter.of(perception.rig, config.vehicle, settings)

@@ -58,5 +58,8 @@ class CNNPerception:
         return self._cameras.render(scene)
 
     def perceive(self, scene: Scene) -> Percept:
-        """Render the cameras and regress X with the network."""
-        return self.model.perceive_images(self.render(scene))
+        """Render the cameras and regress X with the network (given the navigation map's
+        curvature at the car, as the controllers are)."""
+        kappa = scene.road.sample_curvature(scene.hint) if scene.hint >= 0 else \
+            scene.road.curvature_at(scene.s)
+        return self.model.perceive_images(self.render(scene), float(kappa))

@@ -3,8 +3,9 @@
 The exported graph is the inference network (batch norms folded into the convolutions): inputs
 ``images`` float32 (N, 3, H, W) RGB in [0, 1] at the network's input size
 (:attr:`~.perception_cnn.Architecture.input_size`: the camera image, or for the row-anchor
-network its 2 x 2 average) and ``views`` int64 (N,) (0 left, 1 middle,
-2 right), output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
+network its 2 x 2 average), ``views`` int64 (N,) (0 left, 1 middle, 2 right) and, for a
+network whose anchors are on the paint, ``curvature`` float32 (N,) (the map's at the car
+[1/m]); output ``outputs`` float32 (N, 7) = X [px] and the lane / obstacle logits, with a
 dynamic batch size. After writing, the file is run by ONNX Runtime on camera images of every
 view and its outputs must match PyTorch's within ``tolerance`` (relative to the output's
 magnitude, and to at least half the image width for the lane points and 1 for the rest:
@@ -71,19 +72,22 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     net = model.net.eval()
     images = check_images(model, batch, seed)
     views = torch.arange(batch, dtype=torch.long) % len(VIEWS)
+    args, names = (images, views), ["images", "views"]
+    if model.uses_curvature:  # one curve and one straight frame in turn: the bend is exercised
+        kappa = torch.tensor([(0.004 if (k // len(VIEWS)) % 2 else 0.0) for k in range(batch)])
+        args, names = args + (kappa,), names + ["curvature"]
     tmp = out.with_name(f".{out.stem}.tmp.onnx")
     try:
         # The TorchScript exporter (dynamo=False) needs no onnxscript and handles this plain
         # feed-forward graph exactly; torch 2.13 marks it deprecated.
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
-            torch.onnx.export(net, (images, views), str(tmp), input_names=["images", "views"],
+            torch.onnx.export(net, args, str(tmp), input_names=names,
                               output_names=["outputs"], opset_version=OPSET, dynamo=False,
-                              dynamic_axes={"images": {0: "batch"}, "views": {0: "batch"},
+                              dynamic_axes={**{n: {0: "batch"} for n in names},
                                             "outputs": {0: "batch"}})
-            want = net(images, views).numpy()
-        got = onnx_session(tmp).run(None, {"images": images.numpy(),
-                                           "views": views.numpy()})[0]
+            want = net(*args).numpy()
+        got = onnx_session(tmp).run(None, {n: a.numpy() for n, a in zip(names, args)})[0]
         diff = output_difference(got, want, arch.width)
         if not diff <= tolerance:
             raise ExportError(f"ONNX Runtime's outputs differ from PyTorch's by {diff:.3g} "

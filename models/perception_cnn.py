@@ -58,7 +58,7 @@ from torch import nn
 from hybrid_drive.camera import VIEWS, CameraRig
 from hybrid_drive.geometry import Percept
 
-from .settings import ARCHITECTURES
+from .settings import ANCHOR_KINDS, ARCHITECTURES
 
 #: The committed weights of each network (``hybrid-drive train perception-loop`` made the
 #: row-anchor ones, ``hybrid-drive train perception --arch paper`` the paper's).
@@ -108,6 +108,13 @@ class Architecture:
         The paper's regression network (this module) or the row-anchor network
         (:mod:`.row_anchor_cnn`; ``shared`` and ``bottleneck`` do not apply to it). Weights
         files written before the row-anchor network existed have no ``kind``: ``"paper"``.
+    anchors : {"tangent", "paint"}
+        What a row-anchor network's anchors are trained on (:mod:`.row_anchor_cnn`): the
+        labels' tangent lines (weights files without the key) or the painted boundaries.
+    ground_to_image : tuple
+        Each view's 3 x 3 homography from the ground plane (vehicle frame, z = 0) [m] to
+        pixels, (3, 3, 3) nested tuples; the ``"paint"`` read-out needs it (the rig's
+        calibration, as ``horizon_rows`` is), the others leave it empty.
     """
 
     shared: bool = True
@@ -117,19 +124,36 @@ class Architecture:
     horizon_rows: tuple = (119.5, 119.5, 119.5)
     batch_norm: bool = True
     kind: str = "paper"
+    anchors: str = "tangent"
+    ground_to_image: tuple = ()
 
     def __post_init__(self) -> None:
         if self.kind not in ARCHITECTURES:
             raise ValueError(f"architecture kind must be one of {ARCHITECTURES}, got "
                              f"{self.kind!r}")
+        if self.anchors not in ANCHOR_KINDS:
+            raise ValueError(f"architecture anchors must be one of {ANCHOR_KINDS}, got "
+                             f"{self.anchors!r}")
+        if self.anchors == "paint" and self.kind != "rows":
+            raise ValueError("only the row-anchor network has anchors on the paint")
+        # JSON gives lists: nested tuples keep the architecture hashable and comparable
+        object.__setattr__(self, "horizon_rows", tuple(float(v) for v in self.horizon_rows))
+        object.__setattr__(self, "ground_to_image", tuple(
+            tuple(tuple(float(v) for v in row) for row in h) for h in self.ground_to_image))
 
     @classmethod
     def for_rig(cls, rig: CameraRig, shared: bool = True, bottleneck: int = 8,
-                batch_norm: bool = True, kind: str = "paper") -> "Architecture":
-        """The architecture for a camera rig's image size and horizons."""
+                batch_norm: bool = True, kind: str = "paper",
+                anchors: str = "tangent") -> "Architecture":
+        """The architecture for a camera rig's image size, horizons and (anchors on the paint)
+        ground homographies."""
         width, height = rig.image_size
+        ground = [c.projection[:, [0, 1, 3]] for c in rig.cameras]  # (x, y, 1) -> (u, v, w)
+        homographies = tuple(h / np.linalg.norm(h) for h in ground) if anchors == "paint" \
+            else ()
         return cls(shared, bottleneck, width, height,
-                   tuple(float(c.horizon_row) for c in rig.cameras), batch_norm, kind)
+                   tuple(float(c.horizon_row) for c in rig.cameras), batch_norm, kind,
+                   anchors, homographies)
 
     @property
     def input_stride(self) -> int:
@@ -424,25 +448,40 @@ class PerceptionModel:
                                   f"{INFERENCE_PRECISIONS}, got {value!r}")
         self._precision = value
 
-    def outputs(self, images: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
+    @property
+    def uses_curvature(self) -> bool:
+        """Whether the reading takes the map's curvature (anchors on the paint)."""
+        return self.arch.anchors == "paint"
+
+    def outputs(self, images: np.ndarray, views: np.ndarray | None = None,
+                curvature=0.0) -> np.ndarray:
         """Raw outputs (N, 7) for BGR uint8 images (N, H, W, 3); views default to
-        left, middle, right repeated."""
+        left, middle, right repeated; ``curvature``: the navigation map's at the car [1/m,
+        positive left], a number or one per image (read by networks whose anchors are on
+        the paint, :mod:`.row_anchor_cnn`; a non-finite one counts as 0)."""
         x = images_to_tensor(images, self.arch)
         v = (torch.as_tensor(np.asarray(views), dtype=torch.long) if views is not None
              else self._views.repeat(math.ceil(len(x) / len(VIEWS)))[:len(x)])
+        args = (x, v)
+        if self.uses_curvature:
+            kappa = np.nan_to_num(np.broadcast_to(np.asarray(curvature, np.float32), len(x)),
+                                  nan=0.0, posinf=0.0, neginf=0.0)
+            args = (x, v, torch.from_numpy(np.ascontiguousarray(kappa)))
         if self.session is not None:
-            feed = {"images": x.contiguous().numpy(), "views": v.numpy()}
+            feed = dict(zip(("images", "views", "curvature"),
+                            (a.contiguous().numpy() for a in args)))
             return self.session.run(None, feed)[0]
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
                                                     enabled=self.precision == "bf16"):
-            return self.net(x, v).float().numpy()
+            return self.net(*args).float().numpy()
 
-    def perceive_images(self, images: np.ndarray) -> Percept:
-        """The percept of one tick's three images (3, H, W, 3), left, middle, right."""
+    def perceive_images(self, images: np.ndarray, curvature: float = 0.0) -> Percept:
+        """The percept of one tick's three images (3, H, W, 3), left, middle, right;
+        ``curvature``: the navigation map's at the car [1/m] (:meth:`outputs`)."""
         if np.asarray(images).shape[:1] != (len(VIEWS),):
             raise PerceptionError(f"a tick has {len(VIEWS)} images (left, middle, right), got "
                                   f"{np.asarray(images).shape}")
-        return outputs_to_percepts(self.outputs(images), self.arch)[0]
+        return outputs_to_percepts(self.outputs(images, curvature=curvature), self.arch)[0]
 
 
 def _half_precision_keys(net: nn.Module) -> set:
@@ -512,9 +551,7 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None,
                               f"(architecture) {hint}")
     try:
         meta = json.loads(meta_path.read_text())
-        arch_dict = meta["architecture"]
-        arch_dict["horizon_rows"] = tuple(arch_dict["horizon_rows"])
-        arch = Architecture(**arch_dict)
+        arch = Architecture(**meta["architecture"])
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise PerceptionError(f"{meta_path} is not a perception-weights description: "
                               f"{exc}") from None
@@ -534,9 +571,11 @@ def load_perception(path: Path | None = None, rig: CameraRig | None = None,
         raise PerceptionError(f"perception weights {path} do not fit their architecture: "
                               f"{first}") from None
     if rig is not None:
-        want = Architecture.for_rig(rig, arch.shared, arch.bottleneck, kind=arch.kind)
+        want = Architecture.for_rig(rig, arch.shared, arch.bottleneck, kind=arch.kind,
+                                    anchors=arch.anchors)
         if (want.width, want.height) != (arch.width, arch.height) or not np.allclose(
-                want.horizon_rows, arch.horizon_rows, atol=0.5):
+                want.horizon_rows, arch.horizon_rows, atol=0.5) or not np.allclose(
+                want.ground_to_image, arch.ground_to_image, rtol=1e-3, atol=1e-6):
             raise PerceptionError(f"perception weights {path} were trained for "
                                   f"{arch.width} x {arch.height} px images with horizons "
                                   f"{arch.horizon_rows}, not this camera rig")

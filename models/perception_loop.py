@@ -8,7 +8,9 @@ so an interrupted run resumes where it stopped (a training stage from its checkp
    (:func:`~hybrid_drive.dataset.generate_dataset`), every scene class and condition, with
    recovery views and perturbed poses (the car anywhere across the road, yawed by up to
    0.15 rad: the states of a lane change and of a recovery);
-2. ``round0.pt``: the row-anchor network trained on it from scratch;
+2. ``round0.pt``: the row-anchor network trained on it, from scratch or from ``init``
+   (weights of the same layers, whose anchors may be on the tangent lines: how the committed
+   paint-anchor weights were made, docs/perception.md);
 3. for each round k = 1 ... ``rounds``: ``loop{k}``, frames of closed-loop drives with the
    previous round's network reading the cameras (driver, LSTM and arbiter in turn, lane
    filter on), stored with the exact labels of the states they visited; then ``round{k}.pt``,
@@ -29,6 +31,9 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from hybrid_drive._checks import require_int_at_least, require_positive
+
+#: Peak learning rate of a training that starts from trained weights (later rounds, ``init``).
+ROUND_LEARNING_RATE = 7e-4
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,8 @@ class LoopRecipe:
         Share of the frames rendered at a perturbed pose (base and loop sets).
     augment_fraction : float
         Share of the base set's frames that are recovery views by viewpoint transformation.
+    anchors : {"paint", "tangent"}
+        What the row anchors are trained on (:mod:`.row_anchor_cnn`).
     seed : int
         Seed of the data sets (the base set ``seed``, round k's ``seed + k``) and the training.
     """
@@ -68,6 +75,7 @@ class LoopRecipe:
     loop_controllers: tuple = ("driver", "lstm", "arbiter")
     perturb_fraction: float = 0.3
     augment_fraction: float = 0.1
+    anchors: str = "paint"
     seed: int = 21
 
     def __post_init__(self) -> None:
@@ -81,8 +89,9 @@ class LoopRecipe:
 
 
 def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
-                          progress: bool = True) -> dict:
-    """Run the recipe (module notes) in ``work`` and write ``out`` and its JSON.
+                          progress: bool = True, init: Path | None = None) -> dict:
+    """Run the recipe (module notes) in ``work`` and write ``out`` and its JSON; round 0
+    starts from ``init`` where given (at the later rounds' learning rate).
 
     Returns
     -------
@@ -109,8 +118,10 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
         base, GenerateSettings(frames=recipe.base_frames, seed=recipe.seed,
                                augment_fraction=recipe.augment_fraction,
                                perturb_fraction=recipe.perturb_fraction), progress))
-    train = PerceptionTrainSettings(arch="rows", epochs=recipe.base_epochs, batch_size=32,
-                                    learning_rate=2e-3, max_minutes=recipe.base_minutes,
+    train = PerceptionTrainSettings(arch="rows", anchors=recipe.anchors,
+                                    epochs=recipe.base_epochs, batch_size=32,
+                                    learning_rate=2e-3 if init is None else ROUND_LEARNING_RATE,
+                                    max_minutes=recipe.base_minutes,
                                     patience=recipe.base_epochs, seed=recipe.seed)
     weights = work / "round0.pt"
     sets = [base]
@@ -122,7 +133,7 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
                              progress=progress, init=init)
         return run
 
-    stage("round 0 training", weights.is_file(), trainer(sets, weights, train, None))
+    stage("round 0 training", weights.is_file(), trainer(sets, weights, train, init))
     for k in range(1, recipe.rounds + 1):
         loop = work / f"loop{k}"
         stage(f"round {k} loop data", (loop / "meta.json").is_file(),
@@ -134,13 +145,14 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
                                          loop_weights=str(previous)), progress))
         sets.append(loop)
         target = work / f"round{k}.pt"
-        later = replace(train, epochs=recipe.round_epochs, learning_rate=7e-4,
+        later = replace(train, epochs=recipe.round_epochs, learning_rate=ROUND_LEARNING_RATE,
                         max_minutes=recipe.round_minutes, patience=recipe.round_epochs)
         stage(f"round {k} training", target.is_file(),
               trainer(list(sets), target, later, weights))
         weights = target
     meta = json.loads(weights.with_suffix(".json").read_text())
     meta["recipe"] = asdict(recipe)
+    meta["recipe_init"] = str(init) if init is not None else None
     meta["stages"] = stages
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")

@@ -21,6 +21,17 @@ al., ECCV 2018):
   the most likely one (a local soft-argmax: sub-pixel, and a two-peaked distribution near a
   lane line gives one of its peaks, not the empty middle); its weight is the probability
   mass in that window (low where the network is unsure or sees nothing).
+- **Anchors on the paint, or on the tangent lines** (``Architecture.anchors``): eq. 2-6 want
+  the boundary lines at the car, and the labels are those tangent lines; in a curve the paint
+  bends away from them (8.5 px at the farthest anchor in a 250 m curve). ``"paint"`` (the
+  default of new weights) trains the anchors on the painted boundaries
+  (:meth:`RowAnchorNet.paint_targets`: the tangent labels bent by the road's curvature at the
+  car) and straightens them again before the fit with the navigation map's curvature, the same
+  curvature the controllers get (:meth:`RowAnchorNet.unbend`: each anchor to the ground
+  through the view's ground homography, y -> y - kappa x^2 / 2 in the vehicle frame, back to
+  the image). ``"tangent"`` (weights trained before) trains them on the tangent lines: the
+  network then reads a compromise turned into the curve, a heading bias of about
+  0.01-0.02 rad.
 - **Line fit** (eq. 2-6 need lines): both lines of a view pass through one vanishing point on
   the view's horizon row (parallel ground lines). A weighted least-squares fit of that point's
   column u and the two slopes a_k, c_k(r) = u + a_k (r - horizon), in closed form
@@ -38,13 +49,15 @@ al., ECCV 2018):
   it as a dropout). Black, white and noise images are trained as views without a lane.
 
 The forward pass returns the same (N, 7) as the paper's network (X [px], lane and obstacle
-logits), so the geometry, the filter, the evaluation and the ONNX export take either.
+logits), so the geometry, the filter, the evaluation and the ONNX export take either; a
+``"paint"`` network also takes the map's curvature at the car, (N,) [1/m, positive left].
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -74,6 +87,9 @@ OBSTACLE_WINDOW_ROWS = 3
 OBSTACLE_MIN_ROWS = 3.0
 #: Channels of the backbone's stages (1/2, 1/4, 1/8, fused).
 CHANNELS = (16, 32, 64, 48)
+#: Fixed-point steps of :meth:`RowAnchorNet.paint_targets` (the side views' rows move a
+#: little as the line bends; each step shrinks the row error by about the bend's share).
+_BEND_STEPS = 4
 
 
 def _conv_bn(c_in: int, c_out: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
@@ -150,6 +166,14 @@ class RowAnchorNet(nn.Module):
         self.register_buffer("obstacle_rows", torch.arange(first * CELL_PX, rows * CELL_PX,
                                                            dtype=torch.float32))
         self.register_buffer("column_coord", torch.linspace(-1.0, 1.0, cols))
+        if arch.anchors == "paint":  # derived from the architecture, not stored in the weights
+            if np.shape(arch.ground_to_image) != (3, 3, 3):
+                raise ValueError("a network with anchors on the paint needs the rig's ground "
+                                 "homographies (Architecture.for_rig)")
+            h = torch.tensor(arch.ground_to_image, dtype=torch.float64)
+            self.register_buffer("ground_to_image", h.float(), persistent=False)
+            self.register_buffer("image_to_ground", torch.linalg.inv(h).float(),
+                                 persistent=False)
 
     def heads(self, images: torch.Tensor, views: torch.Tensor) -> dict:
         """The raw heads of (N, 3, 120, 160) images in [0, 1]: ``lanes`` (N, 2, A, 161)
@@ -181,12 +205,53 @@ class RowAnchorNet(nn.Module):
         return {"lanes": lanes.float(), "obstacle": obstacle.float(),
                 "presence": presence.float()}
 
-    def decode(self, heads: dict, views: torch.Tensor) -> torch.Tensor:
-        """Heads -> (N, 7): X [px], lane logit, obstacle logit (module notes)."""
+    def unbend(self, column: torch.Tensor, views: torch.Tensor,
+               curvature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Painted-boundary points at the anchor rows -> the same points on the tangent lines.
+
+        Each anchor (``column`` (N, 2, A) [px] at :attr:`rows`) goes to the ground through its
+        view's homography, loses the curve's bend kappa x^2 / 2 at its forward distance x in
+        the vehicle frame (``curvature`` (N,) [1/m, positive left]) and comes back to the
+        image. Returns (columns, rows) (N, 2, A) [px]: points of straight image lines through
+        the view's vanishing point. Exact for a curve of constant curvature at small headings
+        (the bend of a line at heading psi is kappa x^2 / (2 cos^3 psi)).
+        """
+        rows = self.rows.expand_as(column)
+        x, y = _through(self.image_to_ground[views], column, rows)
+        return _through(self.ground_to_image[views], x, y - 0.5 * curvature[:, None, None] * x * x)
+
+    def paint_targets(self, x: torch.Tensor, curvature: torch.Tensor,
+                      views: torch.Tensor) -> torch.Tensor:
+        """The painted boundaries at the anchor rows (N, 2, A) [px] from labels X (N, 5) [px]
+        (the tangent lines at the car) and the road's curvature at the car (N,) [1/m]: the
+        inverse of :meth:`unbend`, by fixed-point steps on the tangent line's row."""
+        height = float(self.arch.height - 1)
+        top = torch.stack([x[:, 0], x[:, 2]], dim=1)[:, :, None]
+        bottom = torch.stack([x[:, 1], x[:, 3]], dim=1)[:, :, None]
+        rows = self.rows.expand(len(x), 2, -1)
+        bend = 0.5 * curvature[:, None, None]
+        query = rows
+        for _ in range(_BEND_STEPS):
+            gx, gy = _through(self.image_to_ground[views], top + (bottom - top) * query / height,
+                              query)
+            u, r = _through(self.ground_to_image[views], gx, gy + bend * gx * gx)
+            query = query + (rows - r)
+        return u
+
+    def decode(self, heads: dict, views: torch.Tensor,
+               curvature: torch.Tensor | None = None) -> torch.Tensor:
+        """Heads -> (N, 7): X [px], lane logit, obstacle logit (module notes); ``curvature``
+        (N,) [1/m] straightens a ``"paint"`` network's anchors (None: 0, a straight road)."""
         p = torch.softmax(heads["lanes"], dim=-1)[..., :COLUMN_BINS]  # (N, 2, A, B)
         column, weight = _local_expectation(p, self.columns, WINDOW_BINS)
         horizon = self.horizon[views]
-        t = (self.rows[None, :] - horizon[:, None])[:, None, :]       # (N, 1, A) rows below
+        if self.arch.anchors == "paint":
+            kappa = column.new_zeros(len(column)) if curvature is None else curvature.to(
+                column.dtype)
+            column, rows = self.unbend(column, views, kappa)
+            t = rows - horizon[:, None, None]                           # (N, 2, A)
+        else:
+            t = (self.rows[None, :] - horizon[:, None])[:, None, :]   # (N, 1, A) rows below
         u, slope = _fit_lines(column, weight, t)
         # one refit on the inliers: a confident anchor on the wrong line must not bend both
         inlier = weight * ((column - (u[:, None, None] + slope[:, :, None] * t)).abs()
@@ -206,8 +271,18 @@ class RowAnchorNet(nn.Module):
         return torch.cat([points, row[:, None], lane_logit[:, None],
                           heads["presence"][:, 1:2]], dim=1)
 
-    def forward(self, images: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
-        return self.decode(self.heads(images, views), views)
+    def forward(self, images: torch.Tensor, views: torch.Tensor,
+                curvature: torch.Tensor | None = None) -> torch.Tensor:
+        return self.decode(self.heads(images, views), views, curvature)
+
+
+def _through(h: torch.Tensor, u: torch.Tensor,
+             v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Points (u, v) (N, ...) through homographies ``h`` (N, 3, 3), one per item."""
+    shape = (-1,) + (1,) * (u.dim() - 1)  # not len(h): the ONNX graph keeps a dynamic batch
+    g = [h[:, i, j].reshape(shape) for i in range(3) for j in range(3)]
+    w = g[6] * u + g[7] * v + g[8]
+    return (g[0] * u + g[1] * v + g[2]) / w, (g[3] * u + g[4] * v + g[5]) / w
 
 
 def _fit_lines(column: torch.Tensor, weight: torch.Tensor,
@@ -253,17 +328,26 @@ def anchor_targets(x: torch.Tensor, lane: torch.Tensor, rows: torch.Tensor, widt
 
 
 def row_anchor_loss(net: RowAnchorNet, heads: dict, x: torch.Tensor, lane: torch.Tensor,
-                    obstacle: torch.Tensor, views: torch.Tensor, sigma_bins: float = 1.0,
+                    obstacle: torch.Tensor, views: torch.Tensor,
+                    curvature: torch.Tensor | None = None, sigma_bins: float = 1.0,
                     l1_weight: float = 0.2) -> torch.Tensor:
     """Training loss of a batch: cross-entropy of the anchors against Gaussian soft targets
     (``sigma_bins``; "absent" where a line leaves the image or the view has no lane) plus
     ``l1_weight`` x the L1 error of the expectation [bins] (UFLDv2's combination, integral
     regression's L1); the same for the obstacle's contact row (obstacles within
     :data:`OBSTACLE_MIN_ROWS` of the horizon count as none); binary cross-entropy of the
-    presence logits (the obstacle's only on views with a lane)."""
+    presence logits (the obstacle's only on views with a lane). A ``"paint"`` network's anchor
+    targets are the painted boundaries (:meth:`RowAnchorNet.paint_targets`, ``curvature``
+    (N,) [1/m] the road's at the car)."""
     width, height = net.arch.width, net.arch.height
     bin_px = width / COLUMN_BINS
     target, inside = anchor_targets(x, lane, net.rows, width, height)
+    if net.arch.anchors == "paint":  # the same lines, bent as the paint is
+        if curvature is None:
+            raise ValueError("anchors on the paint are trained with the road's curvature")
+        paint = net.paint_targets(torch.nan_to_num(x, nan=0.0), curvature, views)
+        inside = inside & torch.isfinite(paint) & (paint >= -0.5) & (paint <= width - 0.5)
+        target = torch.where(inside, paint, torch.zeros_like(paint))
     lanes = heads["lanes"]
     logp = torch.log_softmax(lanes, dim=-1)
     soft = torch.exp(-0.5 * ((net.columns - target[..., None]) / (sigma_bins * bin_px)) ** 2)

@@ -8,6 +8,9 @@ from dataclasses import dataclass
 
 #: The perception networks: the row-anchor network (default) and the paper's (sec. III-A).
 ARCHITECTURES = ("rows", "paper")
+#: What the row-anchor network's anchors are trained on: the painted boundaries (read with the
+#: navigation map's curvature) or the labels' tangent lines (models/row_anchor_cnn.py).
+ANCHOR_KINDS = ("paint", "tangent")
 #: Arithmetic of the perception network (auto: bfloat16 where the CPU has its kernels).
 PRECISIONS = ("auto", "fp32", "bf16")
 #: Plants the LSTM's training drives go round (``plant.model`` values): the kinematic bicycle,

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +62,7 @@ from .fitting import cosine_factor, fit
 from .perception_cnn import (Architecture, PerceptionError, bf16_kernels, bgr_to_input,
                              build_network, downsample, encode_targets, load_perception,
                              save_weights)
-from .settings import ARCHITECTURES, PRECISIONS
+from .settings import ANCHOR_KINDS, ARCHITECTURES, PRECISIONS
 
 
 #: Weight of the presence terms (their cross-entropy is about 100 times smaller than the
@@ -84,6 +84,10 @@ class PerceptionTrainSettings:
     ----------
     arch : {"rows", "paper"}
         The row-anchor network or the paper's regression network (module notes).
+    anchors : {"paint", "tangent"}
+        What the row-anchor network's anchors are trained on: the painted boundaries (needs
+        the data set's ``curvature`` column) or the labels' tangent lines
+        (:mod:`.row_anchor_cnn`); the paper's network ignores it.
     epochs, batch_size, patience : int
     learning_rate : float
         Peak Adam learning rate (cosine decay to 5 %, set before every batch, over the
@@ -116,6 +120,7 @@ class PerceptionTrainSettings:
     """
 
     arch: str = "rows"
+    anchors: str = "paint"
     epochs: int = 4
     batch_size: int = 16
     patience: int = 3
@@ -140,6 +145,8 @@ class PerceptionTrainSettings:
     def __post_init__(self) -> None:
         if self.arch not in ARCHITECTURES:
             raise ValueError(f"arch must be one of {ARCHITECTURES}, got {self.arch!r}")
+        if self.anchors not in ANCHOR_KINDS:
+            raise ValueError(f"anchors must be one of {ANCHOR_KINDS}, got {self.anchors!r}")
         require_int_at_least(self, ("epochs", "batch_size", "patience", "bottleneck"), 1)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
@@ -170,6 +177,8 @@ class ImageSet:
         (n,) view index.
     frames : numpy.ndarray
         (n,) frame index in the data set.
+    curvature : numpy.ndarray
+        (n,) the road's curvature at the car [1/m] (NaN where the data set has none).
     """
 
     images: np.ndarray
@@ -178,6 +187,7 @@ class ImageSet:
     obstacle: np.ndarray
     views: np.ndarray
     frames: np.ndarray
+    curvature: np.ndarray
 
     def __len__(self) -> int:
         return len(self.views)
@@ -194,7 +204,7 @@ class ImageSet:
         return ImageSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
 
 
-_FIELDS = ("images", "x", "lane", "obstacle", "views", "frames")
+_FIELDS = ("images", "x", "lane", "obstacle", "views", "frames", "curvature")
 
 
 def load_images(recording, frames: np.ndarray | None = None, progress: bool = True,
@@ -217,7 +227,11 @@ def load_images(recording, frames: np.ndarray | None = None, progress: bool = Tr
         xf, lf, of = recording.labels(f)
         x[3 * k:3 * k + 3], lane[3 * k:3 * k + 3], obstacle[3 * k:3 * k + 3] = xf, lf, of
     views = np.tile(np.arange(len(VIEWS)), len(frames))
-    return ImageSet(images, x, lane, obstacle, views, np.repeat(frames, len(VIEWS)))
+    table = recording.table
+    kappa = (np.asarray(table["curvature"], float)[frames] if "curvature" in table
+             else np.full(len(frames), np.nan))
+    return ImageSet(images, x, lane, obstacle, views, np.repeat(frames, len(VIEWS)),
+                    np.repeat(kappa, len(VIEWS)))
 
 
 def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: PerceptionTrainSettings,
@@ -336,7 +350,8 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
         round's aggregate; each set's drives are split into training and validation).
     init : Path, optional
         Weights of the same architecture to start from (a later DAgger round) instead of a
-        fresh initialisation.
+        fresh initialisation; a row-anchor network's anchors may have been trained on the
+        other targets (the layers are the same: tangent-line weights start a paint network).
 
     Raises
     ------
@@ -362,12 +377,20 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
     checkpoint = out.with_suffix(out.suffix + ".ckpt")
     torch.manual_seed(settings.seed)
     rig = recordings[0].rig
-    arch = Architecture.for_rig(rig, settings.shared, settings.bottleneck, kind=settings.arch)
+    anchors = settings.anchors if settings.arch == "rows" else "tangent"
+    if anchors == "paint":
+        for d, recording in zip(sources, recordings):
+            if "curvature" not in recording.table:
+                raise DatasetError(f"{d} has no 'curvature' column, which anchors on the paint "
+                                   f"are trained with (or train with anchors = 'tangent')")
+    arch = Architecture.for_rig(rig, settings.shared, settings.bottleneck, kind=settings.arch,
+                                anchors=anchors)
     stride = arch.input_stride
     start = None
     if init is not None:  # before the images load, so that a bad file fails at once
         start = load_perception(init, rig)
-        if start.arch != arch:
+        if start.arch.kind != arch.kind or replace(
+                start.arch, anchors=arch.anchors, ground_to_image=arch.ground_to_image) != arch:
             raise PerceptionError(f"--init {init} is a {start.arch.kind} network of another "
                                   f"architecture than the one trained here")
     parts_train, parts_val = [], []
@@ -381,7 +404,8 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
         parts_val.append(load_images(recording, val_frames, progress, stride))
     train, val = ImageSet.concatenate(parts_train), ImageSet.concatenate(parts_val)
     if start is not None:
-        net = start.trained_net
+        net = build_network(arch)  # this architecture's buffers, the start's layers
+        net.load_state_dict(start.trained_net.state_dict())
     else:
         net = build_network(arch)
         if arch.kind == "paper":
@@ -393,9 +417,10 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
     val_views = torch.from_numpy(val.views).long()
     val_x = torch.from_numpy(val.x).float()
     val_lane, val_obs = torch.from_numpy(val.lane), torch.from_numpy(val.obstacle)
+    val_kappa = torch.from_numpy(np.nan_to_num(val.curvature)).float()
     precision = resolve_precision(settings.precision)
 
-    def loss_of(images, views, x, lane, obstacle):
+    def loss_of(images, views, x, lane, obstacle, kappa):
         """The loss and the network's (N, 7) outputs (decoded on demand)."""
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
             raw = net.heads(images, views) if arch.kind == "rows" else \
@@ -403,9 +428,9 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
         if arch.kind == "rows":
             from .row_anchor_cnn import row_anchor_loss
 
-            loss = row_anchor_loss(net, raw, x, lane, obstacle, views)
-        else:
-            loss = perception_loss(raw, x, lane, obstacle, views, arch, settings)
+            loss = row_anchor_loss(net, raw, x, lane, obstacle, views, kappa)
+            return loss, lambda: net.decode(raw, views, kappa)
+        loss = perception_loss(raw, x, lane, obstacle, views, arch, settings)
         return loss, lambda: net.decode(raw, views)
 
     def train_step(indices: torch.Tensor, generator: torch.Generator) -> float:
@@ -418,7 +443,8 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
                                                     settings.blank_p, rng)
         views = torch.from_numpy(batch.views).long()
         loss, _ = loss_of(images, views, torch.from_numpy(x).float(), torch.from_numpy(lane),
-                          torch.from_numpy(obstacle))
+                          torch.from_numpy(obstacle),
+                          torch.from_numpy(np.nan_to_num(batch.curvature)).float())
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -430,7 +456,7 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
             for i in range(0, len(val), 64):
                 sl = slice(i, i + 64)
                 loss, decoded = loss_of(val_images[sl], val_views[sl], val_x[sl], val_lane[sl],
-                                        val_obs[sl])
+                                        val_obs[sl], val_kappa[sl])
                 losses.append(float(loss) * len(val_views[sl]))
                 outs.append(decoded().float().numpy())
         return {"val_loss": sum(losses) / len(val),

@@ -78,13 +78,28 @@ def test_a_set_key_beats_the_cnn_modes_own_filter_noise():
     assert set_.estimator.settings.pixel_sigma_px == 3.0
 
 
-def test_the_cnn_mode_turns_the_side_slip_state_off_unless_it_is_set():
-    from hybrid_drive.estimators.settings import LaneFilterSettings
+@pytest.mark.parametrize("anchors", ["tangent", "paint"])
+def test_a_network_on_the_tangent_lines_turns_the_side_slip_state_off_unless_it_is_set(
+        tmp_path, anchors):
+    """Anchors on the tangent lines read a curve's heading with a bias, which the side-slip
+    state would take up (runs.make_estimator): off for them, unless set; on for the paint."""
+    import torch
 
-    assert _built(perception="cnn", estimator="kf").estimator.settings.q_slip_rad == 0.0
-    assert _built(perception="noisy", estimator="kf").estimator.settings.q_slip_rad == \
-        LaneFilterSettings().q_slip_rad > 0
-    set_ = _built(perception="cnn", estimator="kf", **{"kf.q_slip_rad": 1e-3})
+    from hybrid_drive.camera import CameraRig
+    from hybrid_drive.estimators.settings import LaneFilterSettings
+    from hybrid_drive.models.perception_cnn import Architecture, build_network, save_weights
+
+    torch.manual_seed(0)
+    weights = tmp_path / f"{anchors}.pt"
+    save_weights(build_network(Architecture.for_rig(CameraRig(), kind="rows",
+                                                    anchors=anchors)), weights)
+    default = LaneFilterSettings().q_slip_rad
+    assert default > 0
+    own = _built(perception="cnn", estimator="kf", **{"cnn.weights": str(weights)})
+    assert own.estimator.settings.q_slip_rad == (0.0 if anchors == "tangent" else default)
+    assert _built(perception="noisy", estimator="kf").estimator.settings.q_slip_rad == default
+    set_ = _built(perception="cnn", estimator="kf", **{"kf.q_slip_rad": 1e-3,
+                                                       "cnn.weights": str(weights)})
     assert set_.estimator.settings.q_slip_rad == 1e-3
 
 

@@ -260,7 +260,8 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
     for f in tqdm(range(len(recording)), desc="evaluating", unit="frame", disable=not progress):
         images = recording.images(f)
         t0 = time.perf_counter()
-        out = model.outputs(images)
+        kappa = float(table["curvature"][f]) if "curvature" in table else 0.0
+        out = model.outputs(images, curvature=kappa)
         times.append(time.perf_counter() - t0)
         pred = outputs_to_percepts(out, model.arch)[0]
         x, lane, obstacle = recording.labels(f)

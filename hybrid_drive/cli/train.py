@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..models.settings import ARCHITECTURES, POLICY_PLANTS, POLICY_RUNS, PRECISIONS
+from ..models.settings import ANCHOR_KINDS, ARCHITECTURES, POLICY_PLANTS, POLICY_RUNS, PRECISIONS
 from ..sim.vehicle import VEHICLE_MODELS
 from ._common import InputError, Parser, build, non_negative_int, positive_int, require_suffix
 
@@ -28,7 +28,8 @@ def _cmd_train_perception(args) -> int:
     from ..models.perception_cnn import PerceptionError
     from ..models.train_perception import PerceptionTrainSettings, train_perception
 
-    settings = build(PerceptionTrainSettings, arch=args.arch, epochs=args.epochs,
+    settings = build(PerceptionTrainSettings, arch=args.arch, anchors=args.anchors,
+                     epochs=args.epochs,
                      max_minutes=args.max_minutes, shared=not args.per_view,
                      precision=args.precision, seed=args.seed)
     require_suffix(args.out, ".pt")
@@ -54,12 +55,13 @@ def _cmd_train_perception_loop(args) -> int:
     recipe = build(LoopRecipe, base_frames=args.base_frames, loop_frames=args.loop_frames,
                    rounds=args.rounds, base_epochs=args.base_epochs,
                    round_epochs=args.round_epochs, base_minutes=args.base_minutes,
-                   round_minutes=args.round_minutes, seed=args.seed)
+                   round_minutes=args.round_minutes, anchors=args.anchors, seed=args.seed)
     require_suffix(args.out, ".pt")
     if args.work.exists() and not args.work.is_dir():
         raise InputError(f"--work {args.work} exists and is not a folder")
     try:
-        meta = train_perception_loop(args.work, args.out, recipe, progress=not args.quiet)
+        meta = train_perception_loop(args.work, args.out, recipe, progress=not args.quiet,
+                                     init=args.init)
     except (DatasetError, PerceptionError) as exc:
         raise InputError(str(exc)) from None
     minutes = sum(s["seconds"] for s in meta["stages"]) / 60
@@ -122,6 +124,9 @@ def add_commands(sub) -> None:
     tc.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
     tc.add_argument("--arch", choices=ARCHITECTURES, default="rows",
                     help="the row-anchor network (default) or the paper's regression network")
+    tc.add_argument("--anchors", choices=ANCHOR_KINDS, default="paint",
+                    help="row anchors trained on the painted boundaries, read with the map's "
+                         "curvature (default), or on the labels' tangent lines")
     tc.add_argument("--init", type=Path, help="weights of the same network to start from")
     tc.add_argument("--epochs", type=positive_int, default=4, help="most epochs (default 4)")
     tc.add_argument("--max-minutes", type=float, default=27.0,
@@ -155,6 +160,10 @@ def add_commands(sub) -> None:
         default = getattr(recipe, flag.replace("-", "_"))
         tl.add_argument(f"--{flag}", type=kind, default=default,
                         help=f"{what} (default {default:g})")
+    tl.add_argument("--init", type=Path,
+                    help="row-anchor weights round 0 starts from (default: from scratch)")
+    tl.add_argument("--anchors", choices=ANCHOR_KINDS, default=recipe.anchors,
+                    help=f"what the row anchors are trained on (default {recipe.anchors})")
     tl.add_argument("--seed", type=non_negative_int, default=recipe.seed)
     tl.add_argument("--quiet", action="store_true", help="no progress bars")
     tl.set_defaults(func=_cmd_train_perception_loop)

@@ -433,7 +433,7 @@ class ClosedLoop:
         if self.images is not None and faults is None:
             pending = pipeline.observe(t, images=self.images, **reading)
         else:
-            seen = pipeline.perceive(self.images) if self.images is not None \
+            seen = pipeline.perceive(self.images, kappa) if self.images is not None \
                 else perception.perceive(scene)
             if isinstance(seen, LaneView):
                 if estimator is not None:

@@ -244,7 +244,7 @@ class _Oracle:
                                        10.0 if obstacle[v] else -10.0]])
                 self.answers[image.tobytes()] = out
 
-    def outputs(self, images):
+    def outputs(self, images, curvature=0.0):
         return np.stack([self.answers[im.tobytes()] for im in images])
 
 

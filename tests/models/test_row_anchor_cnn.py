@@ -61,6 +61,123 @@ def test_the_read_out_and_line_fit_recover_lines_through_the_vanishing_point(u, 
     assert out[5] > 0  # enough confident anchors on two lines through one point
 
 
+PAINT = Architecture.for_rig(CameraRig(), kind="rows", anchors="paint")
+
+
+def _curve_columns(camera, rows: np.ndarray, d: float, heading: float,
+                   kappa: float) -> np.ndarray:
+    """Columns [px] at ``rows`` of the ground curve y = d + tan(heading) x + kappa x^2 / 2
+    (vehicle frame), by the camera's own projection of densely sampled points."""
+    xs = np.linspace(1.0, 150.0, 30000)
+    u, r, z = camera.project(np.stack([xs, d + np.tan(heading) * xs + 0.5 * kappa * xs ** 2,
+                                       np.zeros_like(xs)], axis=-1))
+    ahead = z > 0
+    order = np.argsort(r[ahead])
+    return np.interp(rows, r[ahead][order], u[ahead][order])
+
+
+def _tangent_labels(camera, d_left: float, d_right: float, heading: float) -> np.ndarray:
+    """X of the straight ground lines y = d + tan(heading) x: their image lines' columns at
+    rows 0 and H - 1 (p_lt, p_lb, p_rt, p_rb; p_o NaN)."""
+    x = []
+    for d in (d_left, d_right):
+        xs = np.array([8.0, 40.0])
+        u, r, _ = camera.project(np.stack([xs, d + np.tan(heading) * xs, np.zeros(2)], -1))
+        slope = (u[1] - u[0]) / (r[1] - r[0])
+        x += [u[0] + slope * (0.0 - r[0]), u[0] + slope * (H - 1.0 - r[0])]
+    return np.array(x + [np.nan])
+
+
+@settings(max_examples=30, deadline=None)
+@given(view=st.integers(0, 2), d=st.floats(0.8, 2.6), heading=st.floats(-0.12, 0.12),
+       kappa=st.floats(-0.006, 0.006))
+def test_paint_targets_are_the_curved_boundaries_and_unbend_straightens_them(view, d, heading,
+                                                                              kappa):
+    """Anchors on the paint: from the tangent labels and the curvature, the targets are the
+    columns of the curved boundary at the anchor rows (the camera's own projection of the
+    ground curve), and :meth:`unbend` takes them back onto the tangent lines."""
+    net = build_network(PAINT)
+    camera = CameraRig().cameras[view]
+    x = torch.tensor(_tangent_labels(camera, d, -d, heading)[None], dtype=torch.float32)
+    views, k = torch.tensor([view]), torch.tensor([kappa])
+    paint = net.paint_targets(x, k, views)[0].numpy()
+    rows = net.rows.numpy()
+    for j, offset in enumerate((d, -d)):
+        assert paint[j] == pytest.approx(_curve_columns(camera, rows, offset, heading, kappa),
+                                         abs=0.02)
+    u, r = net.unbend(torch.from_numpy(paint)[None], views, k)
+    top, bottom = x[0, [0, 2]], x[0, [1, 3]]
+    on_line = top[:, None] + (bottom - top)[:, None] * r[0] / (H - 1.0)
+    assert torch.allclose(u[0], on_line, atol=0.02)
+
+
+def test_the_paint_read_out_gives_the_tangent_lines_of_a_curve_with_the_maps_curvature():
+    """Heads peaked on a 250 m curve's paint: with the map's curvature the read-out gives the
+    tangent lines at the car (eq. 2-6's X) to a fraction of a pixel; read as a straight road
+    the lines turn into the curve (the bias anchors on the tangent lines are trained into)."""
+    net = build_network(PAINT)
+    camera = CameraRig().middle
+    kappa = 1.0 / 250.0
+    x = _tangent_labels(camera, 1.75, -1.75, 0.02)
+    heads = _peaked_heads(net, x, 200.0)
+    paint = net.paint_targets(torch.tensor(x[None], dtype=torch.float32),
+                              torch.tensor([kappa]), torch.tensor([1]))
+    heads["lanes"][..., :COLUMN_BINS] = -0.5 * ((net.columns - paint[..., None]) / 1.5) ** 2
+    out = net.decode(heads, torch.tensor([1]), torch.tensor([kappa]))[0].numpy()
+    assert out[:4] == pytest.approx(x[:4], abs=0.3)
+    assert out[5] > 0
+    straight = net.decode(heads, torch.tensor([1]), torch.tensor([0.0]))[0].numpy()
+    assert np.max(np.abs(straight[[0, 2]] - x[[0, 2]])) > 5.0  # the far ends turn left
+    assert np.all(straight[[0, 2]] > x[[0, 2]]) or np.all(straight[[0, 2]] < x[[0, 2]])
+
+
+def test_a_paint_network_keeps_its_calibration_and_refuses_another_rig(tmp_path):
+    """The ground homographies travel in the weights' JSON; a rig whose cameras sit
+    elsewhere (same horizons) is refused; the ONNX graph takes the curvature as an input."""
+    import dataclasses
+
+    from hybrid_drive.camera import Camera, Extrinsics
+
+    torch.manual_seed(3)
+    path = tmp_path / "paint.pt"
+    save_weights(randomise_batch_norm(build_network(PAINT)), path)
+    model = load_perception(path, CameraRig())
+    assert model.arch == PAINT and model.uses_curvature
+    rig = CameraRig()
+    moved = dataclasses.replace(rig, middle=Camera(extrinsics=Extrinsics(height_m=1.6)))
+    with pytest.raises(PerceptionError, match="not this camera rig"):
+        load_perception(path, moved)
+    images = np.random.default_rng(0).integers(0, 256, (3, H, W, 3), dtype=np.uint8)
+    assert model.outputs(images, curvature=0.004).shape == (3, 7)
+
+
+def test_weights_on_the_tangent_lines_start_a_paint_network(tmp_path, unseen_frames):
+    """``--init`` of tangent-line weights trains a network on the paint from their layers (the
+    committed weights were made so); a paper network is refused as a start."""
+    from hybrid_drive.models.train_perception import PerceptionTrainSettings, train_perception
+
+    torch.manual_seed(4)
+    start = tmp_path / "tangent.pt"
+    save_weights(_random_net(4), start)
+    out = tmp_path / "paint.pt"
+    report = train_perception(unseen_frames, out, PerceptionTrainSettings(
+        epochs=1, max_minutes=0.05, batch_size=8), progress=False, init=start)
+    model = load_perception(out, CameraRig())
+    assert model.arch.anchors == "paint" and report["init"] == str(start)
+    def distance(a, b):
+        return sum(float((x.float() - y.float()).abs().sum()) for x, y in zip(
+            a.trained_net.state_dict().values(), b.trained_net.state_dict().values()))
+
+    began = load_perception(start)
+    other = PerceptionModel(_random_net(5))
+    assert 0 < distance(model, began) < 0.2 * distance(model, other)  # on from the start's
+    paper = tmp_path / "paper.pt"
+    save_weights(build_network(Architecture.for_rig(CameraRig())), paper)
+    with pytest.raises(PerceptionError, match="another architecture"):
+        train_perception(unseen_frames, tmp_path / "x.pt", PerceptionTrainSettings(
+            epochs=1, max_minutes=0.05), progress=False, init=paper)
+
+
 def test_a_view_with_no_confident_anchors_reports_no_lane():
     net = build_network(ARCH)
     h = ARCH.horizon_rows[1]
@@ -121,25 +238,28 @@ def test_saved_weights_load_back_and_other_networks_are_refused(tmp_path):
         load_perception(path)
 
 
-def test_a_tiny_training_lowers_the_loss(unseen_frames):
+@pytest.mark.parametrize("arch", [ARCH, PAINT], ids=["tangent", "paint"])
+def test_a_tiny_training_lowers_the_loss(unseen_frames, arch):
     from hybrid_drive.models.perception_cnn import bgr_to_input
     from hybrid_drive.models.train_perception import PerceptionTrainSettings, load_images
 
     data = load_images(open_dataset(unseen_frames), np.arange(4), progress=False, stride=2)
+    kappa = torch.from_numpy(np.nan_to_num(data.curvature)).float()
     torch.manual_seed(0)
-    net = build_network(ARCH).train()
+    net = build_network(arch).train()
     images, views = bgr_to_input(data.images), torch.from_numpy(data.views).long()
     x, lane = torch.from_numpy(data.x).float(), torch.from_numpy(data.lane)
     obstacle = torch.from_numpy(data.obstacle)
     optimiser = torch.optim.Adam(net.parameters(), lr=3e-3)
     losses = []
     for _ in range(25):
-        loss = row_anchor_loss(net, net.heads(images, views), x, lane, obstacle, views)
+        loss = row_anchor_loss(net, net.heads(images, views), x, lane, obstacle, views, kappa)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
         losses.append(float(loss.detach()))
-    assert PerceptionTrainSettings().arch == "rows"  # the default network
+    assert PerceptionTrainSettings().arch == "rows"  # the default network, on the paint
+    assert PerceptionTrainSettings().anchors == "paint"
     assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:3])
 
 
