@@ -107,11 +107,14 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
     work.mkdir(parents=True, exist_ok=True)
     stages = []
 
-    def stage(name: str, done: bool, action) -> None:
+    def stage(name: str, done: bool, action, weights: Path | None = None) -> None:
         t0 = time.perf_counter()
         if not done:
             action()
         stages.append({"stage": name, "seconds": time.perf_counter() - t0, "skipped": done})
+        if weights is not None:  # a training: the epochs it ran within its clock budget
+            history = json.loads(weights.with_suffix(".json").read_text()).get("history", [])
+            stages[-1]["epochs"] = len(history)
 
     base = work / "base"
     stage("base data", (base / "meta.json").is_file(), lambda: generate_dataset(
@@ -133,7 +136,7 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
                              progress=progress, init=init)
         return run
 
-    stage("round 0 training", weights.is_file(), trainer(sets, weights, train, init))
+    stage("round 0 training", weights.is_file(), trainer(sets, weights, train, init), weights)
     for k in range(1, recipe.rounds + 1):
         loop = work / f"loop{k}"
         stage(f"round {k} loop data", (loop / "meta.json").is_file(),
@@ -148,7 +151,7 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
         later = replace(train, epochs=recipe.round_epochs, learning_rate=ROUND_LEARNING_RATE,
                         max_minutes=recipe.round_minutes, patience=recipe.round_epochs)
         stage(f"round {k} training", target.is_file(),
-              trainer(list(sets), target, later, weights))
+              trainer(list(sets), target, later, weights), target)
         weights = target
     meta = json.loads(weights.with_suffix(".json").read_text())
     meta["recipe"] = asdict(recipe)

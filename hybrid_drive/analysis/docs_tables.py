@@ -290,7 +290,9 @@ def recipe_table(meta: dict) -> str:
         name = st["stage"]
         if name.endswith("training") and recipe:
             n = epochs[0] if name.startswith("round 0") else recipe.get("round_epochs")
-            name = f"{name} ({n} epochs)"
+            # the epochs are a most: the clock budget may end a round first
+            name = (f"{name} ({st['epochs']} of at most {n} epochs)" if "epochs" in st
+                    else f"{name} (at most {n} epochs)")
         lines.append(f"| {name}{' (skipped: resumed)' if st.get('skipped') else ''} | "
                      f"{st['seconds'] / 60:.1f} |")
     lines.append(f"| **all** | {sum(st['seconds'] for st in stages) / 60:.1f} |")

@@ -107,10 +107,11 @@ def test_the_recipe_and_sweep_bench_tables():
     meta = {"recipe": {"base_epochs": 14, "round_epochs": 4},
             "stages": [{"stage": "base data", "seconds": 120.0},
                        {"stage": "round 0 training", "seconds": 600.0},
-                       {"stage": "round 1 training", "seconds": 60.0, "skipped": True}]}
+                       {"stage": "round 1 training", "seconds": 60.0, "skipped": True,
+                        "epochs": 3}]}
     table = recipe_table(meta)
-    assert "| round 0 training (14 epochs) | 10.0 |" in table
-    assert "| round 1 training (4 epochs) (skipped: resumed) | 1.0 |" in table
+    assert "| round 0 training (at most 14 epochs) | 10.0 |" in table
+    assert "| round 1 training (3 of at most 4 epochs) (skipped: resumed) | 1.0 |" in table
     assert table.endswith("| **all** | 13.0 |")
     with pytest.raises(DocsError, match="no stages"):
         recipe_table({})
