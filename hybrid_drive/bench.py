@@ -434,8 +434,11 @@ def _perception_cnn(repeats: int) -> dict:
         export_onnx(model, path)
         session = onnx_session(path, threads=threads)
         feed = {"images": images.contiguous().numpy(), "views": views.numpy()}
-        onnx_batch = _median_s(lambda: session.run(None, feed), repeats)
         tick = {"views": np.arange(3)}
+        if model.uses_curvature:  # the graph's third input, the map's curvature
+            feed["curvature"] = np.zeros(batch, np.float32)
+            tick["curvature"] = np.zeros(3, np.float32)
+        onnx_batch = _median_s(lambda: session.run(None, feed), repeats)
 
         def onnx_tick():  # the same conversion from uint8 BGR as the PyTorch path
             tick["images"] = images_to_tensor(frame, arch).contiguous().numpy()
