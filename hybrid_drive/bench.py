@@ -433,11 +433,8 @@ def _perception_cnn(repeats: int) -> dict:
         path = Path(tmp) / "perception.onnx"
         export_onnx(model, path)
         session = onnx_session(path, threads=threads)
-        feed = {"images": images.contiguous().numpy(), "views": views.numpy()}
-        tick = {"views": np.arange(3)}
-        if model.uses_curvature:  # the graph's third input, the map's curvature
-            feed["curvature"] = np.zeros(batch, np.float32)
-            tick["curvature"] = np.zeros(3, np.float32)
+        feed = {k: a.contiguous().numpy() for k, a in model.inputs(images, views).items()}
+        tick = {k: a.numpy() for k, a in model.inputs(images[:3], torch.arange(3)).items()}
         onnx_batch = _median_s(lambda: session.run(None, feed), repeats)
 
         def onnx_tick():  # the same conversion from uint8 BGR as the PyTorch path

@@ -72,10 +72,10 @@ def export_onnx(model: PerceptionModel, out: Path, tolerance: float = 1e-4,
     net = model.net.eval()
     images = check_images(model, batch, seed)
     views = torch.arange(batch, dtype=torch.long) % len(VIEWS)
-    args, names = (images, views), ["images", "views"]
-    if model.uses_curvature:  # one curve and one straight frame in turn: the bend is exercised
-        kappa = torch.tensor([(0.004 if (k // len(VIEWS)) % 2 else 0.0) for k in range(batch)])
-        args, names = args + (kappa,), names + ["curvature"]
+    # one straight and one curved frame in turn, so that a paint network's bend is exercised
+    named = model.inputs(images, views, [0.004 if (k // len(VIEWS)) % 2 else 0.0
+                                         for k in range(batch)])
+    args, names = tuple(named.values()), list(named)
     tmp = out.with_name(f".{out.stem}.tmp.onnx")
     try:
         # The TorchScript exporter (dynamo=False) needs no onnxscript and handles this plain

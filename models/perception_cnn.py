@@ -453,6 +453,17 @@ class PerceptionModel:
         """Whether the reading takes the map's curvature (anchors on the paint)."""
         return self.arch.anchors == "paint"
 
+    def inputs(self, x: torch.Tensor, views: torch.Tensor, curvature=0.0) -> dict:
+        """The network's named inputs (the ONNX graph's names, in the forward's order):
+        ``images`` and ``views``, and for anchors on the paint ``curvature`` (N,) [1/m] from a
+        number or one per image (a non-finite one counts as 0)."""
+        named = {"images": x, "views": views}
+        if self.uses_curvature:
+            kappa = np.nan_to_num(np.broadcast_to(np.asarray(curvature, np.float32), len(x)),
+                                  nan=0.0, posinf=0.0, neginf=0.0)
+            named["curvature"] = torch.from_numpy(np.ascontiguousarray(kappa))
+        return named
+
     def outputs(self, images: np.ndarray, views: np.ndarray | None = None,
                 curvature=0.0) -> np.ndarray:
         """Raw outputs (N, 7) for BGR uint8 images (N, H, W, 3); views default to
@@ -462,18 +473,13 @@ class PerceptionModel:
         x = images_to_tensor(images, self.arch)
         v = (torch.as_tensor(np.asarray(views), dtype=torch.long) if views is not None
              else self._views.repeat(math.ceil(len(x) / len(VIEWS)))[:len(x)])
-        args = (x, v)
-        if self.uses_curvature:
-            kappa = np.nan_to_num(np.broadcast_to(np.asarray(curvature, np.float32), len(x)),
-                                  nan=0.0, posinf=0.0, neginf=0.0)
-            args = (x, v, torch.from_numpy(np.ascontiguousarray(kappa)))
+        named = self.inputs(x, v, curvature)
         if self.session is not None:
-            feed = dict(zip(("images", "views", "curvature"),
-                            (a.contiguous().numpy() for a in args)))
-            return self.session.run(None, feed)[0]
+            return self.session.run(None, {k: a.contiguous().numpy()
+                                           for k, a in named.items()})[0]
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
                                                     enabled=self.precision == "bf16"):
-            return self.net(*args).float().numpy()
+            return self.net(*named.values()).float().numpy()
 
     def perceive_images(self, images: np.ndarray, curvature: float = 0.0) -> Percept:
         """The percept of one tick's three images (3, H, W, 3), left, middle, right;
