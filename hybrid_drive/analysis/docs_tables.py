@@ -117,6 +117,7 @@ PERCEPTION_ROWS = (
     ("obstacle detection within 60 m", "obstacle_detection_near", "pct", ">= 97 %", ""),
     ("obstacles beside the car (0-10 m) detected", "beside", "pct", "", ""),
     ("false alarms (obstacle-free views)", "obstacle_false_alarm_rate", "pct", "<= 1 %", ""),
+    ("false alarms placed within 60 m", "obstacle_false_alarm_rate_near", "pct", "", ""),
     ("obstacle flag accuracy (all ranges)", "obstacle_accuracy", "pct", "", ""),
     ("median contact-row error [px]", "obstacle_error_px_median", "px", "<= 0.5", ""),
     ("median distance error (detections)", "obstacle_rel_error_median", "pct", "", ""),

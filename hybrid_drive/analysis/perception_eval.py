@@ -24,7 +24,8 @@ makes by a viewpoint transformation of a driven frame), over the labelled views 
   the contact row in pixels (the paper evaluates in pixels); their distributions as a
   histogram (the paper's figure "Distributions of the distance errors"). Also detection
   within ``DETECTION_RANGE_M`` (of the views that see their lane and an obstacle that near),
-  false alarms (the share of obstacle-free views that report one), and by range
+  false alarms (the share of obstacle-free views that report one; and of those that place it
+  within ``DETECTION_RANGE_M``, where Algorithm 1's safety distance can act on it), and by range
   (``RANGE_BINS_M``; its first bin holds the vehicles beside the car) the share detected and
   the relative range error beside what half a pixel of contact row allows there
   (Stein, Mano & Shashua 2003: dZ / Z = Z dy / (f H)).
@@ -150,6 +151,7 @@ class _Group:
         self.rel, self.abs_m, self.px = [], [], []
         self.near_hits = self.near_total = 0  # obstacles within DETECTION_RANGE_M
         self.false_alarms = self.clear_views = 0
+        self.near_false_alarms = 0             # ... of them placed within DETECTION_RANGE_M
         self.point_errors = []                 # px, bottom and look-ahead rows
         self.headings = []                     # (true, predicted) of the middle view [rad]
         self.ranges = []                       # (true range [m], relative error)
@@ -181,6 +183,8 @@ class _Group:
                                           else math.nan)
         out["obstacle_false_alarm_rate"] = (self.false_alarms / self.clear_views
                                             if self.clear_views else math.nan)
+        out["obstacle_false_alarm_rate_near"] = (self.near_false_alarms / self.clear_views
+                                                 if self.clear_views else math.nan)
         out["lane_point_error_px_median"] = (float(np.median(self.point_errors))
                                              if self.point_errors else math.nan)
         h = np.array(self.headings) if self.headings else np.zeros((0, 2))
@@ -315,11 +319,15 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                 measured = bool(pred.obstacle[v]) and bool(obstacle[v])
                 o_true = obstacle_depth(cam, x[v, 4]) if obstacle[v] else math.inf
                 near = bool(obstacle[v]) and o_true <= DETECTION_RANGE_M
+                false_alarm = not obstacle[v] and bool(pred.obstacle[v])
+                near_false_alarm = false_alarm and obstacle_depth(
+                    cam, pred.x[v, 4]) <= DETECTION_RANGE_M
                 for g in rows:
                     g.near_total += int(near)
                     g.near_hits += int(near and bool(pred.obstacle[v]))
                     g.clear_views += int(not obstacle[v])
-                    g.false_alarms += int(not obstacle[v] and bool(pred.obstacle[v]))
+                    g.false_alarms += int(false_alarm)
+                    g.near_false_alarms += int(near_false_alarm)
                 if obstacle[v]:
                     rows[0].sightings.append((o_true, float(bool(pred.obstacle[v]))))
                 if measured:
@@ -383,11 +391,11 @@ def markdown_tables(report: dict) -> str:
                  [f"boundary_{m}_{t}" for t in thr for m in ("precision", "recall")],
                  [f"{m} at {t}" for t in thr for m in ("precision", "recall")]),
                 ("Obstacles", ["obstacle_accuracy", "obstacle_detection_near",
-                               "obstacle_false_alarm_rate", "obstacle_rel_error_median",
-                               "obstacle_rel_error_p90"],
+                               "obstacle_false_alarm_rate", "obstacle_false_alarm_rate_near",
+                               "obstacle_rel_error_median", "obstacle_rel_error_p90"],
                  ["detection accuracy [%]", f"detected within {DETECTION_RANGE_M:g} m [%]",
-                  "false alarms [%]", "median distance error [%]",
-                  "90th pct distance error [%]"])]
+                  "false alarms [%]", f"false alarms within {DETECTION_RANGE_M:g} m [%]",
+                  "median distance error [%]", "90th pct distance error [%]"])]
     for title, keys, names in sections:
         lines += [f"**{title}**", "", "| rows | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]

@@ -229,9 +229,11 @@ def test_exact_labels_reach_the_masks_on_a_straight_road():
 
 class _Oracle:
     """A 'network' that answers every image with its exact labels (looked up by content),
-    the top points of the frames in ``top_shift`` (frame -> px) moved to the right."""
+    the top points of the frames in ``top_shift`` (frame -> px) moved to the right, and an
+    obstacle invented in every obstacle-free view of the frames in ``phantom`` (frame -> its
+    range [m])."""
 
-    def __init__(self, recording, top_shift=None):
+    def __init__(self, recording, top_shift=None, phantom=None):
         self.arch = Architecture.for_rig(recording.rig)
         self.answers = {}
         for f in range(len(recording)):
@@ -239,9 +241,13 @@ class _Oracle:
             x = x.copy()
             x[:, [0, 2]] += (top_shift or {}).get(f, 0.0)
             for v, image in enumerate(recording.images(f)):
+                seen = obstacle[v]
+                if f in (phantom or {}) and not obstacle[v]:
+                    x[v, 4] = ground_row(recording.rig.cameras[v], phantom[f])
+                    seen = True
                 out = np.concatenate([np.nan_to_num(x[v], nan=0.0),
                                       [10.0 if lane[v] else -10.0,
-                                       10.0 if obstacle[v] else -10.0]])
+                                       10.0 if seen else -10.0]])
                 self.answers[image.tobytes()] = out
 
     def outputs(self, images, curvature=0.0):
@@ -267,6 +273,24 @@ def test_evaluation_of_perfect_answers(unseen_frames):
         assert sum(r["boundaries_true"] for r in report[group].values()) == overall[
             "boundaries_true"]
     assert all(r["heading_bias_rad_median"] == 0.0 for r in report["by_road"].values())
+
+
+def test_false_alarms_are_counted_and_split_by_the_range_they_are_placed_at(unseen_frames):
+    recording = open_dataset(unseen_frames)
+    phantom = {f: (30.0 if f % 2 else 150.0) for f in range(len(recording)) if f % 3}
+    report, _ = evaluate_perception(recording, _Oracle(recording, phantom=phantom),
+                                    progress=False, samples_per_class=0)
+    clear = near = far = 0
+    for f in range(len(recording)):
+        _, lane, obstacle = recording.labels(f)
+        free = int(np.sum(lane & ~obstacle))
+        clear += free
+        near += free * (phantom.get(f) == 30.0)
+        far += free * (phantom.get(f) == 150.0)
+    overall = report["overall"]
+    assert near > 0 and far > 0
+    assert overall["obstacle_false_alarm_rate"] == pytest.approx((near + far) / clear)
+    assert overall["obstacle_false_alarm_rate_near"] == pytest.approx(near / clear)
 
 
 def test_the_evaluation_finds_a_heading_bias_that_only_the_curves_have(unseen_frames):
