@@ -26,13 +26,17 @@ Kinds (where they act):
                        failure the arbiter's fallback monitor is there for
 ``actuator-lag``       vehicle: steering time constant ``factor`` times the modelled one
                        (default 4: 0.4 s against the controllers' 0.1 s), whole run
+``map-curvature``      navigation map: the road's curvature at the car and in the preview
+                       ahead, as the map gives it to the network's read-out, the lane filter
+                       and the controllers, off by ``kappa`` [1/m] (default 0.004: a 250 m
+                       curve where the road runs straight): a wrong or outdated map
 =====================  ==========================================================================
 
 Keys: ``start`` [s] (default: drawn uniformly from 5-25 s with the run's seed, so a grid over
 seeds hits every phase of a scenario), ``duration`` [s] (default 2; ``actuator-lag`` always the
 whole run), ``views`` (``left``, ``middle``, ``right`` joined by ``+``, or ``all``; default all).
 Policy and NMPC faults act inside the ``arbiter`` controllers only (they need both controllers);
-perception faults and the actuator lag act on every controller.
+perception faults, the map's curvature and the actuator lag act on every controller.
 """
 
 from __future__ import annotations
@@ -46,10 +50,11 @@ from .camera import VIEWS
 
 PERCEPTION_KINDS = ("dropout", "frozen", "nan", "wrong", "latency")
 POLICY_KINDS = ("policy-saturated", "policy-oscillating", "policy-wrong-sign")
-KINDS = PERCEPTION_KINDS + POLICY_KINDS + ("nmpc-fail", "nmpc-drift", "actuator-lag")
+KINDS = PERCEPTION_KINDS + POLICY_KINDS + ("nmpc-fail", "nmpc-drift", "actuator-lag",
+                                          "map-curvature")
 #: The kinds that act inside the arbiter (they need the learned policy and the NMPC).
 ARBITER_KINDS = POLICY_KINDS + ("nmpc-fail", "nmpc-drift")
-_KEYS = {"start", "duration", "views", "delay", "amplitude", "hz", "factor", "bias"}
+_KEYS = {"start", "duration", "views", "delay", "amplitude", "hz", "factor", "bias", "kappa"}
 #: Window the start of a fault is drawn from when the spec gives none [s].
 START_WINDOW_S = (5.0, 25.0)
 
@@ -88,9 +93,10 @@ class Fault:
         [s]
     views : tuple of int
         Camera indices (0 left, 1 middle, 2 right).
-    delay_s, amplitude_rad, hz, factor, bias_rad : float
+    delay_s, amplitude_rad, hz, factor, bias_rad, kappa_per_m : float
         ``latency``'s delay [s], ``policy-oscillating``'s amplitude [rad] and frequency [Hz],
-        ``actuator-lag``'s factor on the steering time constant, ``nmpc-drift``'s bias [rad].
+        ``actuator-lag``'s factor on the steering time constant, ``nmpc-drift``'s bias [rad],
+        ``map-curvature``'s error of the map's curvature [1/m].
     """
 
     kind: str
@@ -102,6 +108,7 @@ class Fault:
     hz: float = 2.0
     factor: float = 4.0
     bias_rad: float = 0.03
+    kappa_per_m: float = 0.004
 
     def active(self, t: float) -> bool:
         """The fault acts at time ``t`` [s]."""
@@ -164,6 +171,8 @@ def parse_faults(spec: str) -> tuple[Fault, ...]:
                 values["hz"] = _number(value, key, where, 0.01, 10.0)
             elif key == "bias":
                 values["bias_rad"] = _number(value, key, where, -0.6, 0.6)
+            elif key == "kappa":
+                values["kappa_per_m"] = _number(value, key, where, -0.05, 0.05)
             else:
                 values["factor"] = _number(value, key, where, 1.0, 50.0)
         faults.append(Fault(kind, **values))
@@ -273,6 +282,14 @@ class FaultPlan:
     def mpc_bias(self, t: float) -> float:
         """What ``nmpc-drift`` adds to the NMPC's command at ``t`` [rad] (its solves succeed)."""
         return sum(f.bias_rad for f in self._active("nmpc-drift", t))
+
+    def map_curvature(self, t: float, curvature: float, ahead: tuple) -> tuple[float, tuple]:
+        """The road's curvature at the car [1/m] and its preview ahead (a tuple) [1/m] as
+        the map gives them at ``t`` under ``map-curvature``."""
+        error = sum(f.kappa_per_m for f in self._active("map-curvature", t))
+        if not error:
+            return curvature, ahead
+        return curvature + error, tuple(k + error for k in ahead)
 
     def active_kinds(self, t: float) -> list[str]:
         """The kinds acting at ``t`` (for the log)."""

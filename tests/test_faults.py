@@ -30,7 +30,7 @@ def test_specs_parse_with_their_keys_and_defaults():
     ("", "at least one"), ("smoke", "unknown fault 'smoke'"),
     ("dropout:views=back", "views"), ("dropout:start=-1", "start"),
     ("dropout:colour=red", "colour"), ("latency:delay=abc", "delay must be a number"),
-    ("actuator-lag:factor=0.5", "factor"),
+    ("actuator-lag:factor=0.5", "factor"), ("map-curvature:kappa=0.2", "kappa"),
 ])
 def test_bad_specs_name_the_problem(spec, match):
     with pytest.raises(FaultSpecError, match=match):
@@ -91,3 +91,40 @@ def test_policy_and_vehicle_faults():
     plan = FaultPlan.parse("nmpc-fail:start=5,duration=1")
     plan.reset(0)
     assert plan.mpc_fails(5.5) and not plan.mpc_fails(6.5)
+
+
+def test_a_wrong_map_curvature_acts_in_its_window_on_the_car_and_the_preview():
+    plan = FaultPlan.parse("map-curvature:start=1,duration=1,kappa=-0.002")
+    plan.reset(0)
+    assert plan.map_curvature(0.5, 0.001, (0.001, 0.0)) == (0.001, (0.001, 0.0))
+    kappa, ahead = plan.map_curvature(1.5, 0.001, (0.001, 0.0))
+    assert kappa == pytest.approx(-0.001) and ahead == pytest.approx((-0.001, -0.002))
+
+
+def test_a_map_that_claims_a_curve_on_a_straight_road_turns_the_car_towards_it():
+    """On exact camera labels only the controllers read the map's curvature: the driver
+    model's far point then bends into a 250 m curve the road does not have, and the car
+    drifts towards the curve's inside (left, kappa > 0) while the fault lasts, and back
+    after it; the true curvature in the log stays the road's."""
+    from hybrid_drive.analysis.metrics import run_metrics
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext, make_controller
+    from hybrid_drive.sim import BUILTIN_SCENARIOS, simulate
+    from hybrid_drive.sim.perception import TruthPerception
+
+    def run(spec):
+        scenario = BUILTIN_SCENARIOS["lane-keep-straight"]
+        controller = make_controller("driver", ControllerContext(config=RunConfig()))
+        return simulate(scenario, controller, seed=0, perception=TruthPerception(),
+                        faults=FaultPlan.parse(spec) if spec else None)
+
+    clean = run(None).log
+    result = run("map-curvature:start=5,duration=10,kappa=0.004")
+    faulty = result.log
+    during = (faulty["t"] > 8.0) & (faulty["t"] < 15.0)
+    late = faulty["t"] > 35.0
+    drift = faulty["d"] - clean["d"][:len(faulty["d"])]
+    assert np.median(drift[during]) > 0.2
+    assert np.abs(drift[late]).max() < 0.1
+    assert np.all(faulty["curvature_true"] == clean["curvature_true"][:len(faulty["t"])])
+    assert run_metrics(result)["lane_departures"] == 0

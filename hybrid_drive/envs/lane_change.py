@@ -122,8 +122,8 @@ class LaneChangeEnv(gym.Env):
     estimator : str or None
         ``kf``, ``none`` or None (the perception mode's default).
     faults : str
-        A ``--faults`` spec of perception faults and ``actuator-lag`` (the policy and NMPC
-        faults act inside the arbiter).
+        A ``--faults`` spec of perception faults, ``map-curvature`` and ``actuator-lag`` (the
+        policy and NMPC faults act inside the arbiter).
     config : RunConfig or dict, optional
         The run's settings, or ``{"section.key": value}`` on top of the defaults.
     reward : RewardWeights or dict, optional

@@ -425,15 +425,17 @@ class ClosedLoop:
             self._vehicles, self._n_revealed = obstacle_vehicles(self.obstacles, road), revealed
         scene = Scene(road, st[X], st[Y], st[YAW], s, d, heading, self._hint, self._vehicles)
         g_navi = self._nav.command(t, s)
+        map_kappa, ahead = (faults.map_curvature(t, kappa, ahead) if faults is not None
+                            else (kappa, ahead))
         reading = dict(speed=st[SPEED], yaw_rate=st[YAW_RATE], steer=st[STEER], nav=g_navi,
-                       curvature=kappa, curvature_ahead=ahead,
+                       curvature=map_kappa, curvature_ahead=ahead,
                        desired_speed=self.scenario.desired_speed_mps)
         self.scene = scene
         self.images = perception.render(scene) if perception.renders else None
         if self.images is not None and faults is None:
             pending = pipeline.observe(t, images=self.images, **reading)
         else:
-            seen = pipeline.perceive(self.images, kappa) if self.images is not None \
+            seen = pipeline.perceive(self.images, map_kappa) if self.images is not None \
                 else perception.perceive(scene)
             if isinstance(seen, LaneView):
                 if estimator is not None:
