@@ -28,7 +28,10 @@ makes by a viewpoint transformation of a driven frame), over the labelled views 
   within ``DETECTION_RANGE_M``, where Algorithm 1's safety distance can act on it), and by range
   (``RANGE_BINS_M``; its first bin holds the vehicles beside the car) the share detected and
   the relative range error beside what half a pixel of contact row allows there
-  (Stein, Mano & Shashua 2003: dZ / Z = Z dy / (f H)).
+  (Stein, Mano & Shashua 2003: dZ / Z = Z dy / (f H)). The operating points give detection
+  within ``DETECTION_RANGE_M`` and both false-alarm shares had the obstacle logit been
+  thresholded at each of :data:`OPERATING_LOGITS` instead of 0: whether another threshold
+  would meet both targets, or the head itself has to separate them better.
 - **Lane points**: the error of the predicted boundary lines [px] at the bottom row and at the
   look-ahead row (where the boundary criterion measures them; rows 0 of X lie above the
   horizon, extrapolations that eq. 2-6 only use through the line), and the **heading read**:
@@ -67,6 +70,8 @@ DETECTION_RANGE_M = 60.0
 RANGE_BINS_M = (0.0, 10.0, 20.0, 40.0, 60.0, 100.0, 250.0)
 #: Frames on a road of a smaller radius count as in a curve (``by_road``) [m].
 CURVE_RADIUS_M = 1000.0
+#: Thresholds on the obstacle logit of the operating-point table (0: the network's own).
+OPERATING_LOGITS = (-2.0, -1.0, 0.0, 1.0, 2.0, 3.0)
 
 
 def road_class(curvature: float) -> str:
@@ -254,6 +259,7 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
     table = recording.table
     times, samples = [], []
     errors_by_class = defaultdict(list)
+    scores = []  # (obstacle logit, lane reported, placed within range, near, clear) per view
     classes = table.get("scene_class", np.array(["all"] * len(recording)))
     augmented = table.get("augmented", np.zeros(len(recording), dtype=bool))
     chosen = set()
@@ -330,6 +336,9 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                     g.near_false_alarms += int(near_false_alarm)
                 if obstacle[v]:
                     rows[0].sightings.append((o_true, float(bool(pred.obstacle[v]))))
+                scores.append((float(out[v, 6]), bool(pred.lane[v]),
+                               obstacle_depth(cam, float(out[v, 4])) <= DETECTION_RANGE_M,
+                               near, not obstacle[v]))
                 if measured:
                     o_pred = obstacle_depth(cam, pred.x[v, 4])
                     rel = abs(o_pred - o_true) / o_true if math.isfinite(o_pred) else math.inf
@@ -360,7 +369,39 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
     report["errors"] = {k: [float(e) for e in v] for k, v in errors_by_class.items()}
     report["range_errors"] = groups[("overall", "all")].range_table(
         cams[1].intrinsics.f, cams[1].extrinsics.height_m)
+    report["obstacle_operating_points"] = operating_points(scores)
     return report, samples
+
+
+def operating_points(scores: list, logits: tuple = OPERATING_LOGITS) -> list[dict]:
+    """Detection within range and false alarms at each threshold of the obstacle logit.
+
+    Parameters
+    ----------
+    scores : list of (float, bool, bool, bool, bool)
+        Per view that sees its lane: the obstacle logit, the lane reported, the contact row
+        placed within :data:`DETECTION_RANGE_M`, a true obstacle that near, no true obstacle.
+
+    Returns
+    -------
+    list of dict
+        ``logit``, ``detection_near``, ``false_alarm_rate``, ``false_alarm_rate_near`` (shares;
+        NaN where no view counts).
+    """
+    a = np.array(scores, dtype=float).reshape(-1, 5)
+    logit, lane, placed_near = a[:, 0], a[:, 1] > 0, a[:, 2] > 0
+    near, clear = a[:, 3] > 0, a[:, 4] > 0
+
+    def share(hit, among):
+        return float(hit[among].mean()) if among.any() else math.nan
+
+    rows = []
+    for thr in logits:
+        reported = lane & (logit > thr)
+        rows.append({"logit": thr, "detection_near": share(reported, near),
+                     "false_alarm_rate": share(reported, clear),
+                     "false_alarm_rate_near": share(reported & placed_near, clear)})
+    return rows
 
 
 def point_errors(pred: np.ndarray, truth: np.ndarray, top_row: float,
@@ -436,6 +477,14 @@ def markdown_tables(report: dict) -> str:
                          f"{pct(r['detection_rate'])} | {r['detections']} | "
                          f"{pct(r['rel_error_median'])} | "
                          f"{pct(r['half_pixel_floor_at_middle'])} |")
+    if report.get("obstacle_operating_points"):
+        lines += ["", "**Obstacle operating points** (the obstacle logit thresholded at each "
+                  "value; 0 is the network's own)", "",
+                  f"| threshold | detected within {DETECTION_RANGE_M:g} m [%] | false alarms [%] "
+                  f"| false alarms within {DETECTION_RANGE_M:g} m [%] |", "|---|---|---|---|"]
+        for r in report["obstacle_operating_points"]:
+            lines.append(f"| {r['logit']:+g} | {pct(r['detection_near'])} | "
+                         f"{pct(r['false_alarm_rate'])} | {pct(r['false_alarm_rate_near'])} |")
     return "\n".join(lines) + "\n"
 
 

@@ -291,6 +291,25 @@ def test_false_alarms_are_counted_and_split_by_the_range_they_are_placed_at(unse
     assert near > 0 and far > 0
     assert overall["obstacle_false_alarm_rate"] == pytest.approx((near + far) / clear)
     assert overall["obstacle_false_alarm_rate_near"] == pytest.approx(near / clear)
+    # the oracle's logits are +-10: every threshold of the table gives the same shares
+    for point in report["obstacle_operating_points"]:
+        assert point["false_alarm_rate"] == pytest.approx((near + far) / clear)
+        assert point["false_alarm_rate_near"] == pytest.approx(near / clear)
+
+
+def test_operating_points_trade_detections_for_false_alarms():
+    from hybrid_drive.analysis.perception_eval import operating_points
+
+    # (logit, lane reported, placed within range, true obstacle near, no true obstacle)
+    scores = [(2.5, True, True, True, False), (0.5, True, True, True, False),
+              (-1.5, True, False, True, False), (1.5, False, True, True, False),
+              (0.5, True, True, False, True), (1.5, True, False, False, True),
+              (-3.0, True, True, False, True), (2.5, True, True, False, False)]
+    points = {p["logit"]: p for p in operating_points(scores, (-2.0, 0.0, 2.0))}
+    assert [points[t]["detection_near"] for t in (-2.0, 0.0, 2.0)] == [0.75, 0.5, 0.25]
+    assert points[-2.0]["false_alarm_rate"] == pytest.approx(2 / 3)
+    assert points[0.0]["false_alarm_rate_near"] == pytest.approx(1 / 3)
+    assert points[2.0]["false_alarm_rate"] == 0.0
 
 
 def test_the_evaluation_finds_a_heading_bias_that_only_the_curves_have(unseen_frames):
