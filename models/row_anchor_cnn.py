@@ -330,15 +330,16 @@ def anchor_targets(x: torch.Tensor, lane: torch.Tensor, rows: torch.Tensor, widt
 def row_anchor_loss(net: RowAnchorNet, heads: dict, x: torch.Tensor, lane: torch.Tensor,
                     obstacle: torch.Tensor, views: torch.Tensor,
                     curvature: torch.Tensor | None = None, sigma_bins: float = 1.0,
-                    l1_weight: float = 0.2) -> torch.Tensor:
+                    l1_weight: float = 0.2, obstacle_weight: float = 1.0) -> torch.Tensor:
     """Training loss of a batch: cross-entropy of the anchors against Gaussian soft targets
     (``sigma_bins``; "absent" where a line leaves the image or the view has no lane) plus
     ``l1_weight`` x the L1 error of the expectation [bins] (UFLDv2's combination, integral
     regression's L1); the same for the obstacle's contact row (obstacles within
     :data:`OBSTACLE_MIN_ROWS` of the horizon count as none); binary cross-entropy of the
-    presence logits (the obstacle's only on views with a lane). A ``"paint"`` network's anchor
-    targets are the painted boundaries (:meth:`RowAnchorNet.paint_targets`, ``curvature``
-    (N,) [1/m] the road's at the car)."""
+    presence logits (the obstacle's only on views with a lane), the obstacle's two terms
+    weighted by ``obstacle_weight``. A ``"paint"`` network's anchor targets are the painted
+    boundaries (:meth:`RowAnchorNet.paint_targets`, ``curvature`` (N,) [1/m] the road's at the
+    car)."""
     width, height = net.arch.width, net.arch.height
     bin_px = width / COLUMN_BINS
     target, inside = anchor_targets(x, lane, net.rows, width, height)
@@ -376,4 +377,4 @@ def row_anchor_loss(net: RowAnchorNet, heads: dict, x: torch.Tensor, lane: torch
     obs_bce = (F.binary_cross_entropy_with_logits(heads["presence"][:, 1], has_obs,
                                                   reduction="none") * lane_f).sum() / (
         lane_f.sum().clamp(min=1.0))
-    return ce + l1_weight * l1 + o_loss + presence + obs_bce
+    return ce + l1_weight * l1 + presence + obstacle_weight * (o_loss + obs_bce)

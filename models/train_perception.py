@@ -114,6 +114,9 @@ class PerceptionTrainSettings:
         network).
     lane_scale_px, obstacle_scale : float
         Error units of the loss: pixels of a lane point, relative obstacle distance.
+    obstacle_weight : float
+        Weight of the obstacle's terms (contact row and presence) in the row-anchor
+        network's loss, the lanes' being 1.
     precision : str
         ``"auto"``, ``"bf16"`` or ``"fp32"`` of the forward pass (module notes).
     seed : int
@@ -139,6 +142,7 @@ class PerceptionTrainSettings:
     blank_p: float = 0.03
     lane_scale_px: float = 2.0
     obstacle_scale: float = 0.03
+    obstacle_weight: float = 1.0
     precision: str = "auto"
     seed: int = 0
 
@@ -152,7 +156,7 @@ class PerceptionTrainSettings:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         require_int_at_least(self, ("seed",), 0)
         require_positive(self, ("learning_rate", "max_minutes", "lane_scale_px",
-                                "obstacle_scale"), "")
+                                "obstacle_scale", "obstacle_weight"), "")
         require_non_negative(self, ("viewpoint_lateral_m", "viewpoint_yaw_rad", "brightness",
                                     "contrast", "colour", "noise_grey"), "")
         for name in ("validation_fraction", "viewpoint_p", "blank_p"):
@@ -428,7 +432,8 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
         if arch.kind == "rows":
             from .row_anchor_cnn import row_anchor_loss
 
-            loss = row_anchor_loss(net, raw, x, lane, obstacle, views, kappa)
+            loss = row_anchor_loss(net, raw, x, lane, obstacle, views, kappa,
+                                   obstacle_weight=settings.obstacle_weight)
             return loss, lambda: net.decode(raw, views, kappa)
         loss = perception_loss(raw, x, lane, obstacle, views, arch, settings)
         return loss, lambda: net.decode(raw, views)

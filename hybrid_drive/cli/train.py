@@ -31,7 +31,8 @@ def _cmd_train_perception(args) -> int:
     settings = build(PerceptionTrainSettings, arch=args.arch, anchors=args.anchors,
                      epochs=args.epochs,
                      max_minutes=args.max_minutes, shared=not args.per_view,
-                     precision=args.precision, seed=args.seed)
+                     obstacle_weight=args.obstacle_weight, precision=args.precision,
+                     seed=args.seed)
     require_suffix(args.out, ".pt")
     try:
         report = train_perception(args.data, args.out, settings, resume=args.resume,
@@ -131,6 +132,9 @@ def add_commands(sub) -> None:
     tc.add_argument("--epochs", type=positive_int, default=4, help="most epochs (default 4)")
     tc.add_argument("--max-minutes", type=float, default=27.0,
                     help="wall-clock budget of the training loop (default 27)")
+    tc.add_argument("--obstacle-weight", type=float, default=1.0,
+                    help="weight of the obstacle's loss terms, the lanes' being 1 (row-anchor "
+                         "network; default 1)")
     tc.add_argument("--per-view", action="store_true",
                     help="one network per camera instead of one shared network")
     tc.add_argument("--precision", choices=PRECISIONS, default="auto",

@@ -258,6 +258,12 @@ def test_a_tiny_training_lowers_the_loss(unseen_frames, arch):
         loss.backward()
         optimiser.step()
         losses.append(float(loss.detach()))
+    # the obstacle's terms scale with their weight, the lanes' stay
+    heads = net.heads(images, views)
+    total = {w: float(row_anchor_loss(net, heads, x, lane, obstacle, views, kappa,
+                                      obstacle_weight=w)) for w in (0.0, 1.0, 3.0)}
+    assert total[1.0] > total[0.0]
+    assert total[3.0] == pytest.approx(total[0.0] + 3 * (total[1.0] - total[0.0]), rel=1e-5)
     assert PerceptionTrainSettings().arch == "rows"  # the default network, on the paint
     assert PerceptionTrainSettings().anchors == "paint"
     assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:3])
@@ -369,7 +375,9 @@ def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen_frames):
             (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
               "--loop-controllers", "pilot"], "unknown loop controller"),
             (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
-              "--perturb-fraction", "2"], "perturb_fraction")):
+              "--perturb-fraction", "2"], "perturb_fraction"),
+            (["train", "perception", "--data", str(unseen_frames), "--out", str(tmp_path / "w.pt"),
+              "--obstacle-weight", "0", "--quiet"], "obstacle_weight")):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
