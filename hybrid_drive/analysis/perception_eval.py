@@ -326,8 +326,9 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                 o_true = obstacle_depth(cam, x[v, 4]) if obstacle[v] else math.inf
                 near = bool(obstacle[v]) and o_true <= DETECTION_RANGE_M
                 false_alarm = not obstacle[v] and bool(pred.obstacle[v])
-                near_false_alarm = false_alarm and obstacle_depth(
-                    cam, pred.x[v, 4]) <= DETECTION_RANGE_M
+                # the network's contact row (the percept's, where it reports an obstacle)
+                placed_near = obstacle_depth(cam, float(out[v, 4])) <= DETECTION_RANGE_M
+                near_false_alarm = false_alarm and placed_near
                 for g in rows:
                     g.near_total += int(near)
                     g.near_hits += int(near and bool(pred.obstacle[v]))
@@ -336,9 +337,8 @@ def evaluate_perception(recording, model, thresholds: tuple = BOUNDARY_THRESHOLD
                     g.near_false_alarms += int(near_false_alarm)
                 if obstacle[v]:
                     rows[0].sightings.append((o_true, float(bool(pred.obstacle[v]))))
-                scores.append((float(out[v, 6]), bool(pred.lane[v]),
-                               obstacle_depth(cam, float(out[v, 4])) <= DETECTION_RANGE_M,
-                               near, not obstacle[v]))
+                scores.append((float(out[v, 6]), bool(pred.lane[v]), placed_near, near,
+                               not obstacle[v]))
                 if measured:
                     o_pred = obstacle_depth(cam, pred.x[v, 4])
                     rel = abs(o_pred - o_true) / o_true if math.isfinite(o_pred) else math.inf
