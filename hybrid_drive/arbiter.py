@@ -278,7 +278,8 @@ class Arbiter:
     emergency : NonlinearMPC, optional
         The NMPC with the emergency envelope; None: no emergency authority.
     lane_hold : LQR
-        The minimal-risk manoeuvre's steering law (its gain; no state).
+        The minimal-risk manoeuvre's steering law (its gain; no state): on the kinematic
+        model, whose state the lane's offset and heading and the steering give.
     vehicle : VehicleParams
     settings : ArbiterSettings, optional
     faults : FaultPlan, optional
@@ -397,7 +398,7 @@ class Arbiter:
         if self._last_sent is None:
             self._last_sent = obs.steer
         last = self._last_sent
-        x, speed, kappa = self.mpc.model.state_of(obs)
+        x, speed, kappa = self.mpc.model.state_of(obs, self.mpc.disturbance)
         x_act = self.mpc.in_flight.predict(self.mpc.model, x, speed, kappa, self.mpc.disturbance) \
             if np.isfinite(x).all() and math.isfinite(kappa) else None
 
@@ -589,7 +590,7 @@ def make_arbiter(learned, vehicle, control_dt_s: float,
     """
     from .planners.lqr import LQR
     from .planners.nmpc import NonlinearMPC
-    from .planners.settings import NMPCSettings
+    from .planners.settings import LQRSettings, NMPCSettings
 
     settings = settings or ArbiterSettings()
     nmpc_settings = nmpc_settings or NMPCSettings()
@@ -598,5 +599,5 @@ def make_arbiter(learned, vehicle, control_dt_s: float,
     emergency = NonlinearMPC(vehicle, control_dt_s, replace(
         nmpc_settings, max_lateral_accel_mps2=settings.emergency_lateral_accel_mps2,
         max_heading_rad=settings.emergency_heading_rad)) if settings.emergency else None
-    return Arbiter(learned, mpc, recovery, LQR(vehicle, control_dt_s), vehicle, settings,
-                   faults, emergency)
+    lane_hold = LQR(vehicle, control_dt_s, LQRSettings(model="kinematic"))
+    return Arbiter(learned, mpc, recovery, lane_hold, vehicle, settings, faults, emergency)

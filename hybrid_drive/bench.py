@@ -57,9 +57,10 @@ def run_bench(repeats: int = 5) -> dict:
         each, the three solvers in turn: the fast NMPC (real-time iteration, one qrqp QP a
         tick), the NMPC with IPOPT, and the OSQP linear MPC [ms]; ``nmpc_speedup_vs_ipopt`` is
         the ratio of the medians.
-    nmpc_dynamic_solve_ms_median, nmpc_dynamic_solve_ms_p99, lmpc_dynamic_solve_ms_median
-        The same for the fast NMPC and the linear MPC on the dynamic single-track prediction
-        model (``nmpc.model``, ``lmpc.model = "dynamic"``), in turn with the others.
+    nmpc_dynamic_solve_ms_median, nmpc_dynamic_solve_ms_p99, lmpc_kinematic_solve_ms_median
+        The same for the fast NMPC on the dynamic single-track prediction model (``nmpc.model
+        = "dynamic"``) and for the linear MPC on the kinematic bicycle (``lmpc.model =
+        "kinematic"``; its default is the dynamic model), in turn with the others.
     lstm_step_ms, lstm_stateful_step_ms
         One control tick of the ``lstm`` controller (features, ring buffer of 20 maps, the
         network at batch 1) [ms]; and, for comparison, one step of the same network carrying
@@ -341,14 +342,14 @@ def _mpc_solve_ms(rounds: int = 1) -> dict:
     from .sim import BUILTIN_SCENARIOS, simulate
 
     scenario = BUILTIN_SCENARIOS["paper-a"]
-    times = {"nmpc": [], "nmpc_ipopt": [], "nmpc_dynamic": [], "lmpc": [], "lmpc_dynamic": []}
+    times = {"nmpc": [], "nmpc_ipopt": [], "nmpc_dynamic": [], "lmpc": [], "lmpc_kinematic": []}
     for _ in range(rounds):
         for key, name, settings in (
                 ("nmpc", "nmpc", {}),
                 ("nmpc_ipopt", "nmpc", {"nmpc.solver": "ipopt"}),
                 ("nmpc_dynamic", "nmpc", {"nmpc.model": "dynamic"}),
                 ("lmpc", "lmpc", {}),
-                ("lmpc_dynamic", "lmpc", {"lmpc.model": "dynamic"})):
+                ("lmpc_kinematic", "lmpc", {"lmpc.model": "kinematic"})):
             controller = make_controller(name, ControllerContext(
                 config=RunConfig().with_values(settings)))
             log = simulate(scenario, controller, seed=0).log
@@ -361,7 +362,8 @@ def _mpc_solve_ms(rounds: int = 1) -> dict:
            "nmpc_dynamic_solve_ms_p99": round(float(np.percentile(times["nmpc_dynamic"], 99)),
                                               4),
            "lmpc_solve_ms_median": round(float(np.median(times["lmpc"])), 4),
-           "lmpc_dynamic_solve_ms_median": round(float(np.median(times["lmpc_dynamic"])), 4)}
+           "lmpc_kinematic_solve_ms_median": round(float(np.median(times["lmpc_kinematic"])),
+                                                   4)}
     out["nmpc_speedup_vs_ipopt"] = round(out["nmpc_ipopt_ms_median"]
                                          / out["nmpc_solve_ms_median"], 1)
     nmpc = NMPCSettings()

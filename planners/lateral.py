@@ -145,6 +145,12 @@ class LateralModel:
         beta = math.atan(lr * math.tan(delta) / L)
         return delta, math.asin(sin_slip) - beta
 
+    def steady_state(self, curvature: float, speed: float = 0.0,
+                     disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The state x = [0, e_psi, delta] of :meth:`feedforward`."""
+        delta, e_psi = self.feedforward(curvature, speed, disturbance)
+        return np.array([0.0, e_psi, delta])
+
     def derivative(self, x, u, speed, curvature, disturbance=(0.0, 0.0)) -> list:
         """[e_y', e_psi', delta'] of the nonlinear model at ``x`` under the command ``u``, plus
         the ``disturbance`` [d_y, d_psi] [m/s, rad/s, rad/s]; numbers or CasADi symbols (the
@@ -171,8 +177,10 @@ class LateralModel:
         d = (0.0, 0.0) if disturbance is None else disturbance
         return np.array(self.derivative((z[0], z[1], delta), delta, speed, curvature, d)[:2])
 
-    def state_of(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
-        """(x, speed, curvature) of an observation (:func:`tracking_state`)."""
+    def state_of(self, obs: ControlObservation, disturbance: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, float, float]:
+        """(x, speed, curvature) of an observation (:func:`tracking_state`; the
+        ``disturbance`` does not enter the kinematic state)."""
         return tracking_state(obs)
 
     def substeps(self, dt: float) -> int:
@@ -459,13 +467,13 @@ class RecedingHorizon:
     def _observe(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
         """The model's state of ``obs``, and this tick's disturbance estimate and
         :attr:`leaving_lane` from it."""
-        x, speed, curvature = self.model.state_of(obs)
+        x, speed, curvature = tracking_state(obs)
         planned = self.plan[1][:, 0] if self.plan is not None else ()
         self.leaving_lane = self.leaving.update(float(x[0]), planned, obs.cmap.o_l,
                                                 obs.cmap.o_r)
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
-        return x, speed, curvature
+        return self.model.state_of(obs, self.disturbance)
 
     def step(self, obs: ControlObservation) -> SteeringCommand:
         """The delay-compensated command of this tick."""

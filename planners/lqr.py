@@ -4,7 +4,11 @@ u = u_ref - K (x - x_ref) with x = [e_y, e_psi, delta], x_ref = [0, psi_ref, u_r
 (u_ref, psi_ref) the model's steady state on the curve (the curvature feed-forward,
 :meth:`~hybrid_drive.planners.lateral.LateralModel.feedforward`), K from ``control.dlqr`` on
 the model discretised at the control period (zero-order hold), computed per speed (cached on a
-0.25 m/s grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). The command
+0.25 m/s grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). With
+``model = "dynamic"`` the gain is designed on the MPCs' single-track model with linear tyres
+(:mod:`~hybrid_drive.planners.single_track`): x = [e_y, e_psi, delta, v_y, r] with the
+measured yaw rate, x_ref that model's steady state on the curve (v_y and r unweighted in Q,
+so the gain is that of the same cost on a car whose tyres take time to turn it). The command
 is delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond
 the curve's, steering angle and rate).
 
@@ -39,6 +43,7 @@ from .disturbance import DisturbanceObserver
 from .lateral import (InFlight, LateralModel, clip_command, lateral_steer_bound, speed_weight,
                       tracking_state)
 from .settings import LQRSettings
+from .single_track import prediction_model
 
 _SPEED_GRID_MPS = 0.25
 
@@ -81,7 +86,7 @@ class LQR:
         self.settings = settings or LQRSettings()
         self.vehicle = vehicle
         self.dt = control_dt_s
-        self.model = LateralModel.of(vehicle, self.settings.model_understeer)
+        self.model = prediction_model(vehicle, self.settings)
         self.in_flight = InFlight(vehicle.actuation_delay_s, control_dt_s)
         self.observer = DisturbanceObserver(self.model, control_dt_s, self.settings) \
             if self.settings.offset_free else None
@@ -98,31 +103,35 @@ class LQR:
             self.observer.reset()
 
     def weights(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
-        """(Q, R) at ``speed``."""
+        """(Q, R) at ``speed`` (the dynamic model's v_y and r unweighted)."""
         s = self.settings
-        Q = np.diag([speed_weight(s.weight_offset, speed, s.reference_speed_mps),
-                     s.weight_heading, s.weight_delta])
+        Q = np.zeros((self.model.n_states, self.model.n_states))
+        Q[:3, :3] = np.diag([speed_weight(s.weight_offset, speed, s.reference_speed_mps),
+                             s.weight_heading, s.weight_delta])
         return Q, np.array([[s.weight_steer]])
 
     def gain(self, speed: float) -> np.ndarray:
-        """The (1, 3) LQR gain at ``speed`` (on the 0.25 m/s grid)."""
+        """The (1, n) LQR gain at ``speed`` (on the 0.25 m/s grid; n = 3 for the kinematic
+        model, 5 for the dynamic one)."""
         return self._gain(speed, integral=False)
 
     def integral_gain(self, speed: float) -> np.ndarray:
-        """The (1, 4) gain [K_x, k_z] of the model augmented with the integral of e_y."""
+        """The (1, n + 1) gain [K_x, k_z] of the model augmented with the integral of e_y."""
         return self._gain(speed, integral=True)
 
     def _gain(self, speed: float, integral: bool) -> np.ndarray:
         """``control.dlqr`` on the model at ``speed`` rounded to the grid, cached."""
         v = max(round(speed / _SPEED_GRID_MPS) * _SPEED_GRID_MPS, _SPEED_GRID_MPS)
         if (v, integral) not in self._gains:
+            n = self.model.n_states
             Ad, Bd, _ = self.model.discrete(v, self.dt)
-            A, B = Ad, Bd.reshape(3, 1)
+            A, B = Ad, Bd.reshape(n, 1)
             Q, R = self.weights(v)
             if integral:  # z_k+1 = z_k + dt e_y,k
-                A, B, Qz = np.zeros((4, 4)), np.vstack([B, [[0.0]]]), np.zeros((4, 4))
-                A[:3, :3], A[3, 0], A[3, 3] = Ad, self.dt, 1.0
-                Qz[:3, :3], Qz[3, 3] = Q, self.settings.weight_integral
+                A, B, Qz = np.zeros((n + 1, n + 1)), np.vstack([B, [[0.0]]]), \
+                    np.zeros((n + 1, n + 1))
+                A[:n, :n], A[n, 0], A[n, n] = Ad, self.dt, 1.0
+                Qz[:n, :n], Qz[n, n] = Q, self.settings.weight_integral
                 Q = Qz
             K, _, _ = control.dlqr(A, B, Q, R)
             self._gains[(v, integral)] = np.asarray(K)
@@ -134,9 +143,11 @@ class LQR:
         if self.observer is not None:
             self.disturbance = self.observer.update(x, speed, curvature)
         d, vp = self.disturbance, self.vehicle
+        x = self.model.state_of(obs, d)[0]
         # the curve's steady state: the gain's reference and the saturation band's centre
-        u_ref, psi_ref = self.model.feedforward(curvature, speed, d) \
-            if math.isfinite(curvature) else (0.0, 0.0)
+        x_ref = self.model.steady_state(curvature, speed, d) if math.isfinite(curvature) \
+            else np.zeros(self.model.n_states)
+        u_ref = float(x_ref[2])
         if self._last_u is None:
             self.in_flight.reset(obs.steer)
             self._last_u = obs.steer
@@ -149,14 +160,14 @@ class LQR:
             s = self.settings
             tracking = abs(x0[0]) < s.max_offset_m
             x0[0] = min(max(x0[0], -s.max_offset_m), s.max_offset_m)
-            error = x0 - np.array([0.0, psi_ref, u_ref])
+            error = x0 - x_ref
             if s.weight_integral > 0:
-                k = self.integral_gain(speed)[0]
+                k, n = self.integral_gain(speed)[0], self.model.n_states
                 if tracking:  # the measured offset: the prediction carries the model's bias
                     self._z += self.dt * float(x[0])
-                limit = s.max_integral_steer_rad / max(abs(float(k[3])), 1e-12)
+                limit = s.max_integral_steer_rad / max(abs(float(k[n])), 1e-12)
                 self._z = min(max(self._z, -limit), limit)
-                u = u_ref - float(k[:3] @ error) - float(k[3]) * self._z
+                u = u_ref - float(k[:n] @ error) - float(k[n]) * self._z
             else:
                 u = u_ref - float((self.gain(speed) @ error)[0])
             status = 0
@@ -185,7 +196,7 @@ def loop_analysis(vehicle, speed: float, dt: float, settings: LQRSettings | None
     lqr = LQR(vehicle, dt, settings)
     K = lqr.gain(speed)
     Ad, Bd, _ = lqr.model.discrete(speed, dt)
-    loop = control.ss(Ad, Bd.reshape(3, 1), K, np.zeros((1, 1)), dt)
+    loop = control.ss(Ad, Bd.reshape(-1, 1), K, np.zeros((1, 1)), dt)
     gm, pm, _, wpc, wgc, _ = control.stability_margins(loop, returnall=True)
     i = int(np.argmin(np.abs(np.asarray(pm))))
     w_gain = float(np.asarray(wgc)[i])

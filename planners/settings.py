@@ -8,8 +8,15 @@ from dataclasses import dataclass
 from hybrid_drive._checks import require_int_at_least, require_non_negative, require_positive
 
 SOLVERS = ("sqp", "ipopt")
-#: Prediction models of the MPCs (``nmpc.model``, ``lmpc.model``).
+#: Prediction models of the MPCs and the LQR (``nmpc.model``, ``lmpc.model``, ``lqr.model``).
 PREDICTION_MODELS = ("kinematic", "dynamic")
+
+
+def require_prediction_model(settings) -> None:
+    """Raise ValueError unless ``settings.model`` is one of :data:`PREDICTION_MODELS`."""
+    if settings.model not in PREDICTION_MODELS:
+        raise ValueError(f"{type(settings).__name__} model must be one of {PREDICTION_MODELS}, "
+                         f"got {settings.model!r}")
 
 
 @dataclass(frozen=True)
@@ -108,9 +115,7 @@ class MPCSettings(DisturbanceSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.model not in PREDICTION_MODELS:
-            raise ValueError(f"{type(self).__name__} model must be one of {PREDICTION_MODELS}, "
-                             f"got {self.model!r}")
+        require_prediction_model(self)
         if not (isinstance(self.horizon_steps, int) and 2 <= self.horizon_steps <= 200):
             raise ValueError(f"{type(self).__name__} horizon_steps must be an integer in "
                              f"[2, 200], got {self.horizon_steps!r}")
@@ -161,6 +166,12 @@ class LMPCSettings(MPCSettings):
 
     Attributes
     ----------
+    model : str
+        ``dynamic`` by default (the NMPC's default is ``kinematic``): on the kinematic model
+        the linear MPC overshot the tyre plants' lane changes at 60 km/h by 0.8 m on exact
+        labels and, with the disturbance estimate frozen at the target jump before it had
+        settled, into the road edge on noisy perception (5 of its 300 runs on the tyre plants,
+        10 seeds; 0 with the dynamic model, docs/plants.md).
     step_s : float
         0.15 s by default, a 3 s horizon as the NMPC's: with 2 s its lane changes at 60 km/h
         on noisy perception overshot into the road edge on the tyre plants (7 of 12 navigation
@@ -172,6 +183,7 @@ class LMPCSettings(MPCSettings):
         road (docs/plants.md).
     """
 
+    model: str = "dynamic"
     step_s: float = 0.15
     max_lateral_accel_mps2: float = 1.5
 
@@ -199,6 +211,13 @@ class LQRSettings(DisturbanceSettings):
     model_understeer : bool
         As the MPCs' ``model_understeer``: the gain is designed on the model with the car's
         understeer gradient.
+    model : str
+        The model the gain is designed on, as the MPCs' ``model``: ``kinematic`` (x = [e_y,
+        e_psi, delta]) or ``dynamic`` (the default: the single-track model with linear tyres,
+        x = [e_y, e_psi, delta, v_y, r], the yaw rate measured). On the kinematic model the
+        LQR overshot every lane change at 60 km/h on the tyre plants by 0.7-1.0 m, one of
+        them over the road edge (noisy perception, wet misaligned plant); the dynamic model's
+        gain overshoots 0.1-0.2 m (docs/plants.md).
     offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
         The MPCs' disturbance estimate (:class:`DisturbanceSettings`, with
         ``estimate_offset_std_m`` and ``estimate_heading_std_rad``): on by default, the
@@ -217,9 +236,11 @@ class LQRSettings(DisturbanceSettings):
     weight_integral: float = 0.0
     max_integral_steer_rad: float = 0.1
     model_understeer: bool = True
+    model: str = "dynamic"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        require_prediction_model(self)
         require_positive(self, ("weight_offset", "weight_steer", "reference_speed_mps",
                                 "max_lateral_accel_mps2", "max_offset_m",
                                 "max_integral_steer_rad"), "LQRSettings ")

@@ -174,16 +174,26 @@ class SingleTrackModel:
         return np.array(self._path_rates(z[0], z[1], self._slip_per_yaw_rate(speed) * r, r,
                                          speed, curvature, d, math))
 
-    def state_of(self, obs: ControlObservation) -> tuple[np.ndarray, float, float]:
+    def state_of(self, obs: ControlObservation, disturbance: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, float, float]:
         """(x, speed, curvature) of an observation: the tracking state of
         :func:`~hybrid_drive.planners.lateral.tracking_state`; r the measured yaw rate at
         and above :data:`MIN_TYRE_SPEED_MPS` (below, or where it is not finite, the steady
         state's for the steering); v_y that of the steady state at r (not measured; its
-        transient is short)."""
+        transient is short).
+
+        With the ``disturbance`` [d_y, d_psi] of offset-free MPC, r is the measured yaw rate
+        less d_psi: the yaw rate of the model, which d_psi completes to the car's. The
+        measured one would hold the disturbance twice (in r, and in d_psi beside it), and
+        the model, taking it for a tyre transient about to settle at its own steady state,
+        would plan a correction that never comes true: a steady offset (3.7 cm under a
+        0.5 degree misalignment at 12 m/s)."""
         x3, speed, curvature = tracking_state(obs)
         r = float(obs.cmap.yaw_rate)
         if speed < self.min_tyre_speed_mps or not math.isfinite(r):
             r = self.steady_yaw_rate(float(x3[2]), speed)
+        elif disturbance is not None:
+            r -= float(disturbance[1])
         return np.array([*x3, self._slip_per_yaw_rate(speed) * r, r]), speed, curvature
 
     def continuous(self, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -227,7 +237,15 @@ class SingleTrackModel:
     def feedforward(self, curvature: float, speed: float = 0.0,
                     disturbance: np.ndarray | None = None) -> tuple[float, float]:
         """Steady-state (steering, heading) that holds the target's centre (e_y = 0) on
-        ``curvature``, the ``disturbance`` [d_y, d_psi] compensated when given.
+        ``curvature``, the ``disturbance`` [d_y, d_psi] compensated when given
+        (:meth:`steady_state`)."""
+        x = self.steady_state(curvature, speed, disturbance)
+        return float(x[2]), float(x[1])
+
+    def steady_state(self, curvature: float, speed: float = 0.0,
+                     disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The state x = [0, e_psi, delta, v_y, r] that holds the target's centre (e_y = 0)
+        on ``curvature``, the ``disturbance`` [d_y, d_psi] compensated when given.
 
         From x' = 0: the yaw rate kappa (v cos e_psi - v_y sin e_psi) - d_psi, the axle
         forces m v_t r l_r / L (front, along the car's axis: over cos delta) and
@@ -254,14 +272,15 @@ class SingleTrackModel:
             lateral = scale * v_y
             sin_angle = min(max(-drift / math.hypot(v, lateral), -0.5), 0.5)
             e_psi = math.asin(sin_angle) - math.atan2(lateral, v)
-        return delta, e_psi
+        return np.array([0.0, e_psi, delta, v_y, r])
 
 
 def prediction_model(vehicle: VehicleParams, settings):
-    """The model an MPC predicts with (``settings.model``, :class:`~hybrid_drive.planners.
-    settings.MPCSettings`): the kinematic bicycle of :mod:`~hybrid_drive.planners.lateral`
-    (``kinematic``, with the car's understeer unless ``settings.model_understeer`` is False)
-    or this module's single-track model (``dynamic``)."""
+    """The model an MPC or the LQR predicts with (``settings.model``,
+    :class:`~hybrid_drive.planners.settings.MPCSettings`, ``LQRSettings``): the kinematic
+    bicycle of :mod:`~hybrid_drive.planners.lateral` (``kinematic``, with the car's understeer
+    unless ``settings.model_understeer`` is False) or this module's single-track model
+    (``dynamic``)."""
     if settings.model == "dynamic":
         return SingleTrackModel.of(vehicle)
     return RecedingHorizon.prediction_model(vehicle, settings)

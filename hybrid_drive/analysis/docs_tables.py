@@ -38,10 +38,10 @@ BENCH_ROWS = (
     (("nmpc_dynamic_solve_ms_median", "nmpc_dynamic_solve_ms_p99"),
      "the fast NMPC on the dynamic single-track prediction model (`nmpc.model = \"dynamic\"`), "
      "the same runs"),
-    (("lmpc_solve_ms_median",), "OSQP linear MPC, same horizon (target 0.1 ms)"),
-    (("lmpc_dynamic_solve_ms_median",),
-     "the linear MPC on the dynamic single-track model (`lmpc.model = \"dynamic\"`), the same "
-     "runs"),
+    (("lmpc_solve_ms_median",),
+     "OSQP linear MPC on its default dynamic single-track model, same horizon (target 0.1 ms)"),
+    (("lmpc_kinematic_solve_ms_median",),
+     "the linear MPC on the kinematic bicycle (`lmpc.model = \"kinematic\"`), the same runs"),
     (("lstm_step_ms", "lstm_stateful_step_ms"),
      "one tick of the `lstm` controller (ring buffer of 20 maps, batch 1; target 0.5 ms) / "
      "the same network carrying its hidden state"),

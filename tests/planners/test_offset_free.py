@@ -113,7 +113,9 @@ def test_a_last_command_outside_the_band_never_fails_the_solve(mpc, speed, beyon
                                controller.model.yaw_wheelbase(speed))
     u_ref = controller.model.feedforward(kappa, speed)[0]
     u0 = u_ref + sign * (band + VP.max_steer_rate_radps * DT + beyond)  # out of reach
-    u, _, ok, _ = controller.solve(np.array([0.0, 0.0, u0]), speed, kappa, u0)
+    x0 = np.zeros(controller.model.n_states)  # the dynamic model's v_y, r: the straight car's
+    x0[2] = u0
+    u, _, ok, _ = controller.solve(x0, speed, kappa, u0)
     assert ok
     assert abs(u[0] - u0) <= VP.max_steer_rate_radps * DT + 1e-4  # to the solvers' tolerance
     assert abs(u[-1] - u_ref) < abs(u0 - u_ref)
@@ -165,19 +167,32 @@ def test_the_nmpc_holds_curved_highway_within_10_cm_on_every_plant(plant):
     assert all(math.isfinite(v) for v in m.values() if isinstance(v, float))
 
 
+def _overshoot(result) -> float:
+    """How far the car went past the target lane's centre after the change [m]."""
+    t, e = result.log["t"], result.log["lateral_error"]
+    after = e[t > 5.0]
+    first = after[np.nanargmax(np.abs(after))]
+    return float(np.nanmax(-np.sign(first) * after))
+
+
 def test_the_offset_free_lqr_changes_lane_on_the_wet_misaligned_plant():
     """nav-change-left at 60 km/h, Fiala tyres at mu 0.6, the wheels 0.5 degree off: the
-    nominal LQR (and the one with integral action) left the road after the change."""
+    nominal LQR on the kinematic model (and the one with integral action) left the road after
+    the change, and the offset-free one overshot the target lane by most of a metre; the
+    default gain, designed on the single-track model, changes lane within 0.3 m of it."""
     from hybrid_drive.analysis.metrics import run_metrics
 
     wet = {"plant.model": "nonlinear", "plant.friction": 0.6,
            "plant.steer_offset_rad": math.radians(0.5)}
-    nominal = run_metrics(_run("nav-change-left", "lqr", {**wet, "lqr.offset_free": False}))
+    kinematic = {**wet, "lqr.model": "kinematic"}
+    nominal = run_metrics(_run("nav-change-left", "lqr", {**kinematic, "lqr.offset_free": False}))
     assert nominal["lane_departures"] > 0
+    assert _overshoot(_run("nav-change-left", "lqr", kinematic)) > 0.5
     result = _run("nav-change-left", "lqr", wet)
     m = run_metrics(result)
     assert m["collisions"] == 0 and m["lane_departures"] == 0 and result.completed
     assert m["lane_changes"] == 1
+    assert _overshoot(result) < 0.3
 
 
 @pytest.mark.parametrize("scenario", ["curved-highway", "iso3888-double-lane-change"])

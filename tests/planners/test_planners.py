@@ -17,6 +17,7 @@ from hybrid_drive.planners.lateral import InFlight, LateralModel, speed_weight
 from hybrid_drive.planners.lmpc import LinearMPC, LMPCSettings
 from hybrid_drive.planners.lqr import LQR, LQRSettings, lateral_statespace, loop_analysis
 from hybrid_drive.planners.nmpc import NMPCSettings, NonlinearMPC
+from hybrid_drive.planners.single_track import SingleTrackModel
 
 VP = VehicleParams()
 DT = 0.05
@@ -114,7 +115,7 @@ def test_nmpc_qps_converge_through_a_closed_loop_run():
 
 def test_nmpc_and_linear_mpc_agree_near_the_lane():
     nmpc = NonlinearMPC(VP, DT)
-    lmpc = LinearMPC(VP, DT, LMPCSettings(step_s=nmpc.settings.step_s))
+    lmpc = LinearMPC(VP, DT, LMPCSettings(model="kinematic", step_s=nmpc.settings.step_s))
     x0 = np.array([-0.05, 0.002, 0.0])
     u_n, x_n = _converged(nmpc, x0, 15.0, 0.0)
     u_l, x_l, ok, _ = lmpc.solve(x0, 15.0, 0.0, 0.0)
@@ -123,12 +124,14 @@ def test_nmpc_and_linear_mpc_agree_near_the_lane():
     assert np.max(np.abs(x_n[:, 0] - x_l[:, 0])) < 2e-3
 
 
-def test_lqr_gain_is_the_riccati_solution():
-    lqr = LQR(VP, DT)
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_lqr_gain_is_the_riccati_solution(model):
+    lqr = LQR(VP, DT, LQRSettings(model=model))
+    reference = LateralModel.of(VP) if model == "kinematic" else SingleTrackModel.of(VP)
     for speed in (5.0, 11.0, 22.0):
-        Ad, Bd, _ = LateralModel.of(VP).discrete(speed, DT)
+        Ad, Bd, _ = reference.discrete(speed, DT)
         Q, R = lqr.weights(speed)
-        B = Bd.reshape(3, 1)
+        B = Bd.reshape(-1, 1)
         P = scipy.linalg.solve_discrete_are(Ad, B, Q, R)
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ Ad)
         assert np.allclose(lqr.gain(speed), K, atol=1e-8)
