@@ -168,10 +168,9 @@ class LMPCSettings(MPCSettings):
     ----------
     model : str
         ``dynamic`` by default (the NMPC's default is ``kinematic``): on the kinematic model
-        the linear MPC overshot the tyre plants' lane changes at 60 km/h by 0.8 m on exact
-        labels and, with the disturbance estimate frozen at the target jump before it had
-        settled, into the road edge on noisy perception (5 of its 300 runs on the tyre plants,
-        10 seeds; 0 with the dynamic model, docs/plants.md).
+        the linear MPC overshoots the tyre plants' lane changes at 60 km/h by most of a metre,
+        and on noisy perception, with the disturbance estimate frozen at the target jump before
+        it has settled, into the road's edge (docs/plants.md).
     step_s : float
         0.15 s by default, a 3 s horizon as the NMPC's: with 2 s its lane changes at 60 km/h
         on noisy perception overshot into the road edge on the tyre plants (7 of 12 navigation
@@ -214,10 +213,9 @@ class LQRSettings(DisturbanceSettings):
     model : str
         The model the gain is designed on, as the MPCs' ``model``: ``kinematic`` (x = [e_y,
         e_psi, delta]) or ``dynamic`` (the default: the single-track model with linear tyres,
-        x = [e_y, e_psi, delta, v_y, r], the yaw rate measured). On the kinematic model the
-        LQR overshot every lane change at 60 km/h on the tyre plants by 0.7-1.0 m, one of
-        them over the road edge (noisy perception, wet misaligned plant); the dynamic model's
-        gain overshoots 0.1-0.2 m (docs/plants.md).
+        x = [e_y, e_psi, delta, v_y, r], the yaw rate measured): on the kinematic model the
+        LQR overshoots every lane change at 60 km/h on the tyre plants by most of a metre, and
+        on noisy perception one of them crossed the road's edge (docs/plants.md).
     offset_free, disturbance_walk_lateral_mps, disturbance_walk_yaw_radps
         The MPCs' disturbance estimate (:class:`DisturbanceSettings`, with
         ``estimate_offset_std_m`` and ``estimate_heading_std_rad``): on by default, the

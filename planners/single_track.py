@@ -186,8 +186,8 @@ class SingleTrackModel:
         less d_psi: the yaw rate of the model, which d_psi completes to the car's. The
         measured one would hold the disturbance twice (in r, and in d_psi beside it), and
         the model, taking it for a tyre transient about to settle at its own steady state,
-        would plan a correction that never comes true: a steady offset (3.7 cm under a
-        0.5 degree misalignment at 12 m/s)."""
+        would plan a correction that never comes true: a steady offset of centimetres under a
+        misaligned steering (``tests/planners/test_offset_free.py``)."""
         x3, speed, curvature = tracking_state(obs)
         r = float(obs.cmap.yaw_rate)
         if speed < self.min_tyre_speed_mps or not math.isfinite(r):

@@ -209,7 +209,8 @@ def test_the_digest_follows_the_spec_and_the_scenario_files(tmp_path):
 
 @pytest.mark.parametrize("name, runs", [("sweep.toml", 216), ("lstm-targets.toml", 900),
                                         ("plants-cnn.toml", 40), ("plants-cnn-tyre.toml", 200),
-                                        ("plants-noisy.toml", 1800)])
+                                        ("plants-noisy.toml", 1800),
+                                        ("kinematic-models-wet-noisy.toml", 200)])
 def test_the_example_sweep_files_are_valid(name, runs):
     from pathlib import Path
 
