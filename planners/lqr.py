@@ -1,16 +1,17 @@
 """LQR (python-control ``dlqr``) on the linear lateral error model, tracking D_o.
 
-u = u_ref - K (x - x_ref) with x = [e_y, e_psi, delta], x_ref = [0, psi_ref, u_ref] and
+u = u_ref - K (x - x_ref); on the kinematic bicycle (``model = "kinematic"``) x = [e_y, e_psi,
+delta], x_ref = [0, psi_ref, u_ref] and
 (u_ref, psi_ref) the model's steady state on the curve (the curvature feed-forward,
 :meth:`~hybrid_drive.planners.lateral.LateralModel.feedforward`), K from ``control.dlqr`` on
 the model discretised at the control period (zero-order hold), computed per speed (cached on a
 0.25 m/s grid) with the lateral weight scheduled as the MPCs' (w_y (v_ref / v)^2). With
-``model = "dynamic"`` the gain is designed on the MPCs' single-track model with linear tyres
-(:mod:`~hybrid_drive.planners.single_track`): x = [e_y, e_psi, delta, v_y, r] with the
-measured yaw rate, x_ref that model's steady state on the curve (v_y and r unweighted in Q,
-so the gain is that of the same cost on a car whose tyres take time to turn it). The command
-is delay-compensated like the MPCs' and saturated at their limits (lateral acceleration beyond
-the curve's, steering angle and rate).
+``model = "dynamic"``, the default, the gain is designed on the MPCs' single-track model with
+linear tyres (:mod:`~hybrid_drive.planners.single_track`): x = [e_y, e_psi, delta, v_y, r]
+with r the measured yaw rate less the disturbance estimate's d_psi, x_ref that model's steady
+state on the curve (v_y and r unweighted in Q, so the gain is that of the same cost on a car
+whose tyres take time to turn it). The command is delay-compensated like the MPCs' and
+saturated at their limits (lateral acceleration beyond the curve's, steering angle and rate).
 
 Offset-free (``offset_free``, on by default): the MPCs' disturbance estimate
 (:mod:`~hybrid_drive.planners.disturbance`) enters the steady state and the delay
