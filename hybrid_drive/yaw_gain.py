@@ -41,7 +41,9 @@ YAW_GAIN_PRIOR = 0.03 ** 2
 #: Range of the felt yaw-rate gain (relative to the kinematic car's).
 YAW_GAIN_RANGE = (0.4, 1.5)
 #: Memory of the steering's centre (the angle held on a straight road): time constant of its
-#: exponential forgetting [s]; its prior, a centre of 0, weighs as much as
+#: exponential forgetting [s]; its prior, the first tick's angle where that tick is on a
+#: straight road (the angle the car was driven straight with before: 0 on a car let go with the
+#: wheel at 0, the centre on one started at its trim), else 0, weighs as much as
 #: :data:`CENTRE_PRIOR_S` of driving straight [s].
 CENTRE_MEMORY_S = 2.0
 CENTRE_PRIOR_S = 0.1
@@ -65,7 +67,8 @@ class FeltYawGain:
         Measured over kinematic yaw rate, within :data:`YAW_GAIN_RANGE` (1 before any
         evidence).
     centre : float
-        The steering angle that drives straight [rad] (0 before any evidence).
+        The steering angle that drives straight [rad] (0 before any evidence; its prior the
+        first tick's angle where the road is straight there, :data:`CENTRE_PRIOR_S`).
     """
 
     def __init__(self, wheelbase_m: float) -> None:
@@ -76,6 +79,7 @@ class FeltYawGain:
         """Forget the car: gain 1, centre 0."""
         self._gain_sums = [0.0, 0.0]  # sum of r_felt r_kin and of r_kin^2, forgetting
         self._centre_sums = [0.0, 0.0]  # sum of the angle held straight and of the time
+        self._centre_prior: float | None = None  # None: the first tick is yet to come
         self.gain = 1.0
         self.centre = 0.0
 
@@ -88,13 +92,20 @@ class FeltYawGain:
             return
         kappa = obs.lane.curvature
         v = max(obs.speed, MIN_SPEED_MPS)
-        if math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE:
+        on_straight = math.isfinite(kappa) and abs(kappa) < STRAIGHT_CURVATURE
+        first = self._centre_prior is None
+        if first:
+            self._centre_prior = 0.0
+        if on_straight:
             # the angle that drives straight: this tick's, less the one of its yaw rate
             straight = obs.steer - math.atan(felt * self.wheelbase_m / (self.gain * v))
+            if first:
+                self._centre_prior = straight
             keep = math.exp(-obs.dt / CENTRE_MEMORY_S)
             self._centre_sums[0] = keep * self._centre_sums[0] + straight * obs.dt
             self._centre_sums[1] = keep * self._centre_sums[1] + obs.dt
-            self.centre = self._centre_sums[0] / (CENTRE_PRIOR_S + self._centre_sums[1])
+            self.centre = ((CENTRE_PRIOR_S * self._centre_prior + self._centre_sums[0])
+                           / (CENTRE_PRIOR_S + self._centre_sums[1]))
         kinematic = v * math.tan(obs.steer - self.centre) / self.wheelbase_m
         keep = math.exp(-obs.dt / YAW_GAIN_MEMORY_S)
         self._gain_sums[0] = keep * self._gain_sums[0] + felt * kinematic * obs.dt

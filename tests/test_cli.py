@@ -83,6 +83,10 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message
     ("[road\n", "malformed"),
     ('road_friction = 0\n[road]\nsegments = [{kind = "straight", length_m = 300}]\n',
      "road_friction must be in (0, 1.5]"),
+    # a start in a 40 m curve at 80 km/h, 12 m/s^2, on snow: no steady state to start from
+    ('desired_speed_kmh = 80\nroad_friction = 0.3\nvehicle_model = "nonlinear"\n[road]\n'
+     'segments = [{kind = "arc", radius_m = 40, length_m = 300}]\n',
+     "the start cannot be trimmed: no steady state of the nonlinear plant"),
 ])
 def test_bad_scenario_files(tmp_path, body, message):
     path = tmp_path / "s.toml"

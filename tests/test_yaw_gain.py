@@ -48,3 +48,17 @@ def test_a_straight_then_a_turn_read_as_the_cars_centre_and_gain(gain, misalignm
     assert felt.gain == pytest.approx(gain, abs=0.05)
     felt.reset()
     assert (felt.gain, felt.centre) == (1.0, 0.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(centre=st.floats(-0.02, 0.02), gain=st.floats(0.5, 1.2))
+def test_the_first_straight_tick_is_the_centre_of_a_car_driven_before(centre, gain):
+    """A car that starts driving straight with the wheel at its centre (trimmed): the centre
+    is that angle from the first tick on, not a prior of 0 that the ticks pull away from; a
+    first tick in a curve leaves the prior at 0."""
+    felt = FeltYawGain(2.7)
+    _turn(felt, gain, centre, -centre, 0.0, 20.0, 1)
+    assert felt.centre == pytest.approx(centre, abs=1e-12)
+    curved = FeltYawGain(2.7)
+    _turn(curved, gain, 0.03, -centre, 0.01, 20.0, 1)
+    assert curved.centre == 0.0

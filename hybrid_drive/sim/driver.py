@@ -67,7 +67,10 @@ Per-driver parameters are drawn by :func:`sample_driver`; their ranges and sourc
 * and the wheel held at the steering's centre as the driver finds it (a trim: the intended
   angle moves with the centre). Without it a misaligned car drifts until the two-point
   model's weak term on the near angle has built the offset, and a lane change begun in that
-  drift overshot off the road (the wet plant of docs/plants.md; docs/decisions.md).
+  drift overshot off the road (the wet plant of docs/plants.md; docs/decisions.md). The
+  first tick's angle is the one the driver was holding: on a car started at its trim
+  (``plant.start_trimmed``, the default) it has the centre in it already, and the felt centre
+  starts from it (:class:`~hybrid_drive.yaw_gain.FeltYawGain`), so it is not added twice.
 
 The near and far points lie on the road ahead as the navigation map gives it: its curvature
 at the car and, where the map has one, its preview every few metres ahead
@@ -298,7 +301,8 @@ class DriverModel:
         p, t, dt = self.params, obs.t, obs.dt
         cmap = obs.cmap
         v = max(obs.speed, 1.0)
-        if not self._started:
+        first = not self._started
+        if first:
             self._intended = self._applied = obs.steer
             self._started = True
         d_o = cmap.d_o
@@ -332,7 +336,8 @@ class DriverModel:
         if self.felt is not None:  # the wheel held at the centre as the driver finds it
             centre = self.felt.centre
             self.felt.update(obs)
-            self._intended += self.felt.centre - centre
+            if not first:  # the first tick's angle is the one held: it has the centre in it
+                self._intended += self.felt.centre - centre
         scale = REFERENCE_SPEED_MPS / max(v, MIN_GAIN_SPEED_MPS) / self.yaw_gain
         rate = (p.k_far * (theta_f - self._prev[1]) + p.k_near * (theta_n - self._prev[0])) / dt
         rate += p.k_int * theta_n

@@ -366,6 +366,12 @@ class ClosedLoop:
                                settings.physics_dt_s, state,
                                plant.friction or scenario.road_friction, plant.steer_offset_rad,
                                plant.crosswind_n, plant.kinematic_understeer)
+        if plant.start_trimmed:
+            try:
+                self.vehicle.trim(float(road.curvature_at(s0)))
+            except ValueError as exc:
+                raise ValueError(f"the start cannot be trimmed: {exc}; plant.start_trimmed="
+                                 f"false starts the car with the wheel straight") from None
         self.scenario, self.seed, self.settings, self.road = scenario, seed, settings, road
         self.perception, self.pipeline, self.faults, self.observer = (perception, pipeline,
                                                                       faults, observer)

@@ -29,6 +29,8 @@ __all__ = ["GRAVITY", "PlantSettings", "VEHICLE_MODELS", "Vehicle", "VehiclePara
 VEHICLE_MODELS = ("kinematic", "dynamic", "nonlinear")
 #: Standard gravity [m/s^2].
 GRAVITY = 9.80665
+#: Newton iterations of :meth:`Vehicle.trim` on the single track's force balance.
+TRIM_ITERATIONS = 30
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,13 @@ class PlantSettings:
         (yaw rate v cos(beta) tan(delta) / (L + K_us v^2), :attr:`VehicleParams.
         understeer_gradient`), as the tyre models do in a steady curve; False: the pure
         kinematic bicycle, which turns a third harder at 80 km/h than the car it stands for.
+    start_trimmed : bool
+        The run begins as if the car had been driven before it (:meth:`Vehicle.trim`): the
+        wheel at the angle, and the side slip and yaw rate, of steady driving along the start
+        lane under the plant's misalignment and crosswind, the equilibrium a vehicle simulation
+        starts from. False: the wheel at 0 with no slip or yaw rate, a car let go at the start
+        (under a misalignment it turns at once, before any controller has seen it). Identical
+        on a plant without disturbances and a straight start.
     """
 
     model: str | None = None
@@ -61,6 +70,7 @@ class PlantSettings:
     steer_offset_rad: float = 0.0
     crosswind_n: float = 0.0
     kinematic_understeer: bool = False
+    start_trimmed: bool = True
 
     def __post_init__(self) -> None:
         if self.model is not None and self.model not in VEHICLE_MODELS:
@@ -198,6 +208,74 @@ class Vehicle:
             if lat_accel_trace is not None:
                 lat_accel_trace.append(self.lat_accel)
 
+    def trim(self, curvature: float) -> None:
+        """Put the car in steady driving along a path of constant ``curvature`` [1/m] at its
+        present speed and course: the steady-state wheel angle (what the steering sensor reads,
+        the misalignment taken off), side slip and yaw rate, and the yaw turned by the side-slip
+        angle so that the centre of gravity keeps the course it had.
+
+        The dynamic models solve lateral-force and yaw-moment balance with the plant's tyres
+        and crosswind (Newton's method); the kinematic one inverts its yaw rate
+        v cos(beta) tan(delta) / (L + K_us v^2) in closed form. The actuator's delay line is
+        filled with the trimmed angle.
+
+        Raises
+        ------
+        ValueError
+            No steady state within the steering limit (the tyres cannot hold the curve, the
+            crosswind or the misalignment).
+        """
+        p, st = self.params, self.state
+        vx = st[SPEED]
+        if self.model != "kinematic" and vx >= p.min_dynamic_speed_mps:
+            def balance(z: np.ndarray) -> list[float]:
+                delta, vy = float(z[0]), float(z[1])
+                r = curvature * math.hypot(vx, vy)
+                vy_dot, r_dot = self._accelerations(delta, vx, vy, r)
+                return [vy_dot * p.mass_kg / p.cornering_front_npr,
+                        r_dot * p.yaw_inertia_kgm2 / (p.cg_to_front_m * p.cornering_front_npr)]
+
+            def jacobian(z: np.ndarray, h: float = 1e-7) -> np.ndarray:
+                cols = [(np.subtract(balance(z + e), balance(z - e))) / (2 * h)
+                        for e in (np.array([h, 0.0]), np.array([0.0, h]))]
+                return np.column_stack(cols)
+
+            # Newton from straight: the first step is the linear tyres' answer. (MINPACK's
+            # hybrid method, scipy's root, stalls here: its steps scale with |z|, which a
+            # nearly straight trim makes vanish.)
+            z = np.zeros(2)
+            for _ in range(TRIM_ITERATIONS):
+                residual = balance(z)
+                if max(abs(v) for v in residual) <= 1e-12:
+                    break
+                try:
+                    z = z - np.linalg.solve(jacobian(z), residual)
+                except np.linalg.LinAlgError:
+                    break
+            if not (np.all(np.isfinite(z)) and max(abs(v) for v in balance(z)) <= 1e-12):
+                raise ValueError(f"no steady state of the {self.model} plant at curvature "
+                                 f"{curvature:g} 1/m and {vx:g} m/s (beyond the tyres' "
+                                 f"friction)")
+            wheel, vy = float(z[0]), float(z[1])
+            r, beta = curvature * math.hypot(vx, vy), math.atan2(vy, vx)
+        else:
+            c = curvature * (p.wheelbase_m + self._understeer * vx * vx) / p.wheelbase_m
+            if abs(c * p.cg_to_rear_m) >= 1.0:
+                raise ValueError(f"no steady state of the kinematic plant at curvature "
+                                 f"{curvature:g} 1/m")
+            tan_d = c * p.wheelbase_m / math.sqrt(1.0 - (c * p.cg_to_rear_m) ** 2)
+            wheel = math.atan(tan_d)
+            beta = math.atan(p.cg_to_rear_m * tan_d / p.wheelbase_m)
+            vy, r = vx * math.sin(beta), curvature * vx
+        steer = wheel - self.steer_offset
+        if abs(steer) > p.max_steer_rad:
+            raise ValueError(f"the steady state needs {steer:.3g} rad of steering, beyond the "
+                             f"limit {p.max_steer_rad:g} rad")
+        st[STEER], st[LAT_VEL], st[YAW_RATE] = steer, vy, r
+        st[YAW] -= beta
+        self.lat_accel = vx * r
+        self._in_flight = deque([steer] * len(self._in_flight))
+
     def _kinematic_step(self, st: list, delta: float, v: float, dt: float) -> None:
         p = self.params
         tan_d = math.tan(delta)
@@ -211,10 +289,12 @@ class Vehicle:
         st[YAW_RATE] = r
         self.lat_accel = v * r
 
-    def _dynamic_step(self, st: list, delta: float, vx: float, dt: float) -> None:
+    def _accelerations(self, delta: float, vx: float, vy: float, r: float
+                       ) -> tuple[float, float]:
+        """The single track's lateral and yaw accelerations [m/s^2, rad/s^2] at road-wheel
+        angle ``delta`` [rad], speeds ``vx``, ``vy`` [m/s] and yaw rate ``r`` [rad/s]."""
         p = self.params
         lf, lr = p.cg_to_front_m, p.cg_to_rear_m
-        vy, r = st[LAT_VEL], st[YAW_RATE]
         alpha_f = delta - (vy + lf * r) / vx
         alpha_r = -(vy - lr * r) / vx
         if self.model == "nonlinear":
@@ -226,6 +306,11 @@ class Vehicle:
         cos_d = math.cos(delta)
         vy_dot = (fyf * cos_d + fyr + self.crosswind) / p.mass_kg - vx * r
         r_dot = (lf * fyf * cos_d - lr * fyr) / p.yaw_inertia_kgm2
+        return vy_dot, r_dot
+
+    def _dynamic_step(self, st: list, delta: float, vx: float, dt: float) -> None:
+        vy, r = st[LAT_VEL], st[YAW_RATE]
+        vy_dot, r_dot = self._accelerations(delta, vx, vy, r)
         # Semi-implicit Euler: velocities first, then the pose with the new velocities.
         vy += vy_dot * dt
         r += r_dot * dt

@@ -197,10 +197,31 @@ def test_driver_feels_the_gain_of_a_misaligned_steering_from_its_centre(gain, mi
 
 
 def test_driver_holds_the_wheel_at_the_centre_of_a_misaligned_steering():
-    """The wet Fiala car with the wheels 0.5 degree off, paper-a at 40 km/h: it turns at 0.03
-    rad/s with the steering straight. The driver finds the centre within a second or two and
-    holds the wheel there; the car drifts at most 0.35 m in the first 4 s (0.5-0.56 m when the
-    driver waited for its term on the near angle to build the offset)."""
+    """The wet Fiala car with the wheels 0.5 degree off, paper-a at 40 km/h, let go at the start
+    with the steering straight (``plant.start_trimmed=false``): it turns at 0.03 rad/s. The
+    driver finds the centre within a second or two and holds the wheel there; the car drifts at
+    most 0.35 m in the first 4 s (0.5-0.56 m when the driver waited for its term on the near
+    angle to build the offset)."""
+    from hybrid_drive.config import RunConfig
+    from hybrid_drive.registry import ControllerContext
+
+    config = RunConfig().with_values({"plant.model": "nonlinear", "plant.friction": 0.6,
+                                      "plant.steer_offset_rad": 0.0087,
+                                      "plant.start_trimmed": False})
+    for seed in range(3):
+        driver = make_controller("driver", ControllerContext(config=config))
+        log = simulate(BUILTIN_SCENARIOS["paper-a"], driver, seed=seed,
+                       settings=config.sim).log
+        assert log["steer"][0] == 0.0
+        assert np.abs(log["lateral_error"][log["t"] < 4.0]).max() < 0.35
+        assert driver.steer_centre == pytest.approx(-0.0087, abs=1e-3)
+
+
+def test_a_misaligned_car_trimmed_at_the_start_is_driven_straight_from_the_first_tick():
+    """The same car as driven before the start (``plant.start_trimmed``, the default): the
+    wheel starts at the centre, -0.0087 rad, the driver takes that angle as the centre from its
+    first tick and the car stays within a few centimetres of its lane's centre for 4 s on exact
+    labels, as the aligned car does."""
     from hybrid_drive.config import RunConfig
     from hybrid_drive.registry import ControllerContext
 
@@ -210,22 +231,25 @@ def test_driver_holds_the_wheel_at_the_centre_of_a_misaligned_steering():
         driver = make_controller("driver", ControllerContext(config=config))
         log = simulate(BUILTIN_SCENARIOS["paper-a"], driver, seed=seed,
                        settings=config.sim).log
-        assert np.abs(log["lateral_error"][log["t"] < 4.0]).max() < 0.35
+        assert log["steer"][0] == pytest.approx(-0.0087, abs=1e-12)
+        assert np.abs(log["lateral_error"][log["t"] < 4.0]).max() < 0.1
         assert driver.steer_centre == pytest.approx(-0.0087, abs=1e-3)
 
 
 def test_driver_changes_lanes_more_gently_on_a_car_it_felt_to_be_slow():
-    """nav-change-left at 60 km/h on the wet Fiala car with the wheels 0.5 degree off: the
-    drivers of seeds 0 and 1 prefer 4.2-4.3 s changes, which overshot the left lane's centre
-    by 1.0-1.2 m and left the road. Having felt the car answer the wheel at about 0.8 of the
-    kinematic car's yaw rate, they stretch the change to preferred / gain and stay on the road;
-    on the kinematic car the change keeps its preferred duration."""
+    """nav-change-left at 60 km/h on the wet Fiala car with the wheels 0.5 degree off, let go
+    at the start (its first seconds' turn shows the driver the car's gain): the drivers of
+    seeds 0 and 1 prefer 4.2-4.3 s changes, which overshot the left lane's centre by 1.0-1.2 m
+    and left the road. Having felt the car answer the wheel at about 0.8 of the kinematic car's
+    yaw rate, they stretch the change to preferred / gain and stay on the road; on the
+    kinematic car the change keeps its preferred duration."""
     from hybrid_drive.config import RunConfig
     from hybrid_drive.registry import ControllerContext
     from hybrid_drive.sim.driver import MAX_LANE_CHANGE_S
 
     config = RunConfig().with_values({"plant.model": "nonlinear", "plant.friction": 0.6,
-                                      "plant.steer_offset_rad": 0.0087})
+                                      "plant.steer_offset_rad": 0.0087,
+                                      "plant.start_trimmed": False})
     scenario = BUILTIN_SCENARIOS["nav-change-left"]
     for seed in (0, 1):
         driver = make_controller("driver", ControllerContext(config=config))

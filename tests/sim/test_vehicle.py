@@ -183,6 +183,65 @@ def test_a_crosswind_pushes_a_dynamic_car_downwind_and_is_refused_by_the_kinemat
         Vehicle(VehicleParams(), "kinematic", 0.01, state, crosswind_n=1000.0)
 
 
+_TRIMMED_PLANTS = [("kinematic", 1.0, 0.0), ("dynamic", 1.0, 800.0), ("nonlinear", 1.0, -800.0),
+                   ("nonlinear", 0.6, 1500.0)]
+
+
+@pytest.mark.parametrize("model, mu, wind", _TRIMMED_PLANTS)
+@given(offset=st.floats(-0.02, 0.02), curvature=st.floats(-1 / 300, 1 / 300),
+       speed=st.floats(5.0, 30.0))
+@settings(max_examples=15, deadline=None)
+def test_a_trimmed_car_holds_its_course_with_the_wheel_where_trim_put_it(model, mu, wind, offset,
+                                                                        curvature, speed):
+    """Trim is an equilibrium: held at the trimmed angle for 5 s, the car keeps its yaw rate
+    and side slip and drives the curve it was trimmed for (its CG on that circle)."""
+    if model == "kinematic":
+        wind = 0.0
+    state = np.zeros(STATE_SIZE)
+    state[SPEED] = speed
+    car = Vehicle(VehicleParams(), model, 0.01, state, friction=mu, steer_offset_rad=offset,
+                  crosswind_n=wind)
+    car.trim(curvature)
+    start = list(car.state)
+    # the speed along the path: the kinematic state's is the CG's, the single track's forward
+    path_speed = speed if model == "kinematic" else math.hypot(speed, start[LAT_VEL])
+    assert start[YAW_RATE] == pytest.approx(curvature * path_speed, rel=1e-9, abs=1e-12)
+    car.advance(start[STEER], speed, 500)
+    assert car.state[STEER] == pytest.approx(start[STEER], abs=1e-12)
+    assert car.state[YAW_RATE] == pytest.approx(start[YAW_RATE], abs=1e-6)
+    assert car.state[LAT_VEL] == pytest.approx(start[LAT_VEL], abs=1e-5)
+    if curvature == 0.0:
+        assert car.state[Y] == pytest.approx(0.0, abs=1e-4)  # the course stays along x
+    else:  # the CG stays on the circle of radius 1 / curvature about (0, 1 / curvature)
+        radius = 1.0 / curvature
+        assert math.hypot(car.state[X], car.state[Y] - radius) == pytest.approx(abs(radius),
+                                                                                abs=2e-3)
+
+
+def test_trim_of_the_linear_tyre_car_is_the_closed_form_steady_state():
+    """delta = (L + K_us v^2) kappa (Gillespie eq. 6-15, small angles), the misalignment taken
+    off the sensor's angle; straight under a misalignment alone: the wheels straight."""
+    p, v, kappa, offset = VehicleParams(), 20.0, 1 / 400, 0.0087
+    state = np.zeros(STATE_SIZE)
+    state[SPEED] = v
+    car = Vehicle(p, "dynamic", 0.01, state, steer_offset_rad=offset)
+    car.trim(kappa)
+    wheel = (p.wheelbase_m + p.understeer_gradient * v * v) * kappa
+    assert car.state[STEER] + offset == pytest.approx(wheel, rel=2e-3)
+    straight = Vehicle(p, "nonlinear", 0.01, state, friction=0.6, steer_offset_rad=offset)
+    straight.trim(0.0)
+    assert straight.state[STEER] == pytest.approx(-offset, abs=1e-12)
+    assert straight.state[LAT_VEL] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_trim_that_the_tyres_cannot_give_is_refused():
+    state = np.zeros(STATE_SIZE)
+    state[SPEED] = 30.0
+    car = Vehicle(VehicleParams(), "nonlinear", 0.01, state, friction=0.3)
+    with pytest.raises(ValueError, match="no steady state of the nonlinear plant"):
+        car.trim(1 / 50)  # 18 m/s^2 on snow
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"friction": 0.0}, r"plant friction must be in \(0, 1.5\]"),
     ({"friction": -0.6}, r"plant friction must be in \(0, 1.5\]"),
