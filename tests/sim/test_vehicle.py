@@ -195,8 +195,6 @@ def test_a_trimmed_car_holds_its_course_with_the_wheel_where_trim_put_it(model, 
                                                                         curvature, speed):
     """Trim is an equilibrium: held at the trimmed angle for 5 s, the car keeps its yaw rate
     and side slip and drives the curve it was trimmed for (its CG on that circle)."""
-    if model == "kinematic":
-        wind = 0.0
     state = np.zeros(STATE_SIZE)
     state[SPEED] = speed
     car = Vehicle(VehicleParams(), model, 0.01, state, friction=mu, steer_offset_rad=offset,
