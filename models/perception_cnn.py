@@ -58,6 +58,7 @@ from torch import nn
 from hybrid_drive.camera import VIEWS, CameraRig
 from hybrid_drive.geometry import Percept
 
+from .allocator import keep_freed_memory
 from .settings import ANCHOR_KINDS, ARCHITECTURES
 
 #: The committed weights of each network (``hybrid-drive train perception-loop`` made the
@@ -419,10 +420,17 @@ class PerceptionModel:
         ``"auto"`` is bf16 where oneDNN has bfloat16 kernels (:func:`bf16_kernels`). bf16
         pays where oneDNN has bfloat16 kernels (AMX, AVX512-BF16); docs/perception.md
         quotes its speed and accuracy against float32.
+
+    Notes
+    -----
+    Creating one raises the C allocator's thresholds for the process
+    (:func:`~.allocator.keep_freed_memory`): a tick's tensors then reuse freed memory
+    instead of faulting in fresh pages.
     """
 
     def __init__(self, net: nn.Module, meta: dict | None = None,
                  precision: str = "fp32") -> None:
+        keep_freed_memory()
         self.precision = precision
         #: The network as trained (batch norms unfolded): where a later training starts.
         self.trained_net = net

@@ -165,7 +165,14 @@ class RowAnchorNet(nn.Module):
         self.obstacle_first_cell = first
         self.register_buffer("obstacle_rows", torch.arange(first * CELL_PX, rows * CELL_PX,
                                                            dtype=torch.float32))
-        self.register_buffer("column_coord", torch.linspace(-1.0, 1.0, cols))
+        self.register_buffer("column_coord", torch.linspace(-1.0, 1.0, cols))  # in the weights
+        # the view's one-hot and the cell's column, the fused stage's constant input planes
+        # (V, 4, rows, cols): a channels-last buffer, so that the concatenation with the
+        # features stays channels-last and the fused convolution needs no layout copy
+        onehot = torch.eye(3)[:, :, None, None].expand(3, 3, rows, cols)
+        column = self.column_coord[None, None, None, :].expand(3, 1, rows, cols)
+        self.register_buffer("view_planes", torch.cat([onehot, column], dim=1).contiguous(
+            memory_format=torch.channels_last), persistent=False)
         if arch.anchors == "paint":  # derived from the architecture, not stored in the weights
             if np.shape(arch.ground_to_image) != (3, 3, 3):
                 raise ValueError("a network with anchors on the paint needs the rig's ground "
@@ -184,9 +191,7 @@ class RowAnchorNet(nn.Module):
         high = F.interpolate(self.context(low), size=low.shape[-2:], mode="bilinear",
                              align_corners=False)
         n, _, rows, cols = low.shape
-        onehot = F.one_hot(views, 3).to(low.dtype)[:, :, None, None].expand(n, 3, rows, cols)
-        coord = self.column_coord.to(low.dtype)[None, None, None, :].expand(n, 1, rows, cols)
-        f = self.fuse(torch.cat([high, low, onehot, coord], dim=1))
+        f = self.fuse(torch.cat([high, low, self.view_planes[views].to(low.dtype)], dim=1))
         lane = self.lanes(f)
         bins = lane[:, :8].reshape(n, 2, 4, rows, cols).permute(0, 1, 3, 4, 2).reshape(
             n, 2, rows, 4 * cols)
