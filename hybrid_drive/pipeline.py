@@ -156,14 +156,15 @@ class _Freshness:
         self._last: list = [None, None, None]
         self._age = [math.inf, math.inf, math.inf]  # ticks since the last fresh reading
         self._frozen = [False, False, False]
-        self._digests: list = [None, None, None]
+        self._frames: list = [None, None, None]  # the last image of each camera, as bytes
 
     def images(self, images) -> None:
-        """Note this tick's images (before :meth:`fresh`), to see frozen frames."""
+        """Note this tick's images (before :meth:`fresh`), to see frozen frames (compared
+        byte for byte: a copy and a ``memcmp`` that stops at the first difference)."""
         for i in range(3):
-            digest = hash(np.ascontiguousarray(images[i]).tobytes())
-            self._frozen[i] = digest == self._digests[i]
-            self._digests[i] = digest
+            frame = images[i].tobytes()
+            self._frozen[i] = frame == self._frames[i]
+            self._frames[i] = frame
 
     def fresh(self, percept: Percept) -> Percept:
         """``percept`` with the stale cameras' readings as NaN (no reading), and a middle
