@@ -26,7 +26,7 @@ import platform
 #: Requests up to this size come from the heap, not from a mapping of their own [bytes]:
 #: the largest that glibc's own adjustment reaches on a 64-bit machine. A tick's largest
 #: tensor is about 1 MB, a batch of 32 images' activations up to 10 MB (a 4 MiB threshold
-#: left those mapped, and the batch ran a quarter slower than with glibc's defaults).
+#: left those mapped, and the batch ran up to 15 % slower than with glibc's defaults).
 MMAP_THRESHOLD_BYTES = 32 << 20
 #: Free memory at the heap's top kept for the next pass rather than given back [bytes]
 #: (twice the mmap threshold, as glibc's adjustment sets it).
