@@ -200,42 +200,45 @@ class ImageSet:
         """The items ``idx``."""
         return ImageSet(*(getattr(self, f)[idx] for f in _FIELDS))
 
-    @staticmethod
-    def concatenate(parts: list["ImageSet"]) -> "ImageSet":
-        """The items of ``parts`` one after another (frame indices stay each set's own)."""
-        if len(parts) == 1:
-            return parts[0]
-        return ImageSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
-
-
 _FIELDS = ("images", "x", "lane", "obstacle", "views", "frames", "curvature")
 
 
-def load_images(recording, frames: np.ndarray | None = None, progress: bool = True,
-                stride: int = 1) -> ImageSet:
-    """Decode the images of ``frames`` (default: all) of an opened data set into memory,
-    averaged over ``stride`` x ``stride`` blocks (the network's input size)."""
+def load_images(parts: list, progress: bool = True, stride: int = 1) -> ImageSet:
+    """Decode the images of data sets' frames into memory, one set after another, averaged
+    over ``stride`` x ``stride`` blocks (the network's input size).
+
+    ``parts`` is a list of (opened data set, frame indices or None for all of them); each
+    item's ``frames`` stay its own set's indices. The images go into one array allocated at
+    the outset: one array per set, concatenated afterwards, held every image twice while
+    they were joined.
+    """
     from tqdm import tqdm
 
-    frames = np.arange(len(recording)) if frames is None else np.asarray(frames)
-    width, height = recording.rig.image_size
-    n = len(frames) * len(VIEWS)
+    parts = [(recording, np.arange(len(recording)) if frames is None else np.asarray(frames))
+             for recording, frames in parts]
+    width, height = parts[0][0].rig.image_size
+    n = sum(len(frames) for _, frames in parts) * len(VIEWS)
     images = np.empty((n, height // stride, width // stride, 3), np.uint8)
     x = np.empty((n, 5))
     lane = np.empty(n, bool)
     obstacle = np.empty(n, bool)
-    for k, f in enumerate(tqdm(frames.tolist(), desc="loading images", unit="frame",
-                               disable=not progress)):
-        views = recording.images(f)
-        images[3 * k:3 * k + 3] = downsample(views, stride) if stride != 1 else views
-        xf, lf, of = recording.labels(f)
-        x[3 * k:3 * k + 3], lane[3 * k:3 * k + 3], obstacle[3 * k:3 * k + 3] = xf, lf, of
-    views = np.tile(np.arange(len(VIEWS)), len(frames))
-    table = recording.table
-    kappa = (np.asarray(table["curvature"], float)[frames] if "curvature" in table
-             else np.full(len(frames), np.nan))
-    return ImageSet(images, x, lane, obstacle, views, np.repeat(frames, len(VIEWS)),
-                    np.repeat(kappa, len(VIEWS)))
+    frame_of, kappa = [], []
+    k = 0
+    for recording, frames in parts:
+        for f in tqdm(frames.tolist(), desc="loading images", unit="frame",
+                      disable=not progress):
+            views = recording.images(f)
+            images[3 * k:3 * k + 3] = downsample(views, stride) if stride != 1 else views
+            xf, lf, of = recording.labels(f)
+            x[3 * k:3 * k + 3], lane[3 * k:3 * k + 3], obstacle[3 * k:3 * k + 3] = xf, lf, of
+            k += 1
+        table = recording.table
+        frame_of.append(frames)
+        kappa.append(np.asarray(table["curvature"], float)[frames] if "curvature" in table
+                     else np.full(len(frames), np.nan))
+    frames, kappa = np.concatenate(frame_of), np.concatenate(kappa)
+    return ImageSet(images, x, lane, obstacle, np.tile(np.arange(len(VIEWS)), len(frames)),
+                    np.repeat(frames, len(VIEWS)), np.repeat(kappa, len(VIEWS)))
 
 
 def augment_batch(batch: ImageSet, rig, arch: Architecture, settings: PerceptionTrainSettings,
@@ -404,9 +407,10 @@ def train_perception(data, out: Path, settings: PerceptionTrainSettings,
         if not len(val_frames):
             val_frames = train_frames[-1:]
             train_frames = train_frames[:-1]
-        parts_train.append(load_images(recording, train_frames, progress, stride))
-        parts_val.append(load_images(recording, val_frames, progress, stride))
-    train, val = ImageSet.concatenate(parts_train), ImageSet.concatenate(parts_val)
+        parts_train.append((recording, train_frames))
+        parts_val.append((recording, val_frames))
+    train = load_images(parts_train, progress, stride)
+    val = load_images(parts_val, progress, stride)
     if start is not None:
         net = build_network(arch)  # this architecture's buffers, the start's layers
         net.load_state_dict(start.trained_net.state_dict())

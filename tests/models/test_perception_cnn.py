@@ -510,3 +510,26 @@ def test_closed_loop_on_cnn_perception():
     error = np.asarray(result.log["offset_perceived"]) - np.asarray(result.log["offset_true"])
     assert np.isfinite(error).mean() > 0.9
     assert np.nanmedian(np.abs(error)) < 0.3
+
+
+def test_pooled_data_sets_load_into_one_array(unseen_frames):
+    """Two data sets' frames load one after another, as each alone, into one array: the
+    images are not held twice while they are joined (tracemalloc sees numpy's buffers)."""
+    import tracemalloc
+
+    from hybrid_drive.models.train_perception import load_images
+
+    recording = open_dataset(unseen_frames)
+    first, second = np.arange(0, 21), np.arange(21, 42)
+    alone = [load_images([(recording, f)], progress=False, stride=2) for f in (first, second)]
+    tracemalloc.start()
+    try:
+        pooled = load_images([(recording, first), (recording, second)], progress=False,
+                             stride=2)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    for field in ("images", "x", "lane", "obstacle", "views", "frames", "curvature"):
+        np.testing.assert_array_equal(getattr(pooled, field), np.concatenate(
+            [getattr(part, field) for part in alone]))
+    assert peak < 1.5 * pooled.images.nbytes

@@ -243,7 +243,7 @@ def test_a_tiny_training_lowers_the_loss(unseen_frames, arch):
     from hybrid_drive.models.perception_cnn import bgr_to_input
     from hybrid_drive.models.train_perception import PerceptionTrainSettings, load_images
 
-    data = load_images(open_dataset(unseen_frames), np.arange(4), progress=False, stride=2)
+    data = load_images([(open_dataset(unseen_frames), np.arange(4))], progress=False, stride=2)
     kappa = torch.from_numpy(np.nan_to_num(data.curvature)).float()
     torch.manual_seed(0)
     net = build_network(arch).train()
