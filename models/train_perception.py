@@ -209,8 +209,8 @@ def load_images(parts: list, progress: bool = True, stride: int = 1) -> ImageSet
 
     ``parts`` is a list of (opened data set, frame indices or None for all of them); each
     item's ``frames`` stay its own set's indices. The images go into one array allocated at
-    the outset: one array per set, concatenated afterwards, held every image twice while
-    they were joined.
+    the outset, so that no image is ever held twice (an array per set, joined afterwards,
+    holds each twice while they are joined).
     """
     from tqdm import tqdm
 
