@@ -515,6 +515,7 @@ def test_closed_loop_on_cnn_perception():
 def test_pooled_data_sets_load_into_one_array(unseen_frames):
     """Two data sets' frames load one after another, as each alone, into one array: the
     images are not held twice while they are joined (tracemalloc sees numpy's buffers)."""
+    import dataclasses
     import tracemalloc
 
     from hybrid_drive.models.train_perception import load_images
@@ -529,7 +530,7 @@ def test_pooled_data_sets_load_into_one_array(unseen_frames):
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    for field in ("images", "x", "lane", "obstacle", "views", "frames", "curvature"):
+    for field in (f.name for f in dataclasses.fields(pooled)):
         np.testing.assert_array_equal(getattr(pooled, field), np.concatenate(
             [getattr(part, field) for part in alone]))
     assert peak < 1.5 * pooled.images.nbytes
