@@ -13,7 +13,8 @@ so an interrupted run resumes where it stopped (a training stage from its checkp
    paint-anchor weights were made, docs/perception.md);
 3. for each round k = 1 ... ``rounds``: ``loop{k}``, frames of closed-loop drives with the
    previous round's network reading the cameras (driver, LSTM and arbiter in turn, lane
-   filter on), stored with the exact labels of the states they visited; then ``round{k}.pt``,
+   filter on; on ``loop_plants`` in turn), stored with the exact labels of the states they
+   visited; then ``round{k}.pt``,
    the previous network trained further on ``base`` and every ``loop`` set so far;
 4. the last round's weights are copied to ``out`` (and its JSON, which records the recipe).
 
@@ -55,6 +56,11 @@ class LoopRecipe:
         first, the schedule follows the clock).
     loop_controllers : tuple of str
         Who drives the closed-loop drives, in turn.
+    loop_plants : tuple of str
+        The simulated cars of the closed-loop drives, in turn (``GenerateSettings.
+        loop_plants``; empty: the kinematic bicycle). ``("kinematic", "nonlinear")`` adds the
+        side-slipping poses of the Fiala car, whose safety fallback a network trained on the
+        kinematic car's states alone can fail (docs/decisions.md).
     perturb_fraction : float
         Share of the frames rendered at a perturbed pose (base and loop sets).
     augment_fraction : float
@@ -73,6 +79,7 @@ class LoopRecipe:
     base_minutes: float = 22.0
     round_minutes: float = 9.0
     loop_controllers: tuple = ("driver", "lstm", "arbiter")
+    loop_plants: tuple = ()
     perturb_fraction: float = 0.3
     augment_fraction: float = 0.1
     anchors: str = "paint"
@@ -145,6 +152,7 @@ def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,
                                          augment_fraction=0.0, frame_interval_s=0.25,
                                          perturb_fraction=recipe.perturb_fraction,
                                          loop_controllers=tuple(recipe.loop_controllers),
+                                         loop_plants=tuple(recipe.loop_plants),
                                          loop_weights=str(previous)), progress))
         sets.append(loop)
         target = work / f"round{k}.pt"

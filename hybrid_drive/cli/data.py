@@ -16,7 +16,8 @@ def _cmd_dataset_generate(args) -> int:
                      frame_interval_s=args.frame_interval,
                      perturb_fraction=args.perturb_fraction,
                      loop_controllers=tuple(args.loop_controllers or ()),
-                     loop_weights=str(args.loop_weights) if args.loop_weights else None)
+                     loop_weights=str(args.loop_weights) if args.loop_weights else None,
+                     loop_plants=tuple(args.loop_plants or ()))
     try:
         n = generate_dataset(args.out, settings, progress=not args.quiet)
     except FileExistsError as exc:
@@ -63,6 +64,7 @@ def _cmd_dataset_check(args) -> int:
 def add_commands(sub) -> None:
     """Add this module's commands to the ``hybrid-drive`` subparsers."""
     from ..sim.scenery import CONDITIONS, SCENE_CLASSES
+    from ..sim.vehicle import VEHICLE_MODELS
 
     p = sub.add_parser("dataset", help="make, check and look at RVD-like data sets")
     dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=Parser)
@@ -94,6 +96,9 @@ def add_commands(sub) -> None:
     g.add_argument("--loop-weights", type=Path,
                    help="closed-loop mode: the perception weights in the loop (default: the "
                         "committed ones)")
+    g.add_argument("--loop-plants", nargs="+", choices=VEHICLE_MODELS, metavar="PLANT",
+                   help="closed-loop mode: the simulated cars the drives take turns on "
+                        f"({', '.join(VEHICLE_MODELS)}; default: the kinematic bicycle)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_dataset_generate)
     s = dsub.add_parser("show", help="draw a frame's labels over its three images")

@@ -56,7 +56,8 @@ def _cmd_train_perception_loop(args) -> int:
     recipe = build(LoopRecipe, base_frames=args.base_frames, loop_frames=args.loop_frames,
                    rounds=args.rounds, base_epochs=args.base_epochs,
                    round_epochs=args.round_epochs, base_minutes=args.base_minutes,
-                   round_minutes=args.round_minutes, anchors=args.anchors, seed=args.seed)
+                   round_minutes=args.round_minutes, anchors=args.anchors, seed=args.seed,
+                   loop_plants=tuple(args.loop_plants))
     require_suffix(args.out, ".pt")
     if args.work.exists() and not args.work.is_dir():
         raise InputError(f"--work {args.work} exists and is not a folder")
@@ -168,6 +169,10 @@ def add_commands(sub) -> None:
                     help="row-anchor weights round 0 starts from (default: from scratch)")
     tl.add_argument("--anchors", choices=ANCHOR_KINDS, default=recipe.anchors,
                     help=f"what the row anchors are trained on (default {recipe.anchors})")
+    tl.add_argument("--loop-plants", nargs="+", choices=VEHICLE_MODELS,
+                    default=list(recipe.loop_plants), metavar="PLANT",
+                    help="the simulated cars the DAgger rounds' drives take turns on "
+                         f"({', '.join(VEHICLE_MODELS)}; default: the kinematic bicycle)")
     tl.add_argument("--seed", type=non_negative_int, default=recipe.seed)
     tl.add_argument("--quiet", action="store_true", help="no progress bars")
     tl.set_defaults(func=_cmd_train_perception_loop)

@@ -25,7 +25,9 @@ Columns of the table (:data:`IMAGE_COLUMNS` are required, the rest optional):
   ``o_r`` [m] (inf: clear);
 - bookkeeping: ``frame``, ``sequence`` (drive id), ``scene_class``, ``condition``,
   ``augmented`` (a recovery view synthesised by viewpoint transformation),
-  ``augment_lateral_m`` and ``augment_yaw_rad`` (its displacement of the car, left positive).
+  ``augment_lateral_m`` and ``augment_yaw_rad`` (its displacement of the car, left positive),
+  ``plant`` (the simulated car that drove the frame: ``kinematic``, ``dynamic`` or
+  ``nonlinear``).
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ are driven by those controllers (round robin) on ``--perception cnn`` with the l
 the network of ``loop_weights`` reading the rendered cameras, so the frames come from the
 states the loop with that network visits (its drifts, late lane changes and recoveries); every
 recorded frame is stored with the exact labels of the scene, not with what the network read.
+With ``loop_plants`` the drives also take turns on those plants: a car on tyres drives with
+side slip and yaws differently in a lane change, so its cameras see poses the kinematic
+bicycle never visits. Each row's ``plant`` column says which car drove it.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import json
 import math
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -85,6 +88,11 @@ class GenerateSettings:
         model on exact labels).
     loop_weights : str, optional
         Closed-loop mode: the perception weights in the loop (None: the committed ones).
+    loop_plants : tuple of str
+        Closed-loop mode: the simulated car of the drives, in turn, each one of
+        :data:`~hybrid_drive.sim.vehicle.VEHICLE_MODELS` (empty: the drive's own, the
+        kinematic bicycle). With three controllers and two plants, six drives cover every
+        pair.
     """
 
     frames: int
@@ -100,6 +108,7 @@ class GenerateSettings:
     perturb_yaw_rad: float = 0.15
     loop_controllers: tuple = ()
     loop_weights: str | None = None
+    loop_plants: tuple = ()
     rig: CameraRig = field(default_factory=CameraRig)
 
     def __post_init__(self) -> None:
@@ -132,6 +141,15 @@ class GenerateSettings:
                 if name not in known:
                     raise ValueError(f"unknown loop controller {name!r}; choose from "
                                      f"{', '.join(known)}")
+        if self.loop_plants:
+            from ..sim.vehicle import VEHICLE_MODELS
+
+            if not self.loop_controllers:
+                raise ValueError("loop_plants needs loop_controllers (closed-loop mode)")
+            for name in self.loop_plants:
+                if name not in VEHICLE_MODELS:
+                    raise ValueError(f"unknown loop plant {name!r}; choose from "
+                                     f"{', '.join(VEHICLE_MODELS)}")
 
 
 def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
@@ -268,10 +286,11 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
             scenario = _drive(scene_class, rng,
                               min(wanted - got, per_drive) * settings.frame_interval_s)
             sequence = len({r["sequence"] for r in rows})
-            driver, perception, estimator = _driving(settings, scene_class, condition, rng,
-                                                     sim_settings, sequence)
+            driver, perception, estimator, drive_settings = _driving(
+                settings, scene_class, condition, rng, sim_settings, sequence)
+            plant = drive_settings.plant.model or scenario.vehicle_model
             result = simulate(scenario, driver, seed=int(rng.integers(2**31)),
-                              settings=sim_settings, perception=perception,
+                              settings=drive_settings, perception=perception,
                               estimator=estimator, observer=observe)
             road = result.road
             if settings.loop_controllers:  # the scenery the network saw
@@ -291,6 +310,7 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
                 percept = exact_labels(record.scene, rig)
                 masks = free_space_masks(record.scene, rig)
                 row = _row(frame, sequence, scene_class, condition, record, percept, road, vp)
+                row["plant"] = plant
                 if lateral or yaw:
                     row.update(augmented=True, augment_lateral_m=lateral, augment_yaw_rad=yaw,
                                steering_wheel=math.nan, accelerator=math.nan, brake=math.nan)
@@ -306,8 +326,9 @@ def _generate(tmp: Path, settings: GenerateSettings, bar) -> list[dict]:
 
 def _driving(settings: GenerateSettings, scene_class: str, condition: str,
              rng: np.random.Generator, sim_settings, drive: int):
-    """The controller, perception and filter of a drive: a sampled driver on exact labels,
-    or (closed-loop mode) the next loop controller on the network's reading."""
+    """The controller, perception, filter and simulation settings of a drive: a sampled
+    driver on exact labels, or (closed-loop mode) the next loop controller on the network's
+    reading, on the next loop plant."""
     from ..sim.driver import DriverModel, sample_driver
     from ..sim.perception import TruthPerception
 
@@ -316,20 +337,23 @@ def _driving(settings: GenerateSettings, scene_class: str, condition: str,
         # no yaw-gain adaptation (wheelbase_m): these drives are on the kinematic plant,
         # where it changes nothing, and the committed perception weights came from them
         return DriverModel(vp.max_steer_rad, sample_driver(rng)), TruthPerception(
-            settings.rig), None
+            settings.rig), None, sim_settings
     from ..config import RunConfig
     from ..models.cnn_perception import CNNPerception
     from ..models.settings import PerceptionSettings
     from ..registry import ControllerContext, make_controller
     from ..runs import make_estimator
 
+    if settings.loop_plants:
+        model = settings.loop_plants[drive % len(settings.loop_plants)]
+        sim_settings = replace(sim_settings, plant=replace(sim_settings.plant, model=model))
     config = RunConfig(sim=sim_settings)
     name = settings.loop_controllers[drive % len(settings.loop_controllers)]
     controller = make_controller(name, ControllerContext(config=config))
     weights = str(settings.loop_weights) if settings.loop_weights else None
     perception = CNNPerception(settings.rig, PerceptionSettings(weights, scene_class=scene_class,
                                                                 condition=condition))
-    return controller, perception, make_estimator(None, perception, config)
+    return controller, perception, make_estimator(None, perception, config), sim_settings
 
 
 def _perturbed(record, rng: np.random.Generator, max_yaw: float):

@@ -16,6 +16,7 @@ from hybrid_drive.camera import CameraRig
 from hybrid_drive.cli import main
 from hybrid_drive.dataset import (IMAGE_COLUMNS, LABEL_COLUMNS, DatasetError, GenerateSettings,
                                   generate_dataset, open_dataset)
+from hybrid_drive.sim import SimSettings
 from hybrid_drive.sim.scenery import CONDITIONS, SCENE_CLASSES
 
 
@@ -312,3 +313,33 @@ def test_closed_loop_mode_records_the_states_the_network_drives_into(tmp_path):
     for f in range(len(rec)):
         x, lane, _ = rec.labels(f)
         assert lane[1] and np.isfinite(x[1, :4]).all()  # the ego lane's exact lines
+
+
+def test_closed_loop_drives_take_turns_on_the_loop_plants(tmp_path):
+    """With two plants and two controllers the drives alternate cars: each row names the car
+    that drove it, and the Fiala car's drives are on its tyres (its yaw rate is not the
+    kinematic bicycle's of the same wheel angle)."""
+    out = tmp_path / "loop"
+    generate_dataset(out, GenerateSettings(frames=12, seed=5, augment_fraction=0.0,
+                                           scene_classes=("highway",), conditions=("clear",),
+                                           drive_s=2.0, frame_interval_s=0.5,
+                                           loop_controllers=("driver", "lqr"),
+                                           loop_plants=("kinematic", "nonlinear")),
+                     progress=False)
+    t = open_dataset(out).table
+    plants = {int(q): str(p) for q, p in zip(t["sequence"], t["plant"])}
+    assert len(plants) >= 3
+    assert all(p == ("kinematic", "nonlinear")[q % 2] for q, p in plants.items())
+    wheelbase = SimSettings().vehicle.wheelbase_m
+    kinematic = t["speed"] * np.tan(t["steer"]) / wheelbase  # r of the CG-slip bicycle, beta ~ 0
+    on_tyres = t["plant"] == "nonlinear"
+    np.testing.assert_allclose(t["yaw_rate"][~on_tyres], kinematic[~on_tyres], rtol=1e-3,
+                               atol=1e-6)
+    assert np.abs(t["yaw_rate"] - kinematic)[on_tyres].max() > 0.01
+
+
+def test_loop_plants_are_checked():
+    with pytest.raises(ValueError, match="unknown loop plant 'boat'"):
+        GenerateSettings(frames=3, loop_controllers=("driver",), loop_plants=("boat",))
+    with pytest.raises(ValueError, match="needs loop_controllers"):
+        GenerateSettings(frames=3, loop_plants=("nonlinear",))

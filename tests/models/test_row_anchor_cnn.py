@@ -376,6 +376,8 @@ def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen_frames):
               "--loop-controllers", "pilot"], "unknown loop controller"),
             (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
               "--perturb-fraction", "2"], "perturb_fraction"),
+            (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
+              "--loop-plants", "nonlinear"], "loop_plants needs loop_controllers"),
             (["train", "perception", "--data", str(unseen_frames), "--out", str(tmp_path / "w.pt"),
               "--obstacle-weight", "0", "--quiet"], "obstacle_weight")):
         assert main(argv) == 2
