@@ -372,6 +372,8 @@ def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen_frames):
               "--init", str(truncated), "--quiet"], "cannot be read"),
             (["train", "perception-loop", "--work", str(tmp_path / "w"), "--out",
               str(tmp_path / "w.bin")], "must end in .pt"),
+            (["train", "perception-loop", "--work", str(tmp_path / "w"), "--out",
+              str(tmp_path / "w.pt"), "--loop-plants", "boat"], "invalid choice: 'boat'"),
             (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
               "--loop-controllers", "pilot"], "unknown loop controller"),
             (["dataset", "generate", "--out", str(tmp_path / "d"), "--frames", "3",
@@ -384,3 +386,34 @@ def test_bad_weights_on_the_command_line(tmp_path, capsys, unseen_frames):
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "w.pt").exists() and not (tmp_path / "d").exists()
+
+
+def test_the_recipe_puts_its_dagger_drives_on_the_loop_plants(tmp_path, monkeypatch):
+    """``train perception-loop --loop-plants`` reaches each round's data set: the recipe's
+    loop sets are generated with those plants (the generation itself is stubbed here; its
+    plants are tested in tests/dataset)."""
+    from hybrid_drive.models import perception_loop, train_perception
+
+    made = {}
+
+    def fake_generate(out, settings, progress=True):
+        made[out.name] = settings
+        out.mkdir(parents=True)
+        (out / "meta.json").write_text("{}")
+        return settings.frames
+
+    def fake_train(data, target, settings, resume=False, progress=True, init=None):
+        target.write_bytes(b"weights")
+        target.with_suffix(".json").write_text('{"history": [{"lane_point_error_px_median": 1}]}')
+
+    monkeypatch.setattr("hybrid_drive.dataset.generate_dataset", fake_generate)
+    monkeypatch.setattr(train_perception, "train_perception", fake_train)
+    assert main(["train", "perception-loop", "--work", str(tmp_path / "w"), "--out",
+                 str(tmp_path / "w.pt"), "--rounds", "2", "--loop-plants", "kinematic",
+                 "nonlinear", "--quiet"]) == 0
+    assert made["base"].loop_plants == () and not made["base"].loop_controllers
+    for k in (1, 2):
+        assert made[f"loop{k}"].loop_plants == ("kinematic", "nonlinear")
+    meta = json.loads((tmp_path / "w.json").read_text())
+    assert meta["recipe"]["loop_plants"] == ["kinematic", "nonlinear"]
+    assert perception_loop.LoopRecipe().loop_plants == ()
