@@ -277,8 +277,8 @@ needs_weights = pytest.mark.skipif(not COMMITTED_WEIGHTS["rows"].exists(),
 def test_committed_weights_read_unseen_frames(unseen_frames, tmp_path):
     """The committed weights on 42 frames of an unseen seed: boundary precision, point error,
     heading read and obstacles near the held-out figures of docs/perception.md (1,050 frames:
-    boundary precision 0.84 at 5 px, 0.8 px, heading 0.98, free-space F1 0.94, obstacle flag
-    0.74), with a margin for so few frames, so that broken or swapped weights fail (on these
+    boundary precision 0.85 at 5 px, 0.7 px, heading 1.00, free-space F1 0.95, obstacle flag
+    0.79), with a margin for so few frames, so that broken or swapped weights fail (on these
     frames the paper's network has boundary precision 0.42 and 2.7 px, and reads the heading
     at -0.06). The heading slope of 42 frames rests on the few with a large heading (earlier
     row-anchor weights read it at 0.75 here, 1.02 on the held-out set), hence its wide band."""
