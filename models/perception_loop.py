@@ -14,8 +14,8 @@ so an interrupted run resumes where it stopped (a training stage from its checkp
 3. for each round k = 1 ... ``rounds``: ``loop{k}``, frames of closed-loop drives with the
    previous round's network reading the cameras (driver, LSTM and arbiter in turn, lane
    filter on; on ``loop_plants`` in turn), stored with the exact labels of the states they
-   visited; then ``round{k}.pt``,
-   the previous network trained further on ``base`` and every ``loop`` set so far;
+   visited; then ``round{k}.pt``, the previous network trained further on ``base`` and every
+   ``loop`` set so far;
 4. the last round's weights are copied to ``out`` (and its JSON, which records the recipe).
 
 The default budget is sized to take under 60 minutes on a 2-core machine.
@@ -93,6 +93,12 @@ class LoopRecipe:
         if not (math.isfinite(self.perturb_fraction) and 0 <= self.perturb_fraction <= 1):
             raise ValueError(f"perturb_fraction must be in [0, 1], got "
                              f"{self.perturb_fraction!r}")
+        from hybrid_drive.sim.vehicle import VEHICLE_MODELS
+
+        for name in self.loop_plants:  # checked here, not 20 minutes in at the first round
+            if name not in VEHICLE_MODELS:
+                raise ValueError(f"unknown loop plant {name!r}; choose from "
+                                 f"{', '.join(VEHICLE_MODELS)}")
 
 
 def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,

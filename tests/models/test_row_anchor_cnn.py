@@ -417,3 +417,5 @@ def test_the_recipe_puts_its_dagger_drives_on_the_loop_plants(tmp_path, monkeypa
     meta = json.loads((tmp_path / "w.json").read_text())
     assert meta["recipe"]["loop_plants"] == ["kinematic", "nonlinear"]
     assert perception_loop.LoopRecipe().loop_plants == ()
+    with pytest.raises(ValueError, match="unknown loop plant 'boat'"):
+        perception_loop.LoopRecipe(loop_plants=("boat",))
