@@ -31,3 +31,11 @@ def require_int_at_least(owner: object, names: tuple[str, ...], minimum: int,
         value = getattr(owner, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
             raise ValueError(f"{prefix}{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def require_each_of(values, allowed, what: str) -> None:
+    """Raise ``ValueError`` naming the first of ``values`` that is not one of ``allowed``
+    (``what``: the kind of value, e.g. ``"loop plant"``)."""
+    for value in values:
+        if value not in allowed:
+            raise ValueError(f"unknown {what} {value!r}; choose from {', '.join(allowed)}")

@@ -31,7 +31,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from hybrid_drive._checks import require_int_at_least, require_positive
+from hybrid_drive._checks import require_each_of, require_int_at_least, require_positive
 
 #: Peak learning rate of a training that starts from trained weights (later rounds, ``init``).
 ROUND_LEARNING_RATE = 7e-4
@@ -95,10 +95,8 @@ class LoopRecipe:
                              f"{self.perturb_fraction!r}")
         from hybrid_drive.sim.vehicle import VEHICLE_MODELS
 
-        for name in self.loop_plants:  # checked here, not 20 minutes in at the first round
-            if name not in VEHICLE_MODELS:
-                raise ValueError(f"unknown loop plant {name!r}; choose from "
-                                 f"{', '.join(VEHICLE_MODELS)}")
+        # checked here, not 20 minutes in at the first round's data set
+        require_each_of(self.loop_plants, VEHICLE_MODELS, "loop plant")
 
 
 def train_perception_loop(work: Path, out: Path, recipe: LoopRecipe,

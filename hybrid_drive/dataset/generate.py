@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from .. import __version__
-from .._checks import require_int_at_least, require_positive
+from .._checks import require_each_of, require_int_at_least, require_positive
 from ..augment import (displaced_camera, nearest_camera, transform_labels, viewpoint_homography,
                        viewpoint_transform)
 from ..camera import VIEWS, CameraRig
@@ -121,10 +121,7 @@ class GenerateSettings:
             values = getattr(self, name)
             if not values:
                 raise ValueError(f"{name} must name at least one of {allowed}")
-            for v in values:
-                if v not in allowed:
-                    raise ValueError(f"unknown {name[:-1].replace('_', ' ')} {v!r}; choose from "
-                                     f"{', '.join(allowed)}")
+            require_each_of(values, allowed, name[:-1].replace("_", " "))
         if not (math.isfinite(self.augment_fraction) and 0 <= self.augment_fraction <= 0.9):
             raise ValueError(f"augment_fraction must be in [0, 0.9], got "
                              f"{self.augment_fraction!r}")
@@ -136,20 +133,13 @@ class GenerateSettings:
         if self.loop_controllers:
             from ..registry import controller_names
 
-            known = controller_names()
-            for name in self.loop_controllers:
-                if name not in known:
-                    raise ValueError(f"unknown loop controller {name!r}; choose from "
-                                     f"{', '.join(known)}")
+            require_each_of(self.loop_controllers, controller_names(), "loop controller")
         if self.loop_plants:
             from ..sim.vehicle import VEHICLE_MODELS
 
             if not self.loop_controllers:
                 raise ValueError("loop_plants needs loop_controllers (closed-loop mode)")
-            for name in self.loop_plants:
-                if name not in VEHICLE_MODELS:
-                    raise ValueError(f"unknown loop plant {name!r}; choose from "
-                                     f"{', '.join(VEHICLE_MODELS)}")
+            require_each_of(self.loop_plants, VEHICLE_MODELS, "loop plant")
 
 
 def _drive(scene_class: str, rng: np.random.Generator, seconds: float):
